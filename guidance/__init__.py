@@ -1,0 +1,1 @@
+"""Guidance onto the hanging frame: crawler kinematics, frame corridor, reference paths, MPC."""

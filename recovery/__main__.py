@@ -1,0 +1,5 @@
+"""``python -m recovery`` runs the ``ugv-recovery`` command line."""
+
+from recovery.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""Benchmarks behind ``ugv-recovery bench``: each prints a table and returns its figures."""

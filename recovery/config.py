@@ -1,0 +1,327 @@
+"""Configuration: one TOML file loaded into frozen dataclasses, validated at load.
+
+A configuration file is complete: every section and key of ``recovery/data/default.toml`` must be
+present (``ugv-recovery config`` prints the defaults to start from). An unknown key, a missing key,
+a value of the wrong type or a physically impossible value raises :class:`ConfigError` with the
+dotted key in the message (``camera.fx: must be > 0, got -1``).
+
+Units are SI (metres, seconds) except where a key says otherwise (``_deg``, ``_px``, ``_hz``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+DEFAULT_CONFIG_NAME = "default.toml"
+
+
+class ConfigError(ValueError):
+    """A configuration file or value is invalid; the message names the key."""
+
+
+@dataclass(frozen=True)
+class UgvConfig:
+    """Body dimensions of the crawler UGV, metres (length along its Y, width along its X)."""
+
+    length: float
+    width: float
+    height: float
+
+
+@dataclass(frozen=True)
+class FrameConfig:
+    """The hanging frame at the world origin, metres (length along world Y, width along X)."""
+
+    length: float
+    width: float
+    height: float
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole camera with OpenCV distortion, intrinsics in pixels at ``width`` x ``height``."""
+
+    native_width: int
+    native_height: int
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    distortion: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class MountConfig:
+    """Camera optical centre in F^W (m) and attitude (deg): yaw about Z from +Y, pitch down, roll."""
+
+    x: float
+    y: float
+    z: float
+    yaw_deg: float
+    pitch_down_deg: float
+    roll_deg: float
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Keypoint detector run time: model path (empty = shipped), threads, input sizes (px)."""
+
+    model: str
+    threads: int
+    input_width: int
+    input_height: int
+    roi_input_width: int
+    roi_input_height: int
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """Measurement and process noise the trackers assume."""
+
+    corner_sigma_px: float
+    accel_sigma: float
+    yaw_accel_sigma: float
+    slip_sigma: float
+    gate_probability: float
+    max_measurement_age_s: float
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Which tracker back end runs and its windows (s)."""
+
+    kind: str
+    lag_s: float
+    command_timeout_s: float
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    """Track speed (m/s) and acceleration (m/s^2) limits, cruise speed, effective track gauge (m)."""
+
+    track_speed_max: float
+    track_accel_max: float
+    approach_speed: float
+    track_gauge: float
+
+
+@dataclass(frozen=True)
+class GuidanceConfig:
+    """Entry direction, staging distance (m), MPC horizon (steps of ``dt`` s), failure budget."""
+
+    entry: str
+    staging_distance: float
+    horizon_steps: int
+    dt: float
+    max_solver_failures: int
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    """Thresholds of the recovery state machine."""
+
+    acquire_frames: int
+    lost_timeout_s: float
+    max_position_std: float
+    max_retries: int
+    docked_lateral_tol: float
+    docked_yaw_tol_deg: float
+
+
+@dataclass(frozen=True)
+class CanConfig:
+    """CAN bus (python-can interface, channel, bitrate), message ids, rates (Hz) and timeouts (s)."""
+
+    interface: str
+    channel: str
+    bitrate: int
+    track_cmd_id: int
+    heartbeat_id: int
+    status_id: int
+    command_rate_hz: float
+    heartbeat_rate_hz: float
+    command_stale_s: float
+    watchdog_s: float
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration; one section per dataclass above."""
+
+    ugv: UgvConfig
+    frame: FrameConfig
+    camera: CameraConfig
+    mount: MountConfig
+    detector: DetectorConfig
+    noise: NoiseConfig
+    tracker: TrackerConfig
+    limits: LimitsConfig
+    guidance: GuidanceConfig
+    supervisor: SupervisorConfig
+    can: CanConfig
+
+
+def default_config_path() -> Path:
+    """Path of the shipped default configuration inside the installed package."""
+    return Path(str(resources.files("recovery") / "data" / DEFAULT_CONFIG_NAME))
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load and validate a configuration file; ``None`` loads the shipped defaults.
+
+    Raises:
+        ConfigError: unreadable file, TOML syntax error, or an invalid key or value (named).
+    """
+    path = default_config_path() if path is None else Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {path}: {exc.strerror}") from exc
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from exc
+    return config_from_dict(data, source=str(path))
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<dict>") -> Config:
+    """Build a validated :class:`Config` from nested dictionaries (the parsed TOML)."""
+    try:
+        config = _build(Config, data, prefix="")
+        _check_physics(config)
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    return config
+
+
+def replace(config: Config, **sections: Any) -> Config:
+    """Return a copy of ``config`` with whole sections replaced, re-validated."""
+    new = dataclasses.replace(config, **sections)
+    _check_physics(new)
+    return new
+
+
+def _build(cls: type, data: Any, prefix: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix.rstrip('.') or 'config'}: expected a table")
+    hints = typing.get_type_hints(cls)
+    known = {f.name for f in fields(cls)}
+    for key in data:
+        if key not in known:
+            raise ConfigError(f"{prefix}{key}: unknown key")
+    values = {}
+    for f in fields(cls):
+        key = prefix + f.name
+        if f.name not in data:
+            raise ConfigError(f"{key}: missing")
+        values[f.name] = _coerce(hints[f.name], data[f.name], key)
+    return cls(**values)
+
+
+def _coerce(kind: Any, value: Any, key: str) -> Any:
+    if dataclasses.is_dataclass(kind):
+        return _build(kind, value, key + ".")
+    if kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key}: expected true/false, got {value!r}")
+        return value
+    if kind is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{key}: expected an integer, got {value!r}")
+        return value
+    if kind is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key}: expected a number, got {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{key}: must be finite, got {value!r}")
+        return float(value)
+    if kind is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{key}: expected a string, got {value!r}")
+        return value
+    origin = typing.get_origin(kind)
+    if origin is tuple or (isinstance(kind, types.GenericAlias) and origin is tuple):
+        if not isinstance(value, list):
+            raise ConfigError(f"{key}: expected a list, got {value!r}")
+        item = typing.get_args(kind)[0]
+        return tuple(_coerce(item, v, f"{key}[{i}]") for i, v in enumerate(value))
+    raise TypeError(f"unsupported config field type {kind!r} for {key}")
+
+
+def _require(condition: bool, key: str, message: str, value: Any) -> None:
+    if not condition:
+        raise ConfigError(f"{key}: {message}, got {value!r}")
+
+
+def _check_physics(c: Config) -> None:
+    """Refuse physically impossible values; each message names the key."""
+    for section in ("ugv", "frame"):
+        for name in ("length", "width", "height"):
+            v = getattr(getattr(c, section), name)
+            _require(v > 0, f"{section}.{name}", "must be > 0", v)
+    _require(c.ugv.width < c.frame.width, "ugv.width", f"must be < frame.width ({c.frame.width})",
+             c.ugv.width)
+    cam = c.camera
+    for name in ("native_width", "native_height", "width", "height", "fx", "fy"):
+        _require(getattr(cam, name) > 0, f"camera.{name}", "must be > 0", getattr(cam, name))
+    _require(0 <= cam.cx < cam.width, "camera.cx", f"must lie in [0, {cam.width})", cam.cx)
+    _require(0 <= cam.cy < cam.height, "camera.cy", f"must lie in [0, {cam.height})", cam.cy)
+    _require(len(cam.distortion) in (4, 5, 8), "camera.distortion", "needs 4, 5 or 8 coefficients",
+             cam.distortion)
+    ground_z = -(c.ugv.height / 2 + c.frame.height)
+    _require(c.mount.z > ground_z, "mount.z", f"must be above the ground (z = {ground_z:.3f})",
+             c.mount.z)
+    _require(0 < c.mount.pitch_down_deg < 90, "mount.pitch_down_deg", "must lie in (0, 90)",
+             c.mount.pitch_down_deg)
+    d = c.detector
+    for name in ("threads", "input_width", "input_height", "roi_input_width", "roi_input_height"):
+        _require(getattr(d, name) > 0, f"detector.{name}", "must be > 0", getattr(d, name))
+    n = c.noise
+    for name in ("corner_sigma_px", "accel_sigma", "yaw_accel_sigma", "slip_sigma",
+                 "max_measurement_age_s"):
+        _require(getattr(n, name) > 0, f"noise.{name}", "must be > 0", getattr(n, name))
+    _require(0 < n.gate_probability < 1, "noise.gate_probability", "must lie in (0, 1)",
+             n.gate_probability)
+    _require(c.tracker.kind in ("ekf", "smoother"), "tracker.kind", "must be 'ekf' or 'smoother'",
+             c.tracker.kind)
+    _require(c.tracker.lag_s > 0, "tracker.lag_s", "must be > 0", c.tracker.lag_s)
+    _require(c.tracker.command_timeout_s > 0, "tracker.command_timeout_s", "must be > 0",
+             c.tracker.command_timeout_s)
+    lim = c.limits
+    for name in ("track_speed_max", "track_accel_max", "approach_speed", "track_gauge"):
+        _require(getattr(lim, name) > 0, f"limits.{name}", "must be > 0", getattr(lim, name))
+    _require(lim.approach_speed <= lim.track_speed_max, "limits.approach_speed",
+             f"must be <= limits.track_speed_max ({lim.track_speed_max})", lim.approach_speed)
+    g = c.guidance
+    _require(g.entry in ("reverse", "forward"), "guidance.entry", "must be 'reverse' or 'forward'",
+             g.entry)
+    _require(g.staging_distance > c.frame.length / 2, "guidance.staging_distance",
+             "must lie beyond the frame's edge", g.staging_distance)
+    _require(g.horizon_steps >= 2, "guidance.horizon_steps", "must be >= 2", g.horizon_steps)
+    _require(g.dt > 0, "guidance.dt", "must be > 0", g.dt)
+    _require(g.max_solver_failures >= 1, "guidance.max_solver_failures", "must be >= 1",
+             g.max_solver_failures)
+    s = c.supervisor
+    _require(s.acquire_frames >= 1, "supervisor.acquire_frames", "must be >= 1", s.acquire_frames)
+    for name in ("lost_timeout_s", "max_position_std", "docked_lateral_tol", "docked_yaw_tol_deg"):
+        _require(getattr(s, name) > 0, f"supervisor.{name}", "must be > 0", getattr(s, name))
+    _require(s.max_retries >= 0, "supervisor.max_retries", "must be >= 0", s.max_retries)
+    can = c.can
+    for name in ("track_cmd_id", "heartbeat_id", "status_id"):
+        v = getattr(can, name)
+        _require(0 <= v <= 0x7FF, f"can.{name}", "must be an 11-bit id (0..0x7FF)", v)
+    ids = [can.track_cmd_id, can.heartbeat_id, can.status_id]
+    _require(len(set(ids)) == 3, "can", "message ids must differ", ids)
+    for name in ("bitrate", "command_rate_hz", "heartbeat_rate_hz", "command_stale_s",
+                 "watchdog_s"):
+        _require(getattr(can, name) > 0, f"can.{name}", "must be > 0", getattr(can, name))
