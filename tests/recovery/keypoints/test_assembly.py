@@ -1,0 +1,166 @@
+"""QuadAssembler on constructed heatmaps and PAFs: each step and the whole pipeline."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from recovery.keypoints.assembly import AssemblyError, QuadAssembler, bilinear
+
+from .synth import QUAD_A, QUAD_B, add_corner, add_edge, add_ugv, blank_maps
+
+
+def _match(det, quad, tol=0.15):
+    return np.allclose(det.corners, quad, atol=tol)
+
+
+def test_clean_ugv_found_with_subpixel_corners():
+    hm, pafs = blank_maps()
+    quad = QUAD_A + np.array([[0.3, -0.2], [0.4, 0.1], [-0.25, 0.35], [0.1, 0.45]])
+    add_ugv(hm, pafs, quad)
+    dets = QuadAssembler()(hm, pafs)
+    assert len(dets) == 1
+    d = dets[0]
+    assert d.present.all() and not d.inferred.any()
+    # Sub-pixel: better than the 0.5 px of integer peaks.
+    assert np.abs(d.corners - quad).max() < 0.15
+    assert d.score > 0.8
+    assert np.all(d.scores > 0.8)
+
+
+def test_find_peaks_nms_and_threshold():
+    hm, _ = blank_maps()
+    add_corner(hm, 0, 10, 10, peak=0.9)
+    add_corner(hm, 0, 11, 10, peak=0.5)  # within nms_radius of a better one: suppressed
+    add_corner(hm, 0, 40, 20, peak=0.2)  # below peak_threshold
+    add_corner(hm, 0, 60, 30, peak=0.6)
+    peaks = QuadAssembler(peak_threshold=0.3, nms_radius=2.0).find_peaks(hm)
+    assert peaks[0].shape == (2, 3)
+    assert tuple(peaks[0][0, :2]) == (10.0, 10.0) and tuple(peaks[0][1, :2]) == (60.0, 30.0)
+    assert all(len(p) == 0 for p in peaks[1:])
+
+
+def test_refine_plateau_ends_at_centre():
+    hm, _ = blank_maps()
+    hm[1, 20:23, 30:34] = 1.0  # flat 3 x 4 plateau, centre (31.5, 21)
+    asm = QuadAssembler()
+    refined = asm.refine_peaks(hm, asm.find_peaks(hm))
+    assert refined[1].shape == (1, 3)
+    assert refined[1][0, 0] == pytest.approx(31.5, abs=0.05)
+    assert refined[1][0, 1] == pytest.approx(21.0, abs=0.05)
+
+
+def test_false_corner_without_paf_support_is_dropped():
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A)
+    add_corner(hm, 0, 70, 40, peak=0.95)  # a confident k1 elsewhere, no PAF towards it
+    add_corner(hm, 2, 8, 40, peak=0.9)
+    asm = QuadAssembler()
+    peaks = asm.find_peaks(hm)
+    assert len(peaks[0]) == 2 and len(peaks[2]) == 2
+    dets = asm(hm, pafs)
+    assert len(dets) == 1 and _match(dets[0], QUAD_A)
+
+
+def test_score_edges_rejects_wrong_direction():
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A)
+    pafs[0:2] *= -1  # edge k1->k2 now points k2->k1
+    asm = QuadAssembler()
+    peaks = asm.refine_peaks(hm, asm.find_peaks(hm))
+    assert len(asm.score_edges(pafs, peaks, 0)) == 0
+    assert len(asm.score_edges(pafs, peaks, 1)) == 1
+
+
+def test_two_ugvs_kept_apart():
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A)
+    add_ugv(hm, pafs, QUAD_B, peak=0.8)
+    dets = QuadAssembler()(hm, pafs)
+    assert len(dets) == 2
+    assert _match(dets[0], QUAD_A) and _match(dets[1], QUAD_B)
+    assert dets[0].score > dets[1].score
+
+
+@pytest.mark.parametrize("missing", [0, 1, 2, 3])
+def test_three_corner_ugv_completed_by_parallelogram(missing):
+    hm, pafs = blank_maps()
+    vis = [1, 1, 1, 1]
+    vis[missing] = 0
+    add_ugv(hm, pafs, QUAD_A, visible=vis)
+    d = QuadAssembler(complete_threshold=0.5)(hm, pafs)
+    assert len(d) == 1
+    d = d[0]
+    assert d.present.all()
+    assert d.inferred.tolist() == [c == missing for c in range(4)]
+    assert d.visible_mask().sum() == 3
+    prev, nxt, opp = (missing - 1) % 4, (missing + 1) % 4, (missing + 2) % 4
+    expect = QUAD_A[prev] + QUAD_A[nxt] - QUAD_A[opp]
+    assert np.allclose(d.corners[missing], expect, atol=0.3)
+    keep = [c for c in range(4) if c != missing]
+    assert np.allclose(d.corners[keep], QUAD_A[keep], atol=0.15)
+
+
+def test_three_corner_ugv_not_completed_when_unsure():
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A, visible=(1, 1, 1, 0), peak=0.45)
+    d = QuadAssembler(complete_threshold=0.5)(hm, pafs)
+    assert len(d) == 1
+    assert d[0].present.tolist() == [True, True, True, False]
+    assert not d[0].inferred.any()
+    assert np.isnan(d[0].corners[3]).all() and d[0].scores[3] == 0
+
+
+def test_two_corner_partial_kept_and_min_corners():
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A, visible=(0, 1, 1, 0))
+    d = QuadAssembler()(hm, pafs)
+    assert len(d) == 1 and d[0].present.tolist() == [False, True, True, False]
+    assert d[0].score <= 3 / 8 + 1e-6
+    assert QuadAssembler(min_corners=3)(hm, pafs) == []
+
+
+def test_empty_maps_give_nothing():
+    hm, pafs = blank_maps()
+    assert QuadAssembler()(hm, pafs) == []
+    hm[:4] = 0.1  # uniform low confidence
+    assert QuadAssembler()(hm, pafs) == []
+
+
+def test_openpose_sample_rule_and_length_prior():
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A)
+    assert len(QuadAssembler(samples_per_edge=None)(hm, pafs)) == 1
+    # The prior penalises edges longer than length_prior * map height: a lower score.
+    plain = QuadAssembler()(hm, pafs)[0].score
+    assert QuadAssembler(length_prior=0.2)(hm, pafs)[0].score < plain - 0.1
+
+
+def test_bad_maps_raise():
+    hm, pafs = blank_maps()
+    asm = QuadAssembler()
+    with pytest.raises(AssemblyError, match="pafs must be"):
+        asm(hm, pafs[:6])
+    with pytest.raises(AssemblyError, match="heatmaps must be"):
+        asm(hm[:3], pafs)
+    with pytest.raises(AssemblyError, match="differ"):
+        asm(hm[:, :20], pafs)
+    bad = hm.copy()
+    bad[0, 3, 3] = np.nan
+    with pytest.raises(AssemblyError, match="NaN"):
+        asm(bad, pafs)
+    with pytest.raises(ValueError, match="peak_threshold"):
+        QuadAssembler(peak_threshold=1.5)
+
+
+def test_bilinear_matches_linear_function():
+    gy, gx = np.mgrid[0:10, 0:12].astype(float)
+    grid = 2 * gx + 3 * gy
+    x, y = np.array([0.0, 3.25, 10.9, 11.0]), np.array([0.0, 4.5, 8.1, 9.0])
+    assert np.allclose(bilinear(grid, x, y), 2 * x + 3 * y)
+
+
+def test_add_edge_helper_sanity():
+    _, pafs = blank_maps()
+    add_edge(pafs, 0, np.array([10.0, 10.0]), np.array([20.0, 10.0]))
+    assert pafs[0, 10, 15] == pytest.approx(1.0) and pafs[1, 10, 15] == pytest.approx(0.0)
