@@ -1,0 +1,162 @@
+"""Fault injection between the CAN bus and the simulated UGV ECU.
+
+A :class:`FaultInjector` sits on the ECU's receive path (and gates its transmit path during a
+silent window). It can drop, delay, duplicate or corrupt received frames, freeze the alive counter
+of a message (a stuck sender: the frame is re-encoded with the same counter and a *valid* CRC, so
+only the counter check can catch it), and make the bus go silent in both directions for given
+time windows. Time is the ECU's ``now`` (s), so injection is deterministic in a stepped
+simulation; randomness takes a seed.
+"""
+
+from __future__ import annotations
+
+import copy
+import heapq
+import itertools
+import math
+import threading
+from collections import Counter
+from dataclasses import dataclass, field
+
+import can
+import numpy as np
+
+from recovery.can.protocol import Protocol
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """What to inject. Probabilities are per received frame, in [0, 1].
+
+    Args:
+        drop: probability that a frame is lost.
+        duplicate: probability that a frame arrives twice.
+        corrupt: probability that one random bit of the payload flips.
+        delay: probability that a frame is held back ``delay_s`` seconds.
+        delay_s: the hold-back time, s.
+        stuck_counter: message names whose alive counter freezes at its first value.
+        silent: time windows ``(t0, t1)`` (s, ECU clock) in which nothing is received or sent.
+        ids: arbitration ids affected by drop/duplicate/corrupt/delay (None: all).
+        seed: random seed.
+    """
+
+    drop: float = 0.0
+    duplicate: float = 0.0
+    corrupt: float = 0.0
+    delay: float = 0.0
+    delay_s: float = 0.0
+    stuck_counter: frozenset[str] = field(default_factory=frozenset)
+    silent: tuple[tuple[float, float], ...] = ()
+    ids: frozenset[int] | None = None
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("drop", "duplicate", "corrupt", "delay"):
+            v = getattr(self, name)
+            if not 0 <= v <= 1:
+                raise ValueError(f"FaultPlan.{name}: probability must lie in [0, 1], got {v!r}")
+        if not (math.isfinite(self.delay_s) and self.delay_s >= 0):
+            raise ValueError(f"FaultPlan.delay_s: must be finite and >= 0, got {self.delay_s!r}")
+        for t0, t1 in self.silent:
+            if not t1 > t0:
+                raise ValueError(f"FaultPlan.silent: window ({t0}, {t1}) must have t1 > t0")
+        object.__setattr__(self, "stuck_counter", frozenset(self.stuck_counter))
+
+
+class FaultInjector:
+    """Applies a :class:`FaultPlan` to received frames (thread-safe)."""
+
+    def __init__(self, plan: FaultPlan | None = None, protocol: Protocol | None = None) -> None:
+        self.protocol = protocol or Protocol()
+        self._lock = threading.Lock()
+        self._held: list[tuple[float, int, can.Message]] = []
+        self._seq = itertools.count()
+        self._stuck: dict[str, int] = {}
+        #: injected faults by kind ("drop", "duplicate", "corrupt", "delay", "stuck", "silent")
+        self.injected: Counter[str] = Counter()
+        self.set_plan(plan or FaultPlan())
+
+    def set_plan(self, plan: FaultPlan) -> None:
+        """Replace the plan (e.g. mid-run); held frames stay held."""
+        with self._lock:
+            self.plan = plan
+            self._rng = np.random.default_rng(plan.seed)
+            self._stuck = {k: v for k, v in self._stuck.items() if k in plan.stuck_counter}
+
+    def silent(self, now: float) -> bool:
+        """Whether the bus is silent at ``now``."""
+        return any(t0 <= now < t1 for t0, t1 in self.plan.silent)
+
+    def receive(self, msg: can.Message, now: float) -> list[can.Message]:
+        """Frames the ECU gets now in place of ``msg`` (zero, one or two)."""
+        with self._lock:
+            plan = self.plan
+            if self.silent(now):
+                self.injected["silent"] += 1
+                return []
+            name = self.protocol.name_of(msg.arbitration_id)
+            if name in plan.stuck_counter:
+                msg = self._freeze_counter(name, msg)
+            if plan.ids is not None and msg.arbitration_id not in plan.ids:
+                return [msg]
+            rng = self._rng
+            if plan.drop and rng.random() < plan.drop:
+                self.injected["drop"] += 1
+                return []
+            if plan.corrupt and rng.random() < plan.corrupt:
+                msg = _flip_bit(msg, rng)
+                self.injected["corrupt"] += 1
+            out = [msg]
+            if plan.duplicate and rng.random() < plan.duplicate:
+                self.injected["duplicate"] += 1
+                out.append(copy.deepcopy(msg))
+            if plan.delay and rng.random() < plan.delay:
+                self.injected["delay"] += 1
+                for m in out:
+                    heapq.heappush(self._held, (now + plan.delay_s, next(self._seq), m))
+                return []
+            return out
+
+    def due(self, now: float) -> list[can.Message]:
+        """Held-back frames whose delay has passed at ``now`` (in release order)."""
+        out = []
+        with self._lock:
+            while self._held and self._held[0][0] <= now:
+                out.append(heapq.heappop(self._held)[2])
+        if out and self.silent(now):
+            return []
+        return out
+
+    def next_due(self) -> float | None:
+        """Release time of the next held frame (s), None if none is held."""
+        with self._lock:
+            return self._held[0][0] if self._held else None
+
+    def _freeze_counter(self, name: str, msg: can.Message) -> can.Message:
+        spec = self.protocol.db.get_message_by_name(name)
+        try:
+            values = spec.decode(bytes(msg.data), decode_choices=False)
+        except Exception:
+            return msg
+        counter = self._stuck.setdefault(name, int(values["Counter"]))
+        if int(values["Counter"]) == counter:
+            return msg
+        self.injected["stuck"] += 1
+        values.pop("CRC", None)
+        values.pop("Counter", None)
+        try:
+            return self.protocol.encode(name, values, counter)
+        except Exception:
+            return msg
+
+
+def _flip_bit(msg: can.Message, rng: np.random.Generator) -> can.Message:
+    data = bytearray(msg.data)
+    if not data:
+        return msg
+    bit = int(rng.integers(0, 8 * len(data)))
+    data[bit // 8] ^= 1 << (bit % 8)
+    out = copy.deepcopy(msg)
+    out.data = data
+    return out
+
