@@ -50,7 +50,7 @@ class Connection:
     score: float
 
 
-@dataclass
+@dataclass(eq=False)
 class _Group:
     """A quad under construction: peak index per corner (-1 = none) and edge scores (NaN = none)."""
 
@@ -66,8 +66,9 @@ def gaussian_smooth(grid: np.ndarray, sigma: float) -> np.ndarray:
     k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
     k /= k.sum()
     g = np.pad(np.asarray(grid, dtype=np.float64), r, mode="edge")
-    g = np.apply_along_axis(lambda v: np.convolve(v, k, mode="valid"), 0, g)
-    return np.apply_along_axis(lambda v: np.convolve(v, k, mode="valid"), 1, g)
+    h, w = g.shape[0] - 2 * r, g.shape[1] - 2 * r
+    rows = sum(k[i] * g[i:i + h, :] for i in range(2 * r + 1))
+    return sum(k[i] * rows[:, i:i + w] for i in range(2 * r + 1))
 
 
 def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -346,7 +347,7 @@ class QuadAssembler:
                     ga.edge_scores = np.where(np.isnan(ga.edge_scores), gb.edge_scores,
                                               ga.edge_scores)
                     ga.edge_scores[con.edge] = con.score
-                    groups.remove(gb)
+                    groups[:] = [g for g in groups if g is not gb]
         return groups
 
     def complete_quads(self, heatmaps: np.ndarray, peaks: list[np.ndarray],

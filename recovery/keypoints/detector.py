@@ -1,0 +1,160 @@
+"""The run-time UGV keypoint detector: onnxruntime (CPU) + PAF assembly, full frame or ROI.
+
+Per call: check the BGR uint8 image -> letterbox to the network input (full frame, 360 x 640 by
+default; or a crop around a predicted region scaled to the smaller ROI input, 192 x 320 by default)
+-> ``session.run`` -> :class:`~recovery.keypoints.assembly.QuadAssembler` on the output grid -> map
+the corners back to the ORIGINAL image's pixels. No torch at run time.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from recovery.keypoints.assembly import QuadAssembler
+from recovery.keypoints.model import HEATMAPS, INPUT_NAME, PAFS, ModelError, check_outputs, \
+    open_session
+from recovery.keypoints.preprocess import Letterbox, check_image, grid_to_input, letterbox, roi_box
+from recovery.keypoints.types import DetectionResult, UgvDetection
+
+log = logging.getLogger(__name__)
+
+__all__ = ["KeypointDetector", "ModelError"]
+
+
+class KeypointDetector:
+    """UGV-KPNet over onnxruntime.
+
+    Arguments:
+        model_path: ONNX file; None = the full model shipped in recovery/data/models/.
+        threads: onnxruntime intra-op threads (CPU provider).
+        input_size: (height, width) of the full-frame input; None = the model's (metadata).
+        roi_input_size: (height, width) of the ROI input, multiples of the stride. Needs a model
+            exported with dynamic H, W; with a static model the ROI crop is fed at the static
+            size (still a zoom, but not faster) and a warning is logged.
+        assembler: the QuadAssembler (thresholds); None = defaults.
+        roi_margin, roi_min_margin_px: growth of the predicted region (fraction of its larger
+            side, and at least this many original pixels).
+        roi_min_corners: an ROI result is accepted when its best UGV has at least this many
+            corners seen by the network and none of them within ``roi_border_px`` (original px)
+            of a crop edge that is not an image edge; otherwise the call falls back to full frame.
+        validate: run one zero image at load to check the output shapes (catches models whose
+            channel counts are only known at run time).
+    """
+
+    def __init__(self, model_path: str | Path | None = None, threads: int = 2,
+                 input_size: tuple[int, int] | None = None,
+                 roi_input_size: tuple[int, int] = (192, 320),
+                 assembler: QuadAssembler | None = None, roi_margin: float = 0.25,
+                 roi_min_margin_px: float = 16.0, roi_min_corners: int = 3,
+                 roi_border_px: float = 4.0, validate: bool = True) -> None:
+        self.session, self.info = open_session(model_path, threads)
+        s = self.info.stride
+        self.input_size = tuple(input_size) if input_size else (self.info.input_height,
+                                                                 self.info.input_width)
+        self.roi_input_size = tuple(roi_input_size)
+        for name, (h, w) in (("input_size", self.input_size),
+                             ("roi_input_size", self.roi_input_size)):
+            if h <= 0 or w <= 0 or h % s or w % s:
+                raise ValueError(f"{name} {h}x{w} must be positive multiples of the stride {s}")
+        if not self.info.dynamic_hw:
+            static = (self.info.input_height, self.info.input_width)
+            if self.input_size != static:
+                raise ModelError(f"model {self.info.path} has a static input {static}; "
+                                 f"input_size {self.input_size} is not possible")
+            if self.roi_input_size != static:
+                log.warning("model %s has a static input %s: ROI crops run at that size (export "
+                            "with dynamic H, W for a faster ROI mode)", self.info.path, static)
+                self.roi_input_size = static
+        self.assembler = assembler or QuadAssembler(stride=s)
+        self.roi_margin = float(roi_margin)
+        self.roi_min_margin_px = float(roi_min_margin_px)
+        self.roi_min_corners = int(roi_min_corners)
+        self.roi_border_px = float(roi_border_px)
+        self.threads = int(threads)
+        if validate:
+            h, w = self.input_size
+            self.run_network(np.zeros((1, 3, h, w), dtype=np.float32))
+
+    @classmethod
+    def from_config(cls, detector_config, **kwargs) -> KeypointDetector:
+        """From ``load_config().detector`` (model "" = shipped, threads, input sizes)."""
+        c = detector_config
+        return cls(model_path=c.model or None, threads=c.threads,
+                   input_size=(c.input_height, c.input_width),
+                   roi_input_size=(c.roi_input_height, c.roi_input_width), **kwargs)
+
+    # ----------------------------------------------------------------------------- network
+    def run_network(self, blob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Raw outputs (N, 5, h, w) heatmaps and (N, 8, h, w) PAFs for a normalised blob."""
+        try:
+            heatmaps, pafs = self.session.run([HEATMAPS, PAFS], {INPUT_NAME: blob})
+        except Exception as exc:
+            raise ModelError(f"model {self.info.path} failed on a {blob.shape} input: {exc}") \
+                from exc
+        check_outputs(self.info, heatmaps, pafs, blob.shape[2:])
+        return heatmaps, pafs
+
+    # ----------------------------------------------------------------------------- detect
+    def detect(self, image: np.ndarray, roi: np.ndarray | None = None, return_maps: bool = False,
+               fallback: bool = True) -> DetectionResult:
+        """Detect UGVs in a BGR uint8 image of any size.
+
+        roi: optional predicted region in original pixels, a box [x0, y0, x1, y1] or (N, 2)
+        points such as the tracker's predicted quad. When given, the network runs on a crop
+        around it at ``roi_input_size``; if that finds no acceptable UGV (see the class doc) and
+        ``fallback`` is true, the full frame is run instead (result.roi is then None and
+        timings_ms carries "roi_rejected"). Corners are returned in original-image pixels.
+        """
+        image = check_image(image)
+        h, w = image.shape[:2]
+        full_scale = min(self.input_size[1] / w, self.input_size[0] / h)
+        rejected_ms = None
+        if roi is not None:
+            box = roi_box(roi, w, h, self.roi_input_size[1], self.roi_input_size[0], full_scale,
+                          self.info.stride, self.roi_margin, self.roi_min_margin_px)
+            if box is not None:
+                result = self._run(image, box, self.roi_input_size, return_maps)
+                if not fallback or self._roi_accepted(result, box, w, h):
+                    return result
+                rejected_ms = sum(result.timings_ms.values())
+        result = self._run(image, None, self.input_size, return_maps)
+        if rejected_ms is not None:
+            result.timings_ms["roi_rejected"] = rejected_ms
+        return result
+
+    def _run(self, image: np.ndarray, box: tuple[int, int, int, int] | None,
+             size: tuple[int, int], return_maps: bool) -> DetectionResult:
+        t0 = time.perf_counter()
+        blob, lb = letterbox(image, size[0], size[1], crop=box)
+        t1 = time.perf_counter()
+        heatmaps, pafs = self.run_network(blob)
+        t2 = time.perf_counter()
+        quads = self.assembler(heatmaps[0], pafs[0])
+        ugvs = tuple(self._to_original(q, lb) for q in quads)
+        t3 = time.perf_counter()
+        return DetectionResult(
+            ugvs=ugvs, image_size=(image.shape[1], image.shape[0]),
+            heatmaps=heatmaps[0] if return_maps else None, pafs=pafs[0] if return_maps else None,
+            roi=box, timings_ms={"preprocess": 1e3 * (t1 - t0), "network": 1e3 * (t2 - t1),
+                                 "assembly": 1e3 * (t3 - t2)})
+
+    def _to_original(self, det: UgvDetection, lb: Letterbox) -> UgvDetection:
+        corners = lb.to_original(grid_to_input(det.corners, self.info.stride))
+        return UgvDetection(corners=corners, present=det.present, inferred=det.inferred,
+                            scores=det.scores, score=det.score)
+
+    def _roi_accepted(self, result: DetectionResult, box: tuple[int, int, int, int],
+                      w: int, h: int) -> bool:
+        best = result.best
+        if best is None or best.visible_mask().sum() < self.roi_min_corners:
+            return False
+        x0, y0, x1, y1 = box
+        seen = best.corners[best.visible_mask()]
+        b = self.roi_border_px
+        cut = ((x0 > 0) & (seen[:, 0] < x0 + b)) | ((y0 > 0) & (seen[:, 1] < y0 + b)) \
+            | ((x1 < w) & (seen[:, 0] > x1 - 1 - b)) | ((y1 < h) & (seen[:, 1] > y1 - 1 - b))
+        return not bool(cut.any())
