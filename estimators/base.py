@@ -1,0 +1,129 @@
+"""The one Tracker interface shared by the EKF and the fixed-lag smoother.
+
+All times are explicit seconds on the caller's clock; no tracker reads the wall clock. Inputs are
+numpy arrays; bad input (NaN/inf, wrong shapes, non-PD covariances) raises ValueError naming it.
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from estimators.camera import CornerCamera
+from estimators.ground_init import solve_ground_pose
+from estimators.motion import IAV, IAW, IV, IW, IYAW, STATE_DIM, MotionModel, wrap_angle
+from estimators.types import Estimate, TrackerStats, UpdateOutcome
+
+FloatArray = NDArray[np.float64]
+
+
+class Tracker(ABC):
+    """Pose tracker of the UGV on the ground plane (state: see :mod:`estimators.motion`).
+
+    Args:
+        camera: the camera and UGV geometry the corner pixels come from.
+        motion: the motion model (noise, track gauge, command timeout).
+        gate_probability: chi-square gate for whole measurements and single corners.
+        max_measurement_age_s: measurements up to this much older than the newest time are put in
+            their place (history and re-filter); older ones are dropped and counted.
+        init_speed_sigma: prior standard deviation of v at start, m/s.
+        init_turn_sigma: prior standard deviation of omega at start, rad/s.
+        init_slip_sigma: prior standard deviation of the slip factors at start.
+    """
+
+    def __init__(self, camera: CornerCamera, motion: MotionModel | None = None,
+                 gate_probability: float = 0.997, max_measurement_age_s: float = 0.3,
+                 init_speed_sigma: float = 0.5, init_turn_sigma: float = 1.0,
+                 init_slip_sigma: float = 0.1) -> None:
+        if not isinstance(camera, CornerCamera):
+            raise TypeError(f"camera: expected a CornerCamera, got {type(camera).__name__}")
+        self.camera = camera
+        self.motion = MotionModel() if motion is None else motion
+        if not 0.0 < gate_probability < 1.0:
+            raise ValueError(f"gate_probability: must be in (0, 1), got {gate_probability!r}")
+        self.gate_probability = float(gate_probability)
+        for name, value in (("max_measurement_age_s", max_measurement_age_s),
+                            ("init_speed_sigma", init_speed_sigma),
+                            ("init_turn_sigma", init_turn_sigma),
+                            ("init_slip_sigma", init_slip_sigma)):
+            if not math.isfinite(value) or value < 0 or (value == 0 and name != "max_measurement_age_s"):
+                raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+        self.max_measurement_age_s = float(max_measurement_age_s)
+        self._init_sigmas = (float(init_speed_sigma), float(init_turn_sigma),
+                             float(init_slip_sigma))
+
+    # ------------------------------------------------------------------------- the interface
+    @abstractmethod
+    def predict(self, t: float) -> None:
+        """Advance the tracker's time to ``t`` (s) without a measurement (t must not go back)."""
+
+    @abstractmethod
+    def update_corners(self, t: float, pixels: ArrayLike, visible: ArrayLike,
+                       sigma_px: ArrayLike = 2.2) -> UpdateOutcome:
+        """Fuse corner pixels k1..k4 (4, 2) seen at ``t``; ``visible`` (4,) bool; sigma per axis."""
+
+    @abstractmethod
+    def update_pose(self, t: float, pose_xy_yaw: ArrayLike, cov: ArrayLike) -> UpdateOutcome:
+        """Fuse a pose measurement (x m, y m, yaw rad in F^W) with its 3x3 covariance."""
+
+    @abstractmethod
+    def update_control(self, t: float, v_left: float, v_right: float) -> None:
+        """Track speeds (m/s) commanded or measured at ``t``; they drive the model until stale."""
+
+    @abstractmethod
+    def estimate(self, t: float | None = None) -> Estimate:
+        """The state at ``t`` (default: the tracker's time); raises NotInitialisedError."""
+
+    @abstractmethod
+    def reset(self, t: float | None = None, pose_xy_yaw: ArrayLike | None = None,
+              cov: ArrayLike | None = None, v: float = 0.0, omega: float = 0.0,
+              slip: tuple[float, float] = (1.0, 1.0)) -> None:
+        """Forget everything; with ``t`` and a pose (and its 3x3 cov), start from that state."""
+
+    @property
+    @abstractmethod
+    def initialised(self) -> bool:
+        """Whether the tracker has a state."""
+
+    @property
+    @abstractmethod
+    def stats(self) -> TrackerStats:
+        """Counts of updates, rejections, late and dropped measurements since the last reset."""
+
+    # ---------------------------------------------------------------------- shared helpers
+    def _initial_state(self, pose_xy_yaw: ArrayLike, cov: ArrayLike, v: float, omega: float,
+                       slip: tuple[float, float]) -> tuple[FloatArray, FloatArray]:
+        from estimators.measurement import check_pose
+        z, R = check_pose(pose_xy_yaw, cov)
+        vals = (v, omega, slip[0], slip[1])
+        if not all(math.isfinite(float(a)) for a in vals):
+            raise ValueError(f"reset: v, omega and slip must be finite, got {vals!r}")
+        x = np.zeros(STATE_DIM)
+        x[:3] = z
+        x[IYAW] = wrap_angle(float(z[2]))
+        x[IV], x[IW], x[IAV], x[IAW] = (float(a) for a in vals)
+        P = np.zeros((STATE_DIM, STATE_DIM))
+        P[:3, :3] = R
+        sv, sw, ss = self._init_sigmas
+        P[IV, IV], P[IW, IW] = sv ** 2, sw ** 2
+        P[IAV, IAV] = P[IAW, IAW] = ss ** 2
+        return x, P
+
+    def _start_from_corners(self, px: FloatArray, vis: NDArray[np.bool_], sigma: FloatArray
+                            ) -> tuple[FloatArray, FloatArray] | None:
+        """A ground-plane solve good enough to start from, or None (too few or bad corners)."""
+        solve = solve_ground_pose(self.camera, px, vis, float(sigma[vis].max()))
+        if solve is None or solve.rms_px > 4.0 * float(sigma[vis].max()):
+            return None
+        return solve.pose, solve.cov
+
+    def _make_estimate(self, t: float, x: FloatArray, P: FloatArray) -> Estimate:
+        cov = 0.5 * (P[:5, :5] + P[:5, :5].T)
+        cov.setflags(write=False)
+        return Estimate(t=t, x=float(x[0]), y=float(x[1]), yaw=wrap_angle(float(x[IYAW])),
+                        v=float(x[IV]), omega=float(x[IW]), cov=cov,
+                        z=self.camera.centre_z(float(x[0]), float(x[1])),
+                        slip=(float(x[IAV]), float(x[IAW])), stats=self.stats)

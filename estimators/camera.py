@@ -1,0 +1,258 @@
+"""The corner camera: projection of the UGV's top corners from a ground-plane state, with Jacobians.
+
+Frames (as in DESIGN.md): F^W world (X starboard, Y forward, Z up), F^R robot (origin at the UGV's
+centre), F^C camera (OpenCV: X right, Y down, Z along the optical axis). ``T_cam_world`` maps world
+points into the camera frame. The UGV stands level: its centre is at world z = 0 when the centre
+is on the hanging frame's footprint (|x| <= frame_half_width, |y| <= frame_half_length) and at
+z = -frame_height elsewhere; roll and pitch are zero. That is the ground-plane and height
+constraint, built into the model, so a state (x, y, yaw) fixes all 6 degrees of freedom.
+
+Distortion is OpenCV's 5-parameter model (k1, k2, p1, p2, k3). Jacobians are analytic; the step of
+the height at the frame's edge has zero derivative almost everywhere and is ignored there.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Points closer to the image plane than this (m, camera z) are treated as not projectable.
+MIN_DEPTH = 1e-3
+
+
+def _frozen(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+    arr = np.array(a, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"CornerCamera.{name}: expected shape {shape}, got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"CornerCamera.{name}: must be finite, got {arr.tolist()}")
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclass(frozen=True)
+class CornerCamera:
+    """A fixed camera looking at the UGV's 4 top-surface corners.
+
+    Attributes:
+        K: 3x3 intrinsics at the working image size, pixels.
+        dist: (5,) OpenCV distortion k1, k2, p1, p2, k3.
+        T_cam_world: 4x4 rigid transform mapping world points (m) into the camera frame.
+        corners_ugv: (4, 3) corners k1..k4 in F^R, metres.
+        frame_half_width: half the hanging frame's extent along world X, m.
+        frame_half_length: half its extent along world Y, m.
+        frame_height: how much higher the UGV's centre stands on the frame than on the ground, m.
+        width, height: image size in pixels (used for visibility checks only).
+    """
+
+    K: FloatArray
+    dist: FloatArray
+    T_cam_world: FloatArray
+    corners_ugv: FloatArray
+    frame_half_width: float
+    frame_half_length: float
+    frame_height: float
+    width: int = 640
+    height: int = 360
+    _R: FloatArray = field(init=False, repr=False, compare=False)
+    _t: FloatArray = field(init=False, repr=False, compare=False)
+    _Rl: tuple = field(init=False, repr=False, compare=False)
+    _tl: tuple = field(init=False, repr=False, compare=False)
+    _cl: tuple = field(init=False, repr=False, compare=False)
+    _dl: tuple = field(init=False, repr=False, compare=False)
+    _kl: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        K = _frozen(self.K, (3, 3), "K")
+        if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1.0 or K[1, 0] != 0 or K[2, 0] != 0 \
+                or K[2, 1] != 0:
+            raise ValueError(f"CornerCamera.K: not an intrinsics matrix: {K.tolist()}")
+        T = _frozen(self.T_cam_world, (4, 4), "T_cam_world")
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 \
+                or not np.allclose(T[3], (0, 0, 0, 1)):
+            raise ValueError("CornerCamera.T_cam_world: not a rigid transform")
+        for name in ("frame_half_width", "frame_half_length", "frame_height"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"CornerCamera.{name}: must be finite and >= 0, got {value!r}")
+        if self.width <= 0 or self.height <= 0:
+            raise ValueError(f"CornerCamera: image size must be > 0, got {self.width}x{self.height}")
+        object.__setattr__(self, "K", K)
+        object.__setattr__(self, "dist", _frozen(self.dist, (5,), "dist"))
+        object.__setattr__(self, "T_cam_world", T)
+        object.__setattr__(self, "corners_ugv", _frozen(self.corners_ugv, (4, 3), "corners_ugv"))
+        object.__setattr__(self, "_R", R)
+        object.__setattr__(self, "_t", T[:3, 3])
+        # plain-float copies for the scalar path
+        object.__setattr__(self, "_Rl", tuple(float(v) for v in R.reshape(-1)))
+        object.__setattr__(self, "_tl", tuple(float(v) for v in T[:3, 3]))
+        object.__setattr__(self, "_cl", tuple(tuple(float(v) for v in row)
+                                              for row in self.corners_ugv))
+        object.__setattr__(self, "_dl", tuple(float(v) for v in self.dist))
+        object.__setattr__(self, "_kl", (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]),
+                                         float(K[1, 1]), float(K[1, 2])))
+
+    # ----------------------------------------------------------------------------------- heights
+    def centre_z(self, x: float, y: float) -> float:
+        """World z of the UGV's centre at (x, y): 0 on the frame's footprint, -frame_height off it."""
+        if abs(x) <= self.frame_half_width and abs(y) <= self.frame_half_length:
+            return 0.0
+        return -self.frame_height
+
+    def T_world_ugv(self, x: float, y: float, yaw: float) -> FloatArray:
+        """4x4 pose of the level UGV at (x, y) m, heading yaw rad, at the height rule's z."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        T = np.eye(4)
+        T[:2, :2] = ((c, -s), (s, c))
+        T[:3, 3] = (x, y, self.centre_z(x, y))
+        return T
+
+    # -------------------------------------------------------------------------------- projection
+    def corners_cam(self, x: float, y: float, yaw: float) -> tuple[FloatArray, FloatArray]:
+        """Corners in F^C (4, 3) m, and their derivative w.r.t. yaw (4, 3)."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        cu = self.corners_ugv
+        rx = c * cu[:, 0] - s * cu[:, 1]
+        ry = s * cu[:, 0] + c * cu[:, 1]
+        pw = np.column_stack((x + rx, y + ry, self.centre_z(x, y) + cu[:, 2]))
+        dpw = np.column_stack((-ry, rx, np.zeros(4)))
+        return pw @ self._R.T + self._t, dpw @ self._R.T
+
+    def distort(self, ab: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Normalised coordinates (N, 2) -> distorted normalised (N, 2) and d(out)/d(in) (N, 2, 2)."""
+        k1, k2, p1, p2, k3 = self.dist
+        a, b = ab[:, 0], ab[:, 1]
+        r2 = a * a + b * b
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
+        xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
+        yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
+        J = np.empty((len(ab), 2, 2))
+        J[:, 0, 0] = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a
+        J[:, 0, 1] = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
+        J[:, 1, 0] = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
+        J[:, 1, 1] = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
+        return np.column_stack((xd, yd)), J
+
+    def project_cam(self, p_cam: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Project (N, 3) camera-frame points: pixels (N, 2), d(pixel)/d(point) (N, 2, 3), in front.
+
+        Points with depth below :data:`MIN_DEPTH` get NaN pixels and zero Jacobians.
+        """
+        p = np.asarray(p_cam, dtype=float).reshape(-1, 3)
+        front = p[:, 2] > MIN_DEPTH
+        Z = np.where(front, p[:, 2], 1.0)
+        ab = p[:, :2] / Z[:, None]
+        d, Jd = self.distort(ab)
+        K = self.K
+        u = K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2]
+        v = K[1, 1] * d[:, 1] + K[1, 2]
+        px = np.column_stack((u, v))
+        # d(ab)/d(p): [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]]
+        Jab = np.zeros((len(p), 2, 3))
+        Jab[:, 0, 0] = 1.0 / Z
+        Jab[:, 1, 1] = 1.0 / Z
+        Jab[:, 0, 2] = -ab[:, 0] / Z
+        Jab[:, 1, 2] = -ab[:, 1] / Z
+        JK = K[:2, :2]
+        J = np.einsum("ij,njk,nkl->nil", JK, Jd, Jab)
+        px[~front] = np.nan
+        J[~front] = 0.0
+        return px, J, front
+
+    def project(self, x: float, y: float, yaw: float) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Pixels of k1..k4 for the state (x, y, yaw), the Jacobian (4, 2, 3) w.r.t. (x, y, yaw),
+        and which corners lie in front of the camera (others: NaN pixels, zero Jacobian)."""
+        pc, dpc = self.corners_cam(x, y, yaw)
+        px, Jp, front = self.project_cam(pc)
+        # d p_cam / d(x, y, yaw): columns R[:, 0], R[:, 1], dpc
+        Jstate = np.empty((4, 2, 3))
+        Jstate[:, :, 0] = Jp @ self._R[:, 0]
+        Jstate[:, :, 1] = Jp @ self._R[:, 1]
+        Jstate[:, :, 2] = np.einsum("nij,nj->ni", Jp, dpc)
+        return px, Jstate, front
+
+    def project_one(self, j: int, x: float, y: float, yaw: float
+                    ) -> tuple[float, float, tuple[float, ...]] | None:
+        """Pixel (u, v) of corner j and its Jacobian w.r.t. (x, y, yaw) as a flat 6-tuple
+        (du/dx, du/dy, du/dyaw, dv/dx, dv/dy, dv/dyaw); None if behind the camera.
+
+        Scalar code path of :meth:`project` for one corner (the smoother's factors call it
+        often); the two agree to rounding.
+        """
+        R = self._Rl
+        t = self._tl
+        cx_, cy_, cz_ = self._cl[j]
+        c, s = math.cos(yaw), math.sin(yaw)
+        rx = c * cx_ - s * cy_
+        ry = s * cx_ + c * cy_
+        wx, wy, wz = x + rx, y + ry, self.centre_z(x, y) + cz_
+        X = R[0] * wx + R[1] * wy + R[2] * wz + t[0]
+        Y = R[3] * wx + R[4] * wy + R[5] * wz + t[1]
+        Z = R[6] * wx + R[7] * wy + R[8] * wz + t[2]
+        if Z <= MIN_DEPTH:
+            return None
+        # derivative of the camera point w.r.t. x, y, yaw (world derivative: (1,0,0), (0,1,0),
+        # (-ry, rx, 0))
+        dX = (R[0], R[1], -R[0] * ry + R[1] * rx)
+        dY = (R[3], R[4], -R[3] * ry + R[4] * rx)
+        dZ = (R[6], R[7], -R[6] * ry + R[7] * rx)
+        k1, k2, p1, p2, k3 = self._dl
+        iz = 1.0 / Z
+        a, b = X * iz, Y * iz
+        r2 = a * a + b * b
+        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+        xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
+        yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
+        j00 = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a
+        j01 = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
+        j11 = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
+        fx, sk, u0, fy, v0 = self._kl
+        u = fx * xd + sk * yd + u0
+        v = fy * yd + v0
+        out = []
+        for i in range(3):
+            da = (dX[i] - a * dZ[i]) * iz
+            db = (dY[i] - b * dZ[i]) * iz
+            dxd = j00 * da + j01 * db
+            dyd = j01 * da + j11 * db
+            out.append((fx * dxd + sk * dyd, fy * dyd))
+        return u, v, (out[0][0], out[1][0], out[2][0], out[0][1], out[1][1], out[2][1])
+
+    def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> BoolArray:
+        """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        with np.errstate(invalid="ignore"):
+            return ((px[:, 0] >= margin) & (px[:, 0] <= self.width - 1 - margin)
+                    & (px[:, 1] >= margin) & (px[:, 1] <= self.height - 1 - margin))
+
+    def undistort(self, pixels: ArrayLike, iterations: int = 20) -> FloatArray:
+        """Pixels (N, 2) -> undistorted normalised coordinates (N, 2), by fixed-point iteration."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        K = self.K
+        yd = (px[:, 1] - K[1, 2]) / K[1, 1]
+        xd = (px[:, 0] - K[0, 2] - K[0, 1] * yd) / K[0, 0]
+        target = np.column_stack((xd, yd))
+        ab = target.copy()
+        for _ in range(iterations):
+            d, _ = self.distort(ab)
+            ab = ab + (target - d)
+        return ab
+
+    def camera_centre_world(self) -> FloatArray:
+        """The optical centre in F^W, metres."""
+        return -self._R.T @ self._t
+
+    def rays_world(self, pixels: ArrayLike) -> FloatArray:
+        """Unit-free ray directions (N, 3) in F^W through the given pixels."""
+        ab = self.undistort(pixels)
+        rays_cam = np.column_stack((ab, np.ones(len(ab))))
+        return rays_cam @ self._R

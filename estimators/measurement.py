@@ -1,0 +1,188 @@
+"""Measurement models on the 7-D state of :mod:`estimators.motion`, their Jacobians and gating.
+
+- Corner pixels (tightly coupled): each visible corner k1..k4 gives 2 rows, its pixel through the
+  camera's intrinsics and distortion (:class:`estimators.camera.CornerCamera`); 1 to 4 corners.
+- Pose (x, y, yaw) in F^W with a 3x3 covariance, e.g. from a PnP solve; the yaw residual is
+  wrapped to (-pi, pi].
+
+Gating is chi-square: each corner alone (2 degrees of freedom) against its own innovation
+covariance, then the surviving corners together (2 per corner); a pose measurement as a whole (3).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2
+
+from estimators.camera import CornerCamera
+from estimators.motion import IYAW, STATE_DIM, wrap_angle
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def chi2_gates(probability: float, max_dof: int = 8) -> FloatArray:
+    """Chi-square thresholds for 0..max_dof degrees of freedom at ``probability`` (index = dof)."""
+    if not 0.0 < probability < 1.0:
+        raise ValueError(f"gate_probability: must be in (0, 1), got {probability!r}")
+    gates = np.full(max_dof + 1, np.inf)
+    gates[1:] = chi2.ppf(probability, np.arange(1, max_dof + 1))
+    return gates
+
+
+# ------------------------------------------------------------------------------ input checks
+def check_time(t: float, name: str = "t") -> float:
+    """A finite time stamp in seconds, or ValueError."""
+    try:
+        tf = float(t)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a time in seconds, got {t!r}") from None
+    if not math.isfinite(tf):
+        raise ValueError(f"{name}: must be finite, got {t!r}")
+    return tf
+
+
+def check_corners(pixels: ArrayLike, visible: ArrayLike, sigma_px: ArrayLike
+                  ) -> tuple[FloatArray, BoolArray, FloatArray]:
+    """Validate a corner measurement: pixels (4, 2), visible (4,) bool, sigma_px scalar or (4,).
+
+    Pixels of invisible corners may be anything (NaN included); visible ones must be finite.
+    Returns (pixels, visible, sigma (4,)).
+    """
+    px = np.asarray(pixels, dtype=float)
+    if px.shape != (4, 2):
+        raise ValueError(f"update_corners: pixels must have shape (4, 2), got {px.shape}")
+    vis = np.asarray(visible)
+    if vis.shape != (4,) or vis.dtype != np.bool_:
+        raise ValueError(f"update_corners: visible must be a (4,) bool array, got {vis!r}")
+    if not np.all(np.isfinite(px[vis])):
+        raise ValueError(f"update_corners: visible corner pixels must be finite, got {px.tolist()}")
+    sig = np.broadcast_to(np.asarray(sigma_px, dtype=float), (4,)).copy() \
+        if np.ndim(sigma_px) in (0, 1) and np.size(sigma_px) in (1, 4) else None
+    if sig is None:
+        raise ValueError(f"update_corners: sigma_px must be a scalar or (4,), got {sigma_px!r}")
+    if not np.all(np.isfinite(sig)) or np.any(sig <= 0):
+        raise ValueError(f"update_corners: sigma_px must be finite and > 0, got {sigma_px!r}")
+    return px, vis.copy(), sig
+
+
+def check_pose(pose_xy_yaw: ArrayLike, cov: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Validate a pose measurement (3,) and its 3x3 covariance (symmetric positive definite)."""
+    z = np.asarray(pose_xy_yaw, dtype=float)
+    if z.shape != (3,) or not np.all(np.isfinite(z)):
+        raise ValueError(f"update_pose: pose_xy_yaw must be 3 finite numbers, got {pose_xy_yaw!r}")
+    R = np.asarray(cov, dtype=float)
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        raise ValueError(f"update_pose: cov must be a finite 3x3 matrix, got {cov!r}")
+    if not np.allclose(R, R.T, rtol=1e-6, atol=1e-12):
+        raise ValueError("update_pose: cov must be symmetric")
+    R = 0.5 * (R + R.T)
+    if np.linalg.eigvalsh(R)[0] <= 0:
+        raise ValueError("update_pose: cov must be positive definite")
+    return z, R
+
+
+def check_track_speeds(v_left: float, v_right: float) -> tuple[float, float]:
+    """Finite track speeds (m/s), or ValueError."""
+    out = []
+    for name, v in (("v_left", v_left), ("v_right", v_right)):
+        try:
+            f = float(v)
+        except (TypeError, ValueError):
+            raise ValueError(f"update_control: {name} must be a number, got {v!r}") from None
+        if not math.isfinite(f):
+            raise ValueError(f"update_control: {name} must be finite, got {v!r}")
+        out.append(f)
+    return out[0], out[1]
+
+
+# ------------------------------------------------------------------------------ corner model
+def corner_model(camera: CornerCamera, x: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Predicted pixels (4, 2), Jacobians (4, 2, STATE_DIM) and in-front flags at state x."""
+    px, J3, front = camera.project(float(x[0]), float(x[1]), float(x[IYAW]))
+    H = np.zeros((4, 2, STATE_DIM))
+    H[:, :, 0:3] = J3
+    return px, H, front
+
+
+@dataclass(frozen=True)
+class CornerGate:
+    """Result of gating a corner measurement against a prior (x, P).
+
+    Attributes:
+        used: (4,) corners that pass the single-corner gate (and were visible and in front).
+        corner_nis: (4,) each visible corner's NIS alone (NaN where not visible).
+        rejected: visible corners rejected by the single-corner gate (or behind the camera).
+        nis: NIS of the used corners together (NaN if none).
+        dof: 2 * number of used corners.
+        accepted: the whole measurement passed its gate (and at least one corner was used).
+        innovation, H, R: stacked residual (2m,), Jacobian (2m, 7), noise (2m, 2m) of the used.
+    """
+
+    used: BoolArray
+    corner_nis: FloatArray
+    rejected: int
+    nis: float
+    dof: int
+    accepted: bool
+    innovation: FloatArray
+    H: FloatArray
+    R: FloatArray
+
+
+def gate_corners(camera: CornerCamera, x: FloatArray, P: FloatArray, pixels: FloatArray,
+                 visible: BoolArray, sigma: FloatArray, gates: FloatArray) -> CornerGate:
+    """Chi-square gate each visible corner, then the survivors together (see module docstring)."""
+    pred, H4, front = corner_model(camera, x)
+    cand = visible & front
+    corner_nis = np.full(4, np.nan)
+    idx = np.flatnonzero(cand)
+    used = np.zeros(4, dtype=bool)
+    if len(idx):
+        Hc = H4[idx][:, :, :3]                      # only x, y, yaw enter
+        Pp = P[:3, :3]
+        S = np.einsum("nij,jk,nlk->nil", Hc, Pp, Hc)
+        S[:, 0, 0] += sigma[idx] ** 2
+        S[:, 1, 1] += sigma[idx] ** 2
+        r = pixels[idx] - pred[idx]
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+        d = (S[:, 1, 1] * r[:, 0] ** 2 - (S[:, 0, 1] + S[:, 1, 0]) * r[:, 0] * r[:, 1]
+             + S[:, 0, 0] * r[:, 1] ** 2) / det
+        corner_nis[idx] = d
+        used[idx[d <= gates[2]]] = True
+    rejected = int(visible.sum() - used.sum())
+    m = int(used.sum())
+    if m == 0:
+        empty = np.zeros(0)
+        return CornerGate(used, corner_nis, rejected, math.nan, 0, False, empty,
+                          np.zeros((0, STATE_DIM)), np.zeros((0, 0)))
+    H = H4[used].reshape(2 * m, STATE_DIM)
+    y = (pixels[used] - pred[used]).reshape(2 * m)
+    R = np.diag(np.repeat(sigma[used] ** 2, 2))
+    S = H @ P @ H.T + R
+    nis = float(y @ np.linalg.solve(S, y))
+    return CornerGate(used, corner_nis, rejected, nis, 2 * m, nis <= gates[2 * m], y, H, R)
+
+
+# -------------------------------------------------------------------------------- pose model
+POSE_H = np.zeros((3, STATE_DIM))
+POSE_H[0, 0] = POSE_H[1, 1] = POSE_H[2, IYAW] = 1.0
+POSE_H.setflags(write=False)
+
+
+def pose_residual(z: FloatArray, hx: FloatArray) -> FloatArray:
+    """Pose residual z - h(x) with the yaw difference wrapped to (-pi, pi]."""
+    r = np.asarray(z, dtype=float) - np.asarray(hx, dtype=float)
+    r[2] = wrap_angle(float(r[2]))
+    return r
+
+
+def pose_nis(x: FloatArray, P: FloatArray, z: FloatArray, R: FloatArray) -> float:
+    """NIS of a pose measurement against the prior (x, P)."""
+    y = pose_residual(z, POSE_H @ x)
+    S = POSE_H @ P @ POSE_H.T + R
+    return float(y @ np.linalg.solve(S, y))

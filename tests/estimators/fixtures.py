@@ -1,0 +1,35 @@
+"""The default test camera and UGV, from explicit numbers (no dependency on ``recovery``).
+
+Camera: fx = fy = 480, cx = 320, cy = 180, 640 x 360, distortion (-0.05, 0.01, 0, 0, 0); optical
+centre at world (0, -2.0, 1.435) looking along +Y, pitched 24 deg down. UGV 0.72 L x 0.48 W x
+0.23 H, corners k1..k4 in the paper's order; hanging frame 0.90 x 0.65 x 0.05 m.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from estimators.camera import CornerCamera
+
+L, W, H = 0.72, 0.48, 0.23
+
+
+def default_camera(dist: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0)) -> CornerCamera:
+    K = np.array([[480.0, 0.0, 320.0], [0.0, 480.0, 180.0], [0.0, 0.0, 1.0]])
+    pitch = math.radians(24.0)
+    base = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # cam axes in world
+    c, s = math.cos(-pitch), math.sin(-pitch)
+    rx = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+    R_wc = rx @ base
+    T_wc = np.eye(4)
+    T_wc[:3, :3] = R_wc
+    T_wc[:3, 3] = (0.0, -2.0, 1.435)
+    T_cw = np.eye(4)
+    T_cw[:3, :3] = R_wc.T
+    T_cw[:3, 3] = -R_wc.T @ T_wc[:3, 3]
+    corners = np.array([[-W / 2, L / 2, H / 2], [-W / 2, -L / 2, H / 2],
+                        [W / 2, -L / 2, H / 2], [W / 2, L / 2, H / 2]])
+    return CornerCamera(K=K, dist=np.array(dist), T_cam_world=T_cw, corners_ugv=corners,
+                        frame_half_width=0.65 / 2, frame_half_length=0.90 / 2, frame_height=0.05)
