@@ -33,3 +33,23 @@ def default_camera(dist: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0)) -> Co
                         [W / 2, -L / 2, H / 2], [W / 2, L / 2, H / 2]])
     return CornerCamera(K=K, dist=np.array(dist), T_cam_world=T_cw, corners_ugv=corners,
                         frame_half_width=0.65 / 2, frame_half_length=0.90 / 2, frame_height=0.05)
+
+
+def straight_drive(n: int = 90, rate_hz: float = 30.0, x0: float = 0.3, y0: float = 4.0,
+                   v: float = 0.4, w: float = 0.2):
+    """Times (n,) and 7-states of a noise-free arc drive towards the camera (yaw ~ pi)."""
+    from estimators.motion import MotionModel
+    m = MotionModel()
+    times = np.arange(n) / rate_hz
+    states = np.empty((n, 7))
+    states[0] = (x0, y0, math.pi - 0.2, v, w, 1.0, 1.0)
+    for k in range(1, n):
+        states[k] = m.step(states[k - 1], times[k] - times[k - 1], None)[0]
+    return times, states
+
+
+def noisy_corners(cam: CornerCamera, state, rng, sigma: float = 2.2):
+    """Pixels (4, 2) with Gaussian noise, and the visible mask (in front and in the image)."""
+    px, _, front = cam.project(float(state[0]), float(state[1]), float(state[2]))
+    vis = front & cam.in_image(px, 2.0)
+    return px + sigma * rng.standard_normal((4, 2)), vis
