@@ -86,6 +86,15 @@ def grid_to_input(points_grid: np.ndarray, stride: int) -> np.ndarray:
     return (np.asarray(points_grid, dtype=np.float64) + 0.5) * stride - 0.5
 
 
+def letterbox_geometry(w: int, h: int, out_h: int, out_w: int, crop_x: int = 0, crop_y: int = 0
+                       ) -> Letterbox:
+    """The mapping :func:`letterbox` uses for a w x h crop at (crop_x, crop_y) into out_h x out_w."""
+    scale = min(out_w / w, out_h / h)
+    nw, nh = min(out_w, max(1, round(w * scale))), min(out_h, max(1, round(h * scale)))
+    return Letterbox(sx=nw / w, sy=nh / h, pad_x=(out_w - nw) // 2, pad_y=(out_h - nh) // 2,
+                     crop_x=crop_x, crop_y=crop_y)
+
+
 def letterbox(image: np.ndarray, out_h: int, out_w: int, crop: tuple[int, int, int, int] | None = None
               ) -> tuple[np.ndarray, Letterbox]:
     """Crop (x0, y0, x1, y1), resize keeping the aspect ratio, pad centred to out_h x out_w.
@@ -98,12 +107,12 @@ def letterbox(image: np.ndarray, out_h: int, out_w: int, crop: tuple[int, int, i
         x0, y0, x1, y1 = crop
         image = image[y0:y1, x0:x1]
     h, w = image.shape[:2]
-    scale = min(out_w / w, out_h / h)
-    nw, nh = min(out_w, max(1, round(w * scale))), min(out_h, max(1, round(h * scale)))
+    lb = letterbox_geometry(w, h, out_h, out_w, x0, y0)
+    nw, nh = round(lb.sx * w), round(lb.sy * h)
     if (nw, nh) != (w, h):
-        interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+        interp = cv2.INTER_AREA if nw < w else cv2.INTER_LINEAR
         image = cv2.resize(image, (nw, nh), interpolation=interp)
-    pad_x, pad_y = (out_w - nw) // 2, (out_h - nh) // 2
+    pad_x, pad_y = lb.pad_x, lb.pad_y
     if (nw, nh) != (out_w, out_h):
         canvas = np.empty((out_h, out_w, 3), dtype=np.uint8)
         canvas[:] = PAD_BGR
@@ -112,7 +121,7 @@ def letterbox(image: np.ndarray, out_h: int, out_w: int, crop: tuple[int, int, i
     blob = np.empty((1, 3, out_h, out_w), dtype=np.float32)
     for c in range(3):  # network channel c (R, G, B) comes from BGR channel 2 - c
         blob[0, c] = _LUT[c][image[:, :, 2 - c]]
-    return blob, Letterbox(sx=nw / w, sy=nh / h, pad_x=pad_x, pad_y=pad_y, crop_x=x0, crop_y=y0)
+    return blob, lb
 
 
 def roi_box(region: np.ndarray, image_w: int, image_h: int, roi_w: int, roi_h: int,

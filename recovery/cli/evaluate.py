@@ -1,0 +1,128 @@
+"""``ugv-recovery eval --data COCO_JSON [--model M] [--json]``: the paper's table row of a model.
+
+Runs the ONNX detector on every image of a COCO keypoint file and prints params (M), GFLOPs
+(multiply-adds counted from the ONNX graph at the model's input size), Precision, Recall, IoU,
+Dist (px) and FPS on this machine (detector calls: preprocess + network + assembly), plus the
+COCO OKS keypoint AP as a second opinion. The last line is one JSON object with the keys
+params_m, gflops, precision, recall, iou, dist_px, fps (and more).
+
+--roi-jitter PX evaluates ROI mode with the region taken from the ground truth shifted by up to
+PX pixels (what a tracker's prediction would give). --tune searches the assembly thresholds on
+cached network outputs of this set and reports the best ones (use a validation split).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+
+def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help_text, description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", type=Path, required=True, metavar="COCO_JSON")
+    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
+    p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
+    p.add_argument("--limit", type=int, default=None, help="first N images only")
+    p.add_argument("--roi-jitter", type=float, default=None, metavar="PX",
+                   help="ROI mode, region = ground truth shifted by up to PX px")
+    p.add_argument("--oks-sigma", type=float, default=0.05, help="OKS sigma per corner")
+    p.add_argument("--assembler", type=str, default=None, metavar="JSON",
+                   help='assembly thresholds as JSON, e.g. \'{"peak_threshold": 0.2}\'')
+    p.add_argument("--tune", action="store_true", help="tune the assembly thresholds on this set")
+    p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.set_defaults(func=run)
+    return p
+
+
+def _clean(v):
+    """JSON-safe: NaN -> None, numpy scalars -> Python, recursively."""
+    if isinstance(v, dict):
+        return {str(k): _clean(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_clean(x) for x in v]
+    if hasattr(v, "item"):
+        v = v.item()
+    if isinstance(v, float) and v != v:
+        return None
+    return v
+
+
+def run(args: argparse.Namespace) -> int:
+    from recovery.keypoints.assembly import QuadAssembler
+    from recovery.keypoints.detector import KeypointDetector
+    from recovery.keypoints.evaluation import evaluate, tune_assembler
+    from recovery.keypoints.model import ModelError
+
+    try:
+        from recovery.coco import CocoError, load_coco_keypoints
+    except ModuleNotFoundError:
+        print("ugv-recovery eval: recovery.coco (the COCO reader) is not built yet",
+              file=sys.stderr)
+        return 2
+    try:
+        dataset = load_coco_keypoints(args.data)
+    except (CocoError, FileNotFoundError) as exc:
+        print(f"ugv-recovery eval: {exc}", file=sys.stderr)
+        return 2
+    gt_json = json.loads(Path(args.data).read_text(encoding="utf-8"))
+    asm_params = json.loads(args.assembler) if args.assembler else {}
+    try:
+        det = KeypointDetector(args.model, threads=args.threads)
+    except ModelError as exc:
+        print(f"ugv-recovery eval: {exc}", file=sys.stderr)
+        return 2
+    det.assembler = QuadAssembler(stride=det.info.stride, **asm_params)
+    res = evaluate(det, dataset, roi_jitter_px=args.roi_jitter, keep_maps=args.tune,
+                   limit=args.limit, gt_json=gt_json, oks_sigma=args.oks_sigma)
+    stats = {"params_m": None, "gflops": None}
+    try:
+        from recovery.keypoints.graph_stats import graph_stats
+
+        g = graph_stats(det.info.path, *det.input_size)
+        stats = {"params_m": g["params_m"], "gflops": g["gflops"]}
+    except ImportError:
+        log.warning("the onnx package is missing: params and GFLOPs not counted")
+    m = res.metrics
+    row = {
+        "model": str(det.info.path), "variant": det.info.variant, "data": str(args.data),
+        "mode": "full" if args.roi_jitter is None else f"roi (jitter {args.roi_jitter} px)",
+        **stats, "precision": m.precision, "recall": m.recall, "iou": m.iou,
+        "dist_px": m.dist_px, "fps": res.fps, "threads": args.threads,
+        "n_images": m.n_images, "n_gt": m.n_gt, "tp": m.tp, "fp": m.fp, "fn": m.fn,
+        "dist_per_corner": [None if v != v else v for v in m.dist_per_corner],
+        "oks_ap": res.oks.get("AP"), "oks_ap50": res.oks.get("AP50"),
+        "oks_ap75": res.oks.get("AP75"), "oks_ar": res.oks.get("AR"),
+        "roi_used": res.roi_used, "timings_ms": res.timings_ms,
+        "assembler": det.assembler.params(),
+    }
+
+    def pct(v):
+        return "   n/a" if v is None or v != v else f"{100 * v:6.2f}"
+
+    print(f"model {row['model']} ({row['variant']}), {m.n_images} images, {m.n_gt} UGVs, "
+          f"mode {row['mode']}, {args.threads} threads")
+    print("| params M | GFLOPs | P % | R % | IoU % | Dist px | FPS | OKS AP |")
+    print("|---|---|---|---|---|---|---|---|")
+    pm = "n/a" if stats["params_m"] is None else f"{stats['params_m']:.2f}"
+    gf = "n/a" if stats["gflops"] is None else f"{stats['gflops']:.2f}"
+    print(f"| {pm} | {gf} | {pct(m.precision)} | {pct(m.recall)} | {pct(m.iou)} | "
+          f"{m.dist_px:.2f} | {res.fps:.2f} | {pct(res.oks.get('AP'))} |")
+    print(f"TP {m.tp}  FP {m.fp}  FN {m.fn}; per-stage mean ms: "
+          + ", ".join(f"{k} {v:.1f}" for k, v in res.timings_ms.items()))
+    if args.tune:
+        best, best_m, trials = tune_assembler(res.cache, det.info.stride, start=asm_params)
+        print(f"tuned assembly ({len(trials)} trials): {best}")
+        print(f"  P {pct(best_m.precision)}  R {pct(best_m.recall)}  IoU {pct(best_m.iou)}  "
+              f"Dist {best_m.dist_px:.2f} px")
+        row["tuned"] = {"params": best, "precision": best_m.precision, "recall": best_m.recall,
+                        "iou": best_m.iou, "dist_px": best_m.dist_px, "trials": len(trials)}
+    if args.json:
+        sys.stdout.flush()
+        print(json.dumps(_clean(row)))
+    return 0

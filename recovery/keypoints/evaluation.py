@@ -1,0 +1,186 @@
+"""Evaluation of a detector on a COCO keypoint set: the paper's metrics, OKS AP, speed; and the
+tuning of the assembly thresholds on cached network outputs.
+
+Ground truth per UGV (recovery.coco.UgvAnnotation): the IoU polygon is the true projected quad
+(``true_corners``, may reach outside the image; the IoU is taken inside the image) when all 4 are
+known, else the annotated keypoints with v > 0; Dist uses the annotated keypoints with v > 0.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from recovery.keypoints.assembly import QuadAssembler
+from recovery.keypoints.metrics import MetricsAccumulator, PaperMetrics, detection_to_coco
+from recovery.keypoints.preprocess import Letterbox, grid_to_input, letterbox_geometry
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """One image's ground truth for the metrics (original pixels)."""
+
+    image_id: int
+    image_size: tuple[int, int]
+    quads: list[np.ndarray]
+    keypoints: list[np.ndarray]
+    valid: list[np.ndarray]
+
+
+def ground_truth(image) -> GroundTruth:
+    """From a ``recovery.coco.CocoImage``."""
+    quads, kps, valid = [], [], []
+    for u in image.ugvs:
+        vis = np.asarray(u.visibility) > 0
+        tc = None if u.true_corners is None else np.asarray(u.true_corners, dtype=float)
+        if tc is not None and np.all(np.isfinite(tc)):
+            quads.append(tc)
+        else:
+            q = np.asarray(u.keypoints, dtype=float).copy()
+            q[~vis] = np.nan
+            quads.append(q)
+        kps.append(np.asarray(u.keypoints, dtype=float))
+        valid.append(vis)
+    return GroundTruth(image.image_id, (image.width, image.height), quads, kps, valid)
+
+
+def jittered_roi(gt: GroundTruth, jitter_px: float, rng: np.random.Generator) -> np.ndarray | None:
+    """A predicted region as a tracker would give it: the first UGV's true quad shifted by a
+    random offset of up to ``jitter_px`` per axis; None for a negative image."""
+    for q in gt.quads:
+        pts = q[np.all(np.isfinite(q), axis=1)]
+        if len(pts):
+            return pts + rng.uniform(-jitter_px, jitter_px, size=2)
+    return None
+
+
+@dataclass
+class EvalResult:
+    """Metrics, OKS AP, timing and (optionally) the cached network outputs for tuning."""
+
+    metrics: PaperMetrics
+    oks: dict[str, float]
+    latency_ms: list[float]
+    timings_ms: dict[str, float]
+    roi_used: int
+    cache: list[tuple[np.ndarray, np.ndarray, Letterbox, GroundTruth]] | None
+
+    @property
+    def fps(self) -> float:
+        return 1000.0 / float(np.mean(self.latency_ms)) if self.latency_ms else float("nan")
+
+
+def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 0,
+             keep_maps: bool = False, limit: int | None = None, gt_json: dict | None = None,
+             oks_sigma: float = 0.05, progress: bool = True) -> EvalResult:
+    """Run ``detector`` on every image of a ``CocoKeypointDataset``.
+
+    roi_jitter_px: when set, ROI mode with the region from the ground truth shifted by up to this
+    many pixels (a tracker's prediction), with full-frame fallback. keep_maps: keep the
+    full-frame network outputs for :func:`tune_assembler` (full-frame mode only).
+    Latency is the detector call (preprocess + network + assembly), image decoding excluded.
+    """
+    import cv2
+
+    from recovery.keypoints.metrics import coco_keypoint_ap
+
+    rng = np.random.default_rng(seed)
+    acc = MetricsAccumulator()
+    results: list[dict] = []
+    latency: list[float] = []
+    sums: dict[str, float] = {}
+    cache = [] if keep_maps else None
+    roi_used = 0
+    images = dataset.images[:limit] if limit else dataset.images
+    it = images
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            it = tqdm(images, desc="eval", unit="img", leave=False)
+        except ImportError:
+            pass
+    for im in it:
+        image = cv2.imread(str(im.path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise FileNotFoundError(f"cannot read image {im.path} (image id {im.image_id})")
+        gt = ground_truth(im)
+        roi = jittered_roi(gt, roi_jitter_px, rng) if roi_jitter_px is not None else None
+        t0 = time.perf_counter()
+        res = detector.detect(image, roi=roi, return_maps=keep_maps)
+        latency.append(1e3 * (time.perf_counter() - t0))
+        roi_used += res.roi is not None
+        for k, v in res.timings_ms.items():
+            sums[k] = sums.get(k, 0.0) + v
+        if keep_maps and res.roi is None:
+            h, w = image.shape[:2]
+            lb = letterbox_geometry(w, h, *detector.input_size)
+            cache.append((res.heatmaps, res.pafs, lb, gt))
+        acc.add([u.corners for u in res.ugvs], gt.quads, gt.keypoints, gt.valid, gt.image_size)
+        results += [detection_to_coco(im.image_id, u.corners, u.present, u.score)
+                    for u in res.ugvs]
+    oks = {}
+    if gt_json is not None:
+        oks = coco_keypoint_ap(gt_json, results, oks_sigma)
+    n = max(len(images), 1)
+    return EvalResult(metrics=acc.result(), oks=oks, latency_ms=latency,
+                      timings_ms={k: v / n for k, v in sums.items()}, roi_used=roi_used,
+                      cache=cache)
+
+
+def score_assembler(assembler: QuadAssembler, cache, stride: int) -> PaperMetrics:
+    """The paper's metrics of ``assembler`` on cached full-frame network outputs."""
+    acc = MetricsAccumulator()
+    for hm, pafs, lb, gt in cache:
+        quads = assembler(hm, pafs)
+        corners = [lb.to_original(grid_to_input(q.corners, stride)) for q in quads]
+        acc.add(corners, gt.quads, gt.keypoints, gt.valid, gt.image_size)
+    return acc.result()
+
+
+#: The search grid of :func:`tune_assembler` (coordinate descent, 2 rounds).
+TUNE_GRID: dict[str, list] = {
+    "peak_threshold": [0.1, 0.15, 0.2, 0.3, 0.4, 0.5],
+    "paf_threshold": [0.05, 0.1, 0.2, 0.3],
+    "min_sample_fraction": [0.5, 0.6, 0.7, 0.8, 0.9],
+    "complete_threshold": [None, 0.2, 0.3, 0.5, 0.7],
+    "min_quad_score": [0.0, 0.1, 0.2, 0.3, 0.4],
+    "nms_radius": [1.5, 2.0, 3.0],
+}
+
+
+def objective(m: PaperMetrics) -> tuple[float, float]:
+    """Higher is better: F1 of precision and recall, then lower Dist."""
+    p, r = m.precision, m.recall
+    f1 = 0.0 if not (p + r > 0) or np.isnan(p) or np.isnan(r) else 2 * p * r / (p + r)
+    return f1, -(m.dist_px if not np.isnan(m.dist_px) else 1e9)
+
+
+def tune_assembler(cache, stride: int, start: dict | None = None,
+                   grid: dict[str, list] | None = None, rounds: int = 2
+                   ) -> tuple[dict, PaperMetrics, list[tuple[dict, tuple[float, float]]]]:
+    """Coordinate descent over ``grid`` maximising :func:`objective` on cached outputs.
+
+    Returns (best parameters, their metrics, the trial log).
+    """
+    grid = grid or TUNE_GRID
+    best = dict(start or {})
+    best_m = score_assembler(QuadAssembler(stride=stride, **best), cache, stride)
+    trials = [(dict(best), objective(best_m))]
+    for _, (name, values) in itertools.product(range(rounds), grid.items()):
+        for v in values:
+            cand = dict(best, **{name: v})
+            if cand == best:
+                continue
+            m = score_assembler(QuadAssembler(stride=stride, **cand), cache, stride)
+            trials.append((cand, objective(m)))
+            if objective(m) > objective(best_m):
+                best, best_m = cand, m
+                log.info("tune: %s -> %s", cand, objective(m))
+    return best, best_m, trials
