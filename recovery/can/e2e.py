@@ -8,8 +8,9 @@ except the CRC byte itself, so a frame that is valid for one message never passe
 
 The counter check follows AUTOSAR's ``MaxDeltaCounter`` idea: a received counter must advance by
 1..``max_delta`` (mod 16) over the last accepted one. ``delta == 0`` is a repeated frame (stuck
-sender or replay); a larger jump (or a step back) is a sequence error. After a sequence error the
-checker re-synchronises on the received counter, so the next in-order frame is accepted again.
+sender or replay); a larger jump is a sequence error. A forward jump (delta up to 8) re-synchronises
+the checker on the received counter, so the next in-order frame is accepted again; a frame that
+lies behind (delta 9..15: late, delayed or replayed) is rejected without touching the sync.
 """
 
 from __future__ import annotations
@@ -104,6 +105,9 @@ class CounterChecker:
         delta = (counter - self._last) % COUNTER_MODULO
         if delta == 0:
             return CounterStatus.REPEATED
+        if delta > COUNTER_MODULO // 2:
+            # behind the last accepted frame: a late (delayed) or replayed frame; keep sync
+            return CounterStatus.SEQUENCE
         self._last = counter
         if delta > self.max_delta:
             return CounterStatus.SEQUENCE

@@ -73,7 +73,8 @@ def test_counter_sequence_and_tolerance() -> None:
     assert c.lost_frames == 1
     assert c.check(6) is CounterStatus.SEQUENCE    # jump beyond tolerance
     assert c.check(7) is CounterStatus.OK          # re-synchronised on 6
-    assert c.check(5) is CounterStatus.SEQUENCE    # a step back is a sequence error
+    assert c.check(5) is CounterStatus.SEQUENCE    # a late frame from behind: rejected ...
+    assert c.check(8) is CounterStatus.OK          # ... and the sync on 7 is kept
     c.reset()
     assert c.check(9) is CounterStatus.INITIAL
     assert not CounterStatus.REPEATED.accepted and CounterStatus.INITIAL.accepted

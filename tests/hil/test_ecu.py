@@ -1,0 +1,255 @@
+"""The simulated UGV ECU, stepped on a simulation clock against a CommandLink (virtual bus)."""
+
+from __future__ import annotations
+
+import uuid
+
+import can
+import pytest
+
+from hil.ecu import EcuParams, UgvEcu
+from hil.ecu_faults import FaultInjector, FaultPlan
+from hil.plant import CrawlerPlant, PlantParams
+from recovery.can import (
+    TRACK_CMD,
+    CarrierState,
+    CommandLink,
+    Fault,
+    LinkState,
+    Protocol,
+    Rejection,
+    TrackMode,
+    e2e_crc,
+)
+from recovery.can.bus import open_bus
+from recovery.config import load_config
+
+P = Protocol()
+DT = 0.005
+
+
+class Rig:
+    """Carrier link + ECU on one virtual channel, stepped together at ``DT``."""
+
+    def __init__(self, plan: FaultPlan | None = None, params: EcuParams | None = None,
+                 plant: CrawlerPlant | None = None) -> None:
+        name = f"test-ecu-{uuid.uuid4().hex[:8]}"
+        self.carrier_bus = open_bus("virtual", name)
+        self.ecu_bus = open_bus("virtual", name)
+        self.link = CommandLink(self.carrier_bus)
+        self.faults = FaultInjector(plan) if plan is not None else None
+        self.ecu = UgvEcu(self.ecu_bus, plant, params, faults=self.faults)
+        self.t = 0.0
+
+    def run(self, duration: float, cmd=(0.4, 0.4), mode=TrackMode.DRIVE, link: bool = True,
+            trace: list | None = None) -> None:
+        end = self.t + duration
+        while self.t < end - 1e-9:
+            if link:
+                if cmd is not None:
+                    self.link.set_command(*cmd, mode=mode, stamp=self.t)
+                self.link.service(self.t)
+            self.ecu.step(self.t)
+            if trace is not None:
+                trace.append((self.t, self.ecu.setpoints, self.ecu.fault_flags))
+            self.t += DT
+
+    def close(self) -> None:
+        self.carrier_bus.shutdown()
+        self.ecu_bus.shutdown()
+
+
+@pytest.fixture
+def rig():
+    rigs: list[Rig] = []
+
+    def make(**kw) -> Rig:
+        rigs.append(Rig(**kw))
+        return rigs[-1]
+
+    yield make
+    for r in rigs:
+        r.close()
+
+
+def test_ecu_follows_commands_within_rate_limits(rig) -> None:
+    r = rig()
+    trace: list = []
+    r.run(1.5, cmd=(0.5, 0.3), trace=trace)
+    accel = r.ecu.params.accel_max
+    for (_, a, _), (_, b, _) in zip(trace, trace[1:]):
+        assert abs(b[0] - a[0]) <= accel * DT + 1e-12
+    assert r.ecu.setpoints == pytest.approx((0.5, 0.3))
+    assert r.ecu.plant.track_speeds == pytest.approx((0.5, 0.3), abs=0.01)
+    assert r.ecu.mode is TrackMode.DRIVE and r.ecu.fault_flags == Fault.NONE
+    s = r.link.ugv_status
+    assert s.left == pytest.approx(0.5, abs=0.01) and s.right == pytest.approx(0.3, abs=0.01)
+    assert r.ecu.plant.yaw < 0 and r.ecu.plant.y > 0.3   # left faster: turns clockwise
+    assert r.ecu.rejected() == 0
+
+
+def test_ecu_clamps_to_the_vehicle_speed_limit(rig) -> None:
+    r = rig(params=EcuParams(speed_max=0.3))
+    r.run(1.5, cmd=(0.6, -0.6))
+    assert r.ecu.setpoints == pytest.approx((0.3, -0.3))
+
+
+def test_ecu_needs_a_heartbeat_before_driving(rig) -> None:
+    r = rig()
+    t = 0.0
+    for c in range(20):   # TRACK_CMD only, no heartbeat
+        r.ecu.handle_frame(P.encode_track_cmd(0.4, 0.4, TrackMode.DRIVE, c % 16), t)
+        r.ecu.tick(t)
+        t += 0.02
+    assert r.ecu.setpoints == (0.0, 0.0) and r.ecu.mode is TrackMode.IDLE
+
+
+def test_link_loss_stops_within_the_watchdog_time(rig) -> None:
+    r = rig()
+    r.run(1.0)
+    last_cmd = r.ecu.stats().last_command_time
+    trace: list = []
+    r.run(0.5, link=False, trace=trace)
+    t_fault = next(t for t, _, f in trace if f & Fault.WATCHDOG)
+    assert t_fault - last_cmd <= r.ecu.params.watchdog_s + DT + 1e-9
+    assert t_fault - last_cmd > r.ecu.params.watchdog_s - 1e-9
+    # ramp to zero at the fault deceleration from there on, and stay there
+    assert r.ecu.setpoints == (0.0, 0.0) and r.ecu.mode is TrackMode.STOP
+    assert r.ecu.stats().watchdog_trips == 1
+    t_zero = next(t for t, sp, _ in trace if sp == (0.0, 0.0))
+    assert t_zero - t_fault <= 0.4 / r.ecu.params.fault_decel + DT + 1e-9
+
+
+def test_corrupted_frames_are_rejected_counted_and_a_run_faults(rig) -> None:
+    r = rig(plan=FaultPlan(corrupt=0.3, ids=frozenset({P.frame_id(TRACK_CMD)}), seed=3))
+    r.run(2.0)
+    crc = r.ecu.rejected(Rejection.CRC)
+    assert crc > 10 and crc <= r.faults.injected["corrupt"]
+    assert r.ecu.receiver.accepted[TRACK_CMD] > 50   # the good ones still count
+    # a run of corrupted frames: E2E fault and stop
+    r.faults.set_plan(FaultPlan(corrupt=1.0, ids=frozenset({P.frame_id(TRACK_CMD)})))
+    r.run(0.1)
+    assert r.ecu.fault_flags & Fault.E2E and r.ecu.mode is TrackMode.STOP
+    # link healthy again: the fault clears after recover_frames valid frames
+    r.faults.set_plan(FaultPlan())
+    r.run(0.3)
+    assert r.ecu.fault_flags == Fault.NONE and r.ecu.mode is TrackMode.DRIVE
+
+
+def test_replayed_and_duplicated_frames_are_rejected(rig) -> None:
+    r = rig(plan=FaultPlan(duplicate=1.0, ids=frozenset({P.frame_id(TRACK_CMD)})))
+    r.run(1.0)
+    n = r.ecu.receiver.accepted[TRACK_CMD]
+    assert r.ecu.rejected(Rejection.REPEATED) == n     # every duplicate, nothing else
+    assert r.ecu.mode is TrackMode.DRIVE               # duplicates alone are harmless
+    # an attacker replays an old (valid) frame later: the counter check throws it out
+    r.faults.set_plan(FaultPlan())
+    old = P.encode_track_cmd(0.6, -0.6, TrackMode.DRIVE, r.ecu.stats().command.counter)
+    before = r.ecu.rejected()
+    r.ecu.handle_frame(old, r.t)
+    assert r.ecu.rejected() == before + 1 and r.ecu.stats().command.left != 0.6
+
+
+def test_stuck_counter_is_rejected_and_stops_the_vehicle(rig) -> None:
+    r = rig()
+    r.run(1.0)
+    r.faults = r.ecu.faults = FaultInjector(FaultPlan(stuck_counter=frozenset({TRACK_CMD})))
+    r.run(0.3)
+    assert r.faults.injected["stuck"] > 5
+    assert r.ecu.rejected(Rejection.REPEATED) > 5
+    assert r.ecu.fault_flags & Fault.WATCHDOG and r.ecu.fault_flags & Fault.E2E
+    assert r.ecu.mode is TrackMode.STOP
+
+
+def test_delayed_frames_arrive_out_of_order_and_are_rejected(rig) -> None:
+    r = rig(plan=FaultPlan(delay=0.2, delay_s=0.05, ids=frozenset({P.frame_id(TRACK_CMD)}),
+                           seed=1))
+    r.run(2.0)
+    assert r.faults.injected["delay"] > 5
+    assert r.ecu.rejected(Rejection.SEQUENCE) >= r.faults.injected["delay"] // 2
+    assert r.ecu.stats().watchdog_trips == 0
+
+
+def test_dropped_frames_within_tolerance_keep_driving(rig) -> None:
+    r = rig(plan=FaultPlan(drop=0.1, ids=frozenset({P.frame_id(TRACK_CMD)}), seed=2))
+    r.run(2.0)
+    assert r.faults.injected["drop"] > 3
+    assert r.ecu.mode is TrackMode.DRIVE and r.ecu.setpoints[0] == pytest.approx(0.4)
+
+
+def test_out_of_range_command_is_never_applied(rig) -> None:
+    r = rig()
+    r.run(1.0)
+    counter = (r.ecu.stats().command.counter + 1) % 16
+    raw = bytearray(P.db.get_message_by_name(TRACK_CMD).encode(
+        {"CRC": 0, "Counter": counter, "Mode": 1, "LeftSpeed": 10.0, "RightSpeed": 10.0},
+        strict=False))
+    raw[0] = e2e_crc(P.data_id(TRACK_CMD), raw, 0)
+    r.ecu.handle_frame(can.Message(arbitration_id=0x101, data=raw, is_extended_id=False), r.t)
+    r.ecu.tick(r.t)
+    assert r.ecu.rejected(Rejection.RANGE) == 1
+    assert r.ecu.fault_flags & Fault.RANGE and r.ecu.mode is TrackMode.STOP
+    assert max(r.ecu.setpoints) <= 0.4 + 1e-9
+
+
+def test_silent_bus_trips_the_watchdog_and_both_sides_recover(rig) -> None:
+    r = rig(plan=FaultPlan(silent=((1.0, 1.6),)))
+    r.run(1.0)
+    r.run(0.6)
+    assert r.ecu.fault_flags & Fault.WATCHDOG and r.ecu.fault_flags & Fault.HEARTBEAT
+    assert r.link.health(r.t).state is LinkState.DEGRADED     # no status from the UGV
+    r.run(0.6)
+    assert r.ecu.fault_flags == Fault.NONE and r.ecu.mode is TrackMode.DRIVE
+    assert r.link.health(r.t).state is LinkState.OK
+
+
+def test_carrier_fault_state_stops_the_ugv(rig) -> None:
+    r = rig()
+    r.run(1.0)
+    r.link.set_carrier_state(CarrierState.FAULT)
+    r.run(0.3)
+    assert r.ecu.fault_flags & Fault.CARRIER and r.ecu.mode is TrackMode.STOP
+    r.link.set_carrier_state(CarrierState.ACTIVE)
+    r.run(0.3)
+    assert not r.ecu.fault_flags & Fault.CARRIER and r.ecu.mode is TrackMode.DRIVE
+
+
+def test_stop_and_idle_modes(rig) -> None:
+    r = rig()
+    r.run(1.0)
+    r.run(0.1, cmd=(0.0, 0.0), mode=TrackMode.STOP)
+    assert r.ecu.mode is TrackMode.STOP and r.ecu.fault_flags == Fault.NONE
+    r.run(0.3, cmd=(0.4, 0.4))
+    r.run(0.1, cmd=(0.0, 0.0), mode=TrackMode.IDLE)
+    assert r.ecu.mode is TrackMode.IDLE and r.ecu.stats().target == (0.0, 0.0)
+
+
+def test_battery_low_is_reported_not_blocking(rig) -> None:
+    r = rig(plant=CrawlerPlant(PlantParams(), battery_pct=15.0))
+    r.run(1.0)
+    assert r.link.ugv_status.faults == Fault.BATTERY_LOW
+    assert r.ecu.mode is TrackMode.DRIVE
+
+
+def test_stepped_runs_are_deterministic() -> None:
+    poses = []
+    for _ in range(2):
+        r = Rig(plan=FaultPlan(drop=0.05, corrupt=0.05, seed=7),
+                plant=CrawlerPlant(PlantParams(terrain_slip_sigma=0.05), seed=11))
+        try:
+            r.run(1.0, cmd=(0.5, 0.35))
+        finally:
+            r.close()
+        poses.append((tuple(r.ecu.plant.pose), dict(r.ecu.stats().rejected)))
+    assert poses[0] == poses[1]
+
+
+def test_params_from_config_and_validation() -> None:
+    p = EcuParams.from_config(load_config())
+    assert (p.speed_max, p.accel_max, p.watchdog_s, p.status_rate_hz) == (0.6, 0.8, 0.1, 50.0)
+    with pytest.raises(ValueError, match="watchdog_s"):
+        EcuParams(watchdog_s=0.0)
+    with pytest.raises(ValueError, match="probability"):
+        FaultPlan(drop=1.5)
+    with pytest.raises(ValueError, match="t1 > t0"):
+        FaultPlan(silent=((1.0, 0.5),))
