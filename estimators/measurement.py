@@ -61,9 +61,10 @@ def check_corners(pixels: ArrayLike, visible: ArrayLike, sigma_px: ArrayLike
         raise ValueError(f"update_corners: visible must be a (4,) bool array, got {vis!r}")
     if not np.all(np.isfinite(px[vis])):
         raise ValueError(f"update_corners: visible corner pixels must be finite, got {px.tolist()}")
-    sig = np.broadcast_to(np.asarray(sigma_px, dtype=float), (4,)).copy() \
-        if np.ndim(sigma_px) in (0, 1) and np.size(sigma_px) in (1, 4) else None
-    if sig is None:
+    sig = np.asarray(sigma_px, dtype=float)
+    if sig.shape == ():
+        sig = np.full(4, float(sig))
+    elif sig.shape != (4,):
         raise ValueError(f"update_corners: sigma_px must be a scalar or (4,), got {sigma_px!r}")
     if not np.all(np.isfinite(sig)) or np.any(sig <= 0):
         raise ValueError(f"update_corners: sigma_px must be finite and > 0, got {sigma_px!r}")
@@ -102,10 +103,23 @@ def check_track_speeds(v_left: float, v_right: float) -> tuple[float, float]:
 
 # ------------------------------------------------------------------------------ corner model
 def corner_model(camera: CornerCamera, x: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
-    """Predicted pixels (4, 2), Jacobians (4, 2, STATE_DIM) and in-front flags at state x."""
-    px, J3, front = camera.project(float(x[0]), float(x[1]), float(x[IYAW]))
+    """Predicted pixels (4, 2), Jacobians (4, 2, STATE_DIM) and in-front flags at state x.
+
+    Corners behind the camera get NaN pixels and zero Jacobians.
+    """
+    px = np.full((4, 2), np.nan)
     H = np.zeros((4, 2, STATE_DIM))
-    H[:, :, 0:3] = J3
+    front = np.zeros(4, dtype=bool)
+    xs, ys, yaw = float(x[0]), float(x[1]), float(x[IYAW])
+    for j in range(4):
+        res = camera.project_one(j, xs, ys, yaw)
+        if res is None:
+            continue
+        u, v, J = res
+        px[j] = u, v
+        H[j, 0, :3] = J[:3]
+        H[j, 1, :3] = J[3:]
+        front[j] = True
     return px, H, front
 
 
@@ -141,31 +155,37 @@ def gate_corners(camera: CornerCamera, x: FloatArray, P: FloatArray, pixels: Flo
     cand = visible & front
     corner_nis = np.full(4, np.nan)
     idx = np.flatnonzero(cand)
+    n_vis = int(visible.sum())
+    if len(idx) == 0:
+        return CornerGate(np.zeros(4, dtype=bool), corner_nis, n_vis, math.nan, 0, False,
+                          np.zeros(0), np.zeros((0, STATE_DIM)), np.zeros((0, 0)))
+    Hc = H4[idx].reshape(2 * len(idx), STATE_DIM)
+    r = (pixels[idx] - pred[idx]).reshape(-1)
+    var = np.repeat(sigma[idx] ** 2, 2)
+    Hp = Hc[:, :3]
+    S = Hp @ P[:3, :3] @ Hp.T
+    S[np.diag_indices_from(S)] += var
+    keep = []
+    for n, j in enumerate(idx):
+        a, b, c = S[2 * n, 2 * n], S[2 * n, 2 * n + 1], S[2 * n + 1, 2 * n + 1]
+        r0, r1 = r[2 * n], r[2 * n + 1]
+        d = (c * r0 * r0 - 2.0 * b * r0 * r1 + a * r1 * r1) / (a * c - b * b)
+        corner_nis[j] = d
+        if d <= gates[2]:
+            keep.append(n)
     used = np.zeros(4, dtype=bool)
-    if len(idx):
-        Hc = H4[idx][:, :, :3]                      # only x, y, yaw enter
-        Pp = P[:3, :3]
-        S = np.einsum("nij,jk,nlk->nil", Hc, Pp, Hc)
-        S[:, 0, 0] += sigma[idx] ** 2
-        S[:, 1, 1] += sigma[idx] ** 2
-        r = pixels[idx] - pred[idx]
-        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-        d = (S[:, 1, 1] * r[:, 0] ** 2 - (S[:, 0, 1] + S[:, 1, 0]) * r[:, 0] * r[:, 1]
-             + S[:, 0, 0] * r[:, 1] ** 2) / det
-        corner_nis[idx] = d
-        used[idx[d <= gates[2]]] = True
-    rejected = int(visible.sum() - used.sum())
-    m = int(used.sum())
+    used[idx[keep]] = True
+    m = len(keep)
+    rejected = n_vis - m
     if m == 0:
-        empty = np.zeros(0)
-        return CornerGate(used, corner_nis, rejected, math.nan, 0, False, empty,
+        return CornerGate(used, corner_nis, rejected, math.nan, 0, False, np.zeros(0),
                           np.zeros((0, STATE_DIM)), np.zeros((0, 0)))
-    H = H4[used].reshape(2 * m, STATE_DIM)
-    y = (pixels[used] - pred[used]).reshape(2 * m)
-    R = np.diag(np.repeat(sigma[used] ** 2, 2))
-    S = H @ P @ H.T + R
-    nis = float(y @ np.linalg.solve(S, y))
-    return CornerGate(used, corner_nis, rejected, nis, 2 * m, nis <= gates[2 * m], y, H, R)
+    rows = np.array([[2 * n, 2 * n + 1] for n in keep]).reshape(-1)
+    y = r[rows]
+    Su = S[np.ix_(rows, rows)]
+    nis = float(y @ np.linalg.solve(Su, y))
+    return CornerGate(used, corner_nis, rejected, nis, 2 * m, nis <= gates[2 * m], y, Hc[rows],
+                      np.diag(var[rows]))
 
 
 # -------------------------------------------------------------------------------- pose model

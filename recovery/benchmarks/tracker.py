@@ -1,0 +1,237 @@
+"""``ugv-recovery bench tracker``: accuracy, consistency and speed of the pose trackers.
+
+Simulated drives (seeded) of the configured UGV and camera: from ``--start-distance`` m out
+towards the hanging frame with random weaving manoeuvres (|v| <= 0.5 m/s, |omega| <= 1 rad/s),
+camera frames at ``--rate`` Hz, corner pixels projected by :class:`recovery.geometry.Scene`
+(OpenCV, independent of the trackers' own camera model) with ``--sigma`` px Gaussian noise,
+``--outliers`` of the visible corners moved 15-60 px, ``--drop`` of the frames dropped, and near
+the frame (within ``--near`` m of its centre) half of the frames showing only 2-3 corners.
+
+Methods, all on the same frames:
+- ``pnp6``: raw 6-DoF LM PnP per frame (4 corners only), :func:`recovery.pose.solve_lm`;
+- ``ground``: raw ground-plane solve per frame (2-4 corners), :func:`recovery.pose.solve_ground`;
+- ``ekf_pose``: the EKF fed the pnp6 poses with their full (x, y, yaw) covariance;
+- ``ekf_corners``: the EKF on the corner pixels (tightly coupled);
+- ``smoother_corners``: the GTSAM fixed-lag smoother on the corner pixels.
+
+Figures per method: position RMSE (cm) and yaw RMSE (deg) over the frames it gave a pose for,
+mean 3-DoF NEES with its own covariance, the RMS per-frame Cramer-Rao bound of the ground
+constrained pose on the same frames (sqrt of the trace of the (x, y) block of
+sigma^2 (J^T J)^-1 at the true pose, cm), the median wall time per update (us, this machine; for
+ekf_pose the filter update only, PnP is pnp6's), and the trackers' rejected corners and
+measurements beside the planted outliers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import numpy as np
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--drives", type=int, default=4,
+                        help="simulated drives (default 4, ~1 min here; --drives 20 for more)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--rate", type=float, default=30.0, help="camera rate, Hz")
+    parser.add_argument("--duration", type=float, default=30.0, help="longest drive, s")
+    parser.add_argument("--start-distance", type=float, default=8.0, help="m from the frame")
+    parser.add_argument("--sigma", type=float, default=2.2, help="corner pixel noise, px")
+    parser.add_argument("--outliers", type=float, default=0.05, help="share of outlier corners")
+    parser.add_argument("--drop", type=float, default=0.10, help="share of dropped frames")
+    parser.add_argument("--near", type=float, default=1.5,
+                        help="within this distance of the frame centre (m), half the frames "
+                             "show only 2-3 corners")
+    parser.add_argument("--methods", default="pnp6,ground,ekf_pose,ekf_corners,smoother_corners",
+                        help="comma list of methods")
+
+
+def corner_camera_from_scene(scene):
+    """The estimators' :class:`estimators.camera.CornerCamera` for a recovery ``Scene``."""
+    from estimators.camera import CornerCamera
+    return CornerCamera(K=scene.camera.K, dist=scene.camera.distortion,
+                        T_cam_world=scene.T_cam_world, corners_ugv=scene.corners_ugv,
+                        frame_half_width=scene.frame.width / 2,
+                        frame_half_length=scene.frame.length / 2,
+                        frame_height=scene.frame.height,
+                        width=scene.camera.width, height=scene.camera.height)
+
+
+def tracker_kwargs(config) -> dict:
+    """Tracker constructor arguments from a recovery ``Config`` (noise, tracker, limits)."""
+    from estimators.motion import MotionModel
+    n = config.noise
+    motion = MotionModel(accel_sigma=n.accel_sigma, yaw_accel_sigma=n.yaw_accel_sigma,
+                         slip_sigma=n.slip_sigma, track_gauge=config.limits.track_gauge,
+                         command_timeout_s=config.tracker.command_timeout_s)
+    return dict(motion=motion, gate_probability=n.gate_probability,
+                max_measurement_age_s=n.max_measurement_age_s)
+
+
+def _frames(scene, camera, rng, args):
+    """One drive: truth (times, states) and the measured frames."""
+    from estimators.simulate import approach_drive
+    times, states = approach_drive(rng, duration=args.duration, rate_hz=args.rate,
+                                   start_distance=args.start_distance)
+    frames = []
+    for t, s in zip(times, states, strict=True):
+        if rng.random() < args.drop:
+            continue
+        px, front = scene.project_corners(scene.ugv_pose(float(s[0]), float(s[1]), float(s[2])))
+        vis = front & scene.camera.in_image(px, 2.0)
+        if math.hypot(s[0], s[1]) < args.near and vis.sum() >= 3 and rng.random() < 0.5:
+            hide = rng.choice(np.flatnonzero(vis), size=int(rng.integers(1, 3)), replace=False)
+            vis[hide] = False
+        if not vis.any():
+            continue
+        noisy = np.where(vis[:, None], px + args.sigma * rng.standard_normal((4, 2)), np.nan)
+        out = vis & (rng.random(4) < args.outliers)
+        for j in np.flatnonzero(out):
+            ang = rng.uniform(0, 2 * math.pi)
+            noisy[j] += rng.uniform(15.0, 60.0) * np.array([math.cos(ang), math.sin(ang)])
+        frames.append((float(t), s, noisy, vis, int(out.sum())))
+    return frames
+
+
+class _Scores:
+    def __init__(self) -> None:
+        self.pos2: list[float] = []
+        self.yaw2: list[float] = []
+        self.nees: list[float] = []
+        self.crb2: list[float] = []
+        self.us: list[float] = []
+
+    def add(self, truth, pose, cov, crb) -> None:
+        from estimators.consistency import nees, state_error
+        e = state_error(truth[:3], pose)
+        self.pos2.append(float(e[0] ** 2 + e[1] ** 2))
+        self.yaw2.append(float(e[2] ** 2))
+        if cov is not None and np.all(np.isfinite(cov)):
+            try:
+                self.nees.append(nees(e, cov))
+            except np.linalg.LinAlgError:
+                pass
+        if crb is not None:
+            self.crb2.append(float(crb[0, 0] + crb[1, 1]))
+
+    def figures(self) -> dict:
+        def rms(v):
+            return float(math.sqrt(np.mean(v))) if v else float("nan")
+        return {"pos_rmse_cm": 100 * rms(self.pos2),
+                "yaw_rmse_deg": math.degrees(rms(self.yaw2)),
+                "nees_mean": float(np.mean(self.nees)) if self.nees else float("nan"),
+                "crb_cm": 100 * rms(self.crb2),
+                "us_per_update_median": float(np.median(self.us)) * 1e6 if self.us
+                else float("nan"),
+                "frames": len(self.pos2)}
+
+
+def run(args: argparse.Namespace) -> dict:
+    from estimators import EkfTracker
+    from estimators.simulate import ground_crb
+    from estimators.smoother import FixedLagSmootherTracker
+    from recovery.config import load_config
+    from recovery.geometry import Scene
+    from recovery.pose import PoseError, solve_ground, solve_lm
+
+    config = load_config()
+    scene = Scene.from_config(config)
+    camera = corner_camera_from_scene(scene)
+    kwargs = tracker_kwargs(config)
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    known = {"pnp6", "ground", "ekf_pose", "ekf_corners", "smoother_corners"}
+    if not set(methods) <= known:
+        raise SystemExit(f"--methods: unknown {sorted(set(methods) - known)}")
+    scores = {m: _Scores() for m in methods}
+    rejected = {m: [0, 0] for m in ("ekf_pose", "ekf_corners", "smoother_corners")}
+    planted = 0
+    rng = np.random.default_rng(args.seed)
+    for _ in range(args.drives):
+        frames = _frames(scene, camera, rng, args)
+        trackers = {"ekf_pose": EkfTracker(camera, **kwargs),
+                    "ekf_corners": EkfTracker(camera, **kwargs),
+                    "smoother_corners": FixedLagSmootherTracker(camera, lag_s=config.tracker.lag_s,
+                                                                **kwargs)}
+        for t, s, px, vis, n_out in frames:
+            planted += n_out
+            crb = ground_crb(camera, float(s[0]), float(s[1]), float(s[2]), vis, args.sigma)
+            lm = None
+            if vis.all() and ("pnp6" in methods or "ekf_pose" in methods):
+                t0 = time.perf_counter()
+                try:
+                    lm = solve_lm(px, scene, sigma_px=args.sigma)
+                except PoseError:
+                    lm = None
+                dt = time.perf_counter() - t0
+                if lm is not None and lm.ok and "pnp6" in methods:
+                    scores["pnp6"].us.append(dt)
+                    scores["pnp6"].add(s, lm.pose_xy_yaw, lm.cov_xy_yaw, crb)
+            if "ground" in methods and vis.sum() >= 2:
+                t0 = time.perf_counter()
+                try:
+                    g = solve_ground(px, vis, scene, sigma_px=args.sigma)
+                except PoseError:
+                    g = None
+                dt = time.perf_counter() - t0
+                if g is not None and g.ok:
+                    scores["ground"].us.append(dt)
+                    scores["ground"].add(s, g.pose_xy_yaw, g.cov_xy_yaw, crb)
+            for name, tr in trackers.items():
+                if name not in methods:
+                    continue
+                tr.predict(t)
+                t0 = time.perf_counter()
+                if name == "ekf_pose":
+                    if lm is None or not lm.ok:
+                        continue
+                    out = tr.update_pose(t, lm.pose_xy_yaw, lm.cov_xy_yaw)
+                else:
+                    out = tr.update_corners(t, px, vis, args.sigma)
+                dt = time.perf_counter() - t0
+                if out.reason not in ("initialised", "not initialised"):
+                    scores[name].us.append(dt)
+                if tr.initialised:
+                    e = tr.estimate(t)
+                    scores[name].add(s, e.pose_xy_yaw, e.cov[:3, :3], crb)
+        for name, tr in trackers.items():
+            if name in methods:
+                rejected[name][0] += tr.stats.rejected_corners
+                rejected[name][1] += tr.stats.rejected_measurements
+
+    figures = {m: scores[m].figures() for m in methods}
+    for m in methods:
+        if m in rejected:
+            figures[m]["rejected_corners"] = rejected[m][0]
+            figures[m]["rejected_measurements"] = rejected[m][1]
+        figures[m]["planted_outlier_corners"] = planted
+    print(f"tracker benchmark: {args.drives} drives from {args.start_distance} m, {args.rate} Hz, "
+          f"sigma {args.sigma} px, {100 * args.outliers:.0f} % outlier corners, "
+          f"{100 * args.drop:.0f} % dropped frames, seed {args.seed}")
+    head = (f"{'method':<17}{'frames':>7}{'pos cm':>9}{'CRB cm':>9}{'yaw deg':>9}{'NEES':>8}"
+            f"{'us/upd':>9}{'rej c/m':>10}")
+    print(head)
+    print("-" * len(head))
+    for m in methods:
+        f = figures[m]
+        rej = f"{f['rejected_corners']}/{f['rejected_measurements']}" if m in rejected else "-"
+        print(f"{m:<17}{f['frames']:>7}{f['pos_rmse_cm']:>9.2f}{f['crb_cm']:>9.2f}"
+              f"{f['yaw_rmse_deg']:>9.2f}{f['nees_mean']:>8.2f}{f['us_per_update_median']:>9.0f}"
+              f"{rej:>10}")
+    print(f"planted outlier corners: {planted}")
+    if {"ekf_corners", "ground", "pnp6", "smoother_corners"} <= set(methods):
+        ek, gr, p6, sm = (figures[m]["pos_rmse_cm"] for m in
+                          ("ekf_corners", "ground", "pnp6", "smoother_corners"))
+        checks = {
+            "ekf_corners <= ground / 2": ek <= gr / 2,
+            "ekf_corners <= pnp6 / 8": ek <= p6 / 8,
+            "ekf_corners < per-frame CRB": ek < figures["ekf_corners"]["crb_cm"],
+            "smoother_corners <= ekf_corners": sm <= ek,
+            "ekf update <= 300 us": figures["ekf_corners"]["us_per_update_median"] <= 300,
+            "smoother update <= 1000 us":
+                figures["smoother_corners"]["us_per_update_median"] <= 1000,
+        }
+        for name, ok in checks.items():
+            print(f"  target {name}: {'met' if ok else 'NOT met'}")
+    return figures
