@@ -1,0 +1,455 @@
+"""COCO keypoint dataset writer for rendered frames (the contract is docs in DATA.md).
+
+Layout: ``DIR/images/<split>/<image_id:06d>.jpg`` and ``DIR/<split>.json`` per split. Work in
+progress lives in ``DIR/.render/`` (a manifest of the arguments and one record per finished
+frame), so an interrupted run resumes where it stopped when started again with the same
+arguments. Frames are rendered in parallel processes; each frame's look is a pure function of
+(seed, frame index), so the output bytes do not depend on the number of workers.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from hil.poses import FrameSample, sample_frames
+from hil.render.renderer import RenderedFrame, Renderer
+from hil.render.sampling import jitter_camera, random_scene
+from recovery.geometry import CORNER_NAMES, EDGES, Scene, invert_transform
+
+log = logging.getLogger(__name__)
+
+CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle", "keypoints": list(CORNER_NAMES),
+            "skeleton": [[a + 1, b + 1] for a, b in EDGES]}
+WORK_DIR = ".render"
+FORMAT_VERSION = 1
+
+
+class DatasetError(ValueError):
+    """Bad output directory or arguments for the dataset writer."""
+
+
+def parse_splits(text: str) -> dict[str, float]:
+    """``"train:0.75,val:0.25"`` -> {"train": 0.75, "val": 0.25} (shares normalised to 1)."""
+    out: dict[str, float] = {}
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            continue
+        name, sep, share = item.partition(":")
+        name = name.strip()
+        if not sep or not name or not name.replace("_", "").replace("-", "").isalnum():
+            raise DatasetError(f"--split item {item!r}: expected NAME:SHARE, e.g. train:0.75")
+        try:
+            value = float(share)
+        except ValueError:
+            raise DatasetError(f"--split item {item!r}: share {share!r} is not a number") from None
+        if not math.isfinite(value) or value <= 0:
+            raise DatasetError(f"--split item {item!r}: share must be > 0")
+        if name in out:
+            raise DatasetError(f"--split: split {name!r} given twice")
+        out[name] = value
+    if not out:
+        raise DatasetError("--split: no splits given")
+    total = sum(out.values())
+    return {k: v / total for k, v in out.items()}
+
+
+def assign_splits(samples: Sequence[FrameSample], splits: dict[str, float], seed: int
+                  ) -> list[str]:
+    """Split name per sample; all frames of one group (drive) go to the same split.
+
+    Groups are dealt so that each split's frame count follows its share (largest deficit first,
+    in a seeded random group order)."""
+    names = list(splits)
+    groups: dict[int, list[int]] = {}
+    for i, s in enumerate(samples):
+        groups.setdefault(s.group, []).append(i)
+    order = list(groups)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5B1])
+    rng.shuffle(order)
+    counts = dict.fromkeys(names, 0)
+    out = [""] * len(samples)
+    total = 0
+    for g in order:
+        members = groups[g]
+        total += len(members)
+        name = max(names, key=lambda n: splits[n] * total - counts[n])
+        counts[name] += len(members)
+        for i in members:
+            out[i] = name
+    return out
+
+
+# ---------------------------------------------------------------------- one frame
+def frame_rng(seed: int, index: int) -> np.random.Generator:
+    """The generator of frame ``index``'s look (scene, photometrics, camera jitter)."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(index), 0xF4A3])
+
+
+def render_sample(renderer: Renderer, sample: FrameSample, seed: int,
+                  camera_jitter: bool = True) -> RenderedFrame:
+    """Render one sampled frame deterministically from (seed, sample.index)."""
+    rng = frame_rng(seed, sample.index)
+    scene = renderer.scene
+    T_world_cam = invert_transform(scene.T_cam_world)
+    Twc = jitter_camera(T_world_cam, rng) if camera_jitter else T_world_cam
+    spec = random_scene(rng, [(u.x, u.y) for u in sample.ugvs],
+                        camera_xy=(float(Twc[0, 3]), float(Twc[1, 3])), occlude=sample.occluded,
+                        negative=not sample.ugvs, seed=int(rng.integers(0, 2**31 - 1)))
+    poses = [scene.ugv_pose(u.x, u.y, u.yaw) for u in sample.ugvs]
+    vel = [np.array([u.vx, u.vy, 0.0]) for u in sample.ugvs]
+    return renderer.render(poses, spec, velocities=vel, T_cam_world=invert_transform(Twc))
+
+
+def _clip_polygon(poly: np.ndarray, w: float, h: float) -> np.ndarray:
+    """Sutherland-Hodgman clip of a polygon (n, 2) to [0, w] x [0, h]."""
+    pts = [tuple(p) for p in poly]
+    for axis, bound, keep_less in ((0, 0.0, False), (0, w, True), (1, 0.0, False),
+                                   (1, h, True)):
+        if not pts:
+            break
+        out = []
+        for i in range(len(pts)):
+            a, b = pts[i], pts[(i + 1) % len(pts)]
+            ina = a[axis] <= bound if keep_less else a[axis] >= bound
+            inb = b[axis] <= bound if keep_less else b[axis] >= bound
+            if ina:
+                out.append(a)
+            if ina != inb:
+                t = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+        pts = out
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def _poly_area(p: np.ndarray) -> float:
+    if len(p) < 3:
+        return 0.0
+    x, y = p[:, 0], p[:, 1]
+    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2)
+
+
+def coco_records(frame: RenderedFrame, image_id: int, file_name: str, seed: int
+                 ) -> tuple[dict, list[dict]]:
+    """The COCO image entry (with the ``ugv_gt`` record) and annotations of one frame.
+
+    A UGV with no part of its corner quad inside the image gets no annotation (its ``ugv_gt``
+    entry has ``annotation_id`` null)."""
+    cam = frame.spec  # noqa: F841 (kept for symmetry; camera comes from the renderer's scene)
+    h, w = frame.image.shape[:2]
+    anns: list[dict] = []
+    ugvs_gt: list[dict] = []
+    for k, u in enumerate(frame.ugvs):
+        px = u.corners_px
+        vis = u.visibility
+        front = np.all(np.isfinite(px), axis=1)
+        quad = px[front]
+        clipped = _clip_polygon(quad, float(w), float(h)) if len(quad) >= 3 else np.zeros((0, 2))
+        area = _poly_area(clipped)
+        ann_id = None
+        if area > 0 and np.any(vis > 0):
+            ann_id = image_id * 10 + k + 1
+            kps: list[float] = []
+            for c in range(4):
+                if vis[c] > 0:
+                    kps += [round(float(px[c, 0]), 3), round(float(px[c, 1]), 3), int(vis[c])]
+                else:
+                    kps += [0.0, 0.0, 0]
+            x0, y0 = clipped.min(axis=0)
+            x1, y1 = clipped.max(axis=0)
+            anns.append({"id": ann_id, "image_id": image_id, "category_id": 1, "keypoints": kps,
+                         "num_keypoints": int(np.count_nonzero(vis > 0)),
+                         "bbox": [round(float(x0), 3), round(float(y0), 3),
+                                  round(float(x1 - x0), 3), round(float(y1 - y0), 3)],
+                         "area": round(area, 3), "iscrowd": 0})
+        ugvs_gt.append({
+            "annotation_id": ann_id,
+            "T_world_ugv": np.round(u.T_world_ugv, 9).tolist(),
+            "T_cam_ugv": np.round(u.T_cam_ugv, 9).tolist(),
+            "corners_px": [None if not front[c] else [round(float(px[c, 0]), 4),
+                                                      round(float(px[c, 1]), 4)]
+                           for c in range(4)],
+            "visibility": [int(v) for v in vis]})
+    return {"id": image_id, "file_name": file_name, "width": int(w), "height": int(h),
+            "ugv_gt": {"scene": frame.spec.kind, "seed": int(seed), "ugvs": ugvs_gt,
+                       "T_cam_world": np.round(frame.T_cam_world, 9).tolist()}}, anns
+
+
+# ---------------------------------------------------------------------- writer
+@dataclass(frozen=True)
+class WriteOptions:
+    """Arguments of one dataset; a resumed run must match them exactly."""
+
+    n: int
+    seed: int
+    splits: dict[str, float]
+    image_format: str = "jpg"
+    jpeg_quality: int = 95
+    camera_jitter: bool = True
+
+    def manifest(self) -> dict:
+        return {"format_version": FORMAT_VERSION, "n": self.n, "seed": self.seed,
+                "splits": self.splits, "image_format": self.image_format,
+                "jpeg_quality": self.jpeg_quality, "camera_jitter": self.camera_jitter}
+
+
+def _prepare_out(out: Path, opts: WriteOptions, force: bool) -> bool:
+    """Check/create the output directory. Returns True when resuming a matching run."""
+    if out.exists() and not out.is_dir():
+        raise DatasetError(f"--out {out}: exists and is not a directory")
+    manifest_path = out / WORK_DIR / "manifest.json"
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            if manifest_path.exists():
+                try:
+                    old = json.loads(manifest_path.read_text(encoding="utf-8"))
+                except (OSError, json.JSONDecodeError):
+                    old = None
+                if old == json.loads(json.dumps(opts.manifest())):
+                    return True
+                raise DatasetError(f"--out {out}: holds a render with other arguments "
+                                   f"({old}); use --force to replace it")
+            raise DatasetError(f"--out {out}: directory is not empty; use --force to write "
+                               "into it (replaces images/, the split JSON files and .render/)")
+        for name in ("images", WORK_DIR):
+            if (out / name).is_dir():
+                shutil.rmtree(out / name)
+        for split in opts.splits:
+            (out / f"{split}.json").unlink(missing_ok=True)
+    try:
+        (out / WORK_DIR / "records").mkdir(parents=True, exist_ok=True)
+        probe = out / WORK_DIR / ".write_probe"
+        probe.write_text("ok", encoding="utf-8")
+        probe.unlink()
+    except OSError as exc:
+        raise DatasetError(f"--out {out}: not writable ({exc.strerror or exc})") from None
+    manifest_path.write_text(json.dumps(opts.manifest(), indent=1), encoding="utf-8")
+    return False
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(config_path: str | None) -> None:
+    cv2.setNumThreads(1)
+    from recovery.config import load_config
+    scene = Scene.from_config(load_config(config_path) if config_path else load_config())
+    _WORKER["renderer"] = Renderer(scene)
+
+
+def _worker_job(job: tuple) -> int:
+    sample, seed, split, out, opts = job
+    renderer: Renderer = _WORKER["renderer"]
+    image_id = sample.index + 1
+    frame = render_sample(renderer, sample, seed, camera_jitter=opts.camera_jitter)
+    rel = f"images/{split}/{image_id:06d}.{opts.image_format}"
+    path = Path(out) / rel
+    params = [cv2.IMWRITE_JPEG_QUALITY, opts.jpeg_quality] if opts.image_format == "jpg" else \
+        [cv2.IMWRITE_PNG_COMPRESSION, 3]
+    ok, buf = cv2.imencode("." + opts.image_format, frame.image, params)
+    if not ok:
+        raise RuntimeError(f"encoding image {image_id} failed")
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
+    image, anns = coco_records(frame, image_id, rel, seed)
+    image["ugv_gt"]["camera"] = _camera_record(renderer.scene)
+    image["ugv_gt"]["sample"] = {"kind": sample.kind, "group": sample.group,
+                                 "occluded": sample.occluded}
+    rec = Path(out) / WORK_DIR / "records" / f"{image_id:06d}.json"
+    tmp = rec.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"split": split, "image": image, "annotations": anns}),
+                   encoding="utf-8")
+    os.replace(tmp, rec)
+    return image_id
+
+
+def _camera_record(scene: Scene) -> dict:
+    K = scene.camera.K
+    return {"fx": float(K[0, 0]), "fy": float(K[1, 1]), "cx": float(K[0, 2]),
+            "cy": float(K[1, 2]), "distortion": [float(v) for v in scene.camera.distortion],
+            "width": int(scene.camera.width), "height": int(scene.camera.height)}
+
+
+def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, float] | None = None,
+                  force: bool = False, workers: int = 2, config_path: str | None = None,
+                  image_format: str = "jpg", jpeg_quality: int = 95, camera_jitter: bool = True,
+                  progress: bool = True) -> dict[str, Path]:
+    """Render ``n`` frames into ``out`` as COCO keypoint files; returns {split: json path}.
+
+    Resumes a previous run with the same arguments; a non-empty ``out`` that is not such a run
+    is a :class:`DatasetError` unless ``force``. ``workers`` processes render in parallel
+    (1 = in this process).
+    """
+    if n <= 0:
+        raise DatasetError(f"--n must be > 0, got {n}")
+    if image_format not in ("jpg", "png"):
+        raise DatasetError(f"image format must be jpg or png, got {image_format!r}")
+    if not 1 <= jpeg_quality <= 100:
+        raise DatasetError(f"JPEG quality must be in 1..100, got {jpeg_quality}")
+    splits = splits or {"train": 0.75, "val": 0.25}
+    opts = WriteOptions(n=n, seed=seed, splits=dict(splits), image_format=image_format,
+                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter)
+    out = Path(out)
+    resuming = _prepare_out(out, opts, force)
+    from recovery.config import load_config
+    scene = Scene.from_config(load_config(config_path) if config_path else load_config())
+    samples = sample_frames(n, seed, scene)
+    split_of = assign_splits(samples, opts.splits, seed)
+    for name in opts.splits:
+        (out / "images" / name).mkdir(parents=True, exist_ok=True)
+    rec_dir = out / WORK_DIR / "records"
+    todo = [s for s in samples if not (rec_dir / f"{s.index + 1:06d}.json").exists()]
+    if resuming:
+        log.info("resuming %s: %d of %d frames left", out, len(todo), n)
+    jobs = [(s, seed, split_of[s.index], str(out), opts) for s in todo]
+    bar = _progress(len(jobs), progress)
+    if workers <= 1 or len(jobs) < 8:
+        _worker_init(config_path)
+        for job in jobs:
+            _worker_job(job)
+            bar.update(1)
+    else:
+        import multiprocessing as mp
+        ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+        with ctx.Pool(workers, initializer=_worker_init, initargs=(config_path,)) as pool:
+            for _ in pool.imap_unordered(_worker_job, jobs, chunksize=4):
+                bar.update(1)
+    bar.close()
+    return _assemble(out, samples, split_of, opts)
+
+
+def _progress(total: int, enabled: bool):
+    try:
+        from tqdm import tqdm
+        return tqdm(total=total, unit="frame", disable=not enabled, desc="render")
+    except ImportError:   # pragma: no cover - tqdm is a dependency
+        class _Null:
+            def update(self, k): ...
+            def close(self): ...
+        return _Null()
+
+
+def _assemble(out: Path, samples: Sequence[FrameSample], split_of: list[str],
+              opts: WriteOptions) -> dict[str, Path]:
+    data = {name: {"info": {"description": "ugv-recovery synthetic renders", "seed": opts.seed,
+                            "version": FORMAT_VERSION},
+                   "licenses": [], "categories": [CATEGORY], "images": [], "annotations": []}
+            for name in opts.splits}
+    for s in samples:
+        image_id = s.index + 1
+        rec = json.loads((out / WORK_DIR / "records" / f"{image_id:06d}.json")
+                         .read_text(encoding="utf-8"))
+        d = data[rec["split"]]
+        d["images"].append(rec["image"])
+        d["annotations"].extend(rec["annotations"])
+    paths = {}
+    for name, d in data.items():
+        path = out / f"{name}.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(d), encoding="utf-8")
+        os.replace(tmp, path)
+        paths[name] = path
+    return paths
+
+
+# ---------------------------------------------------------------------- preview
+COLOURS = ((0, 0, 255), (0, 200, 0), (255, 80, 0), (0, 220, 255))   # k1 red .. k4 yellow
+
+
+def draw_ground_truth(image: np.ndarray, corners: np.ndarray, visibility: np.ndarray
+                      ) -> np.ndarray:
+    """Copy of ``image`` with the quad, corners (filled = visible, ring = occluded) and a k1
+    label drawn; corners with v = 0 are not drawn."""
+    im = image.copy()
+    for a, b in EDGES:
+        if visibility[a] > 0 and visibility[b] > 0:
+            cv2.line(im, tuple(int(v) for v in np.round(corners[a] * 16)),
+                     tuple(int(v) for v in np.round(corners[b] * 16)), (255, 255, 255), 1,
+                     cv2.LINE_AA, 4)
+    for c in range(4):
+        if visibility[c] == 0:
+            continue
+        p = tuple(int(v) for v in np.round(corners[c]))
+        cv2.circle(im, p, 4, COLOURS[c], -1 if visibility[c] == 2 else 1, cv2.LINE_AA)
+        if c == 0:
+            cv2.putText(im, "k1", (p[0] + 5, p[1] - 5), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                        COLOURS[0], 1, cv2.LINE_AA)
+    return im
+
+
+def contact_sheet(tiles: Iterable[tuple[np.ndarray, str]], path: str | Path, cols: int = 4,
+                  scale: float = 0.5) -> Path:
+    """Save a grid of (image, caption) tiles as one PNG/JPEG at ``path``."""
+    ims = []
+    for img, caption in tiles:
+        t = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        cv2.putText(t, caption, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(t, caption, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+        ims.append(t)
+    if not ims:
+        raise DatasetError("contact sheet: no images")
+    h, w = ims[0].shape[:2]
+    while len(ims) % cols:
+        ims.append(np.zeros((h, w, 3), np.uint8))
+    rows = [np.hstack(ims[i:i + cols]) for i in range(0, len(ims), cols)]
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), np.vstack(rows)):
+        raise DatasetError(f"could not write the contact sheet to {path}")
+    return path
+
+
+def preview_from_dataset(out: str | Path, path: str | Path, count: int = 16, seed: int = 0
+                         ) -> Path:
+    """Contact sheet of ``count`` random frames of a written dataset, ground truth drawn."""
+    from recovery.coco import load_coco_keypoints
+    out = Path(out)
+    items = []
+    for js in sorted(out.glob("*.json")):
+        ds = load_coco_keypoints(js)
+        items += [(img, js.stem) for img in ds.images]
+    rng = np.random.default_rng(seed)
+    pick = rng.choice(len(items), size=min(count, len(items)), replace=False)
+    tiles = []
+    for i in sorted(pick):
+        img, split = items[int(i)]
+        im = cv2.imread(str(img.path), cv2.IMREAD_COLOR)
+        for u in img.ugvs:
+            corners = u.true_corners if u.true_corners is not None else u.keypoints
+            im = draw_ground_truth(im, np.nan_to_num(corners), u.visibility)
+        scene = (img.extra or {}).get("scene", "?")
+        vis = " ".join("".join(str(int(v)) for v in u.visibility) for u in img.ugvs) or "neg"
+        tiles.append((im, f"{split} {img.image_id} {scene} v={vis}"))
+    return contact_sheet(tiles, path)
+
+
+def preview_rendered(path: str | Path, count: int = 16, seed: int = 0,
+                     config_path: str | None = None) -> Path:
+    """Contact sheet of ``count`` freshly rendered frames (the dataset's sampler and seed)."""
+    from recovery.config import load_config
+    scene = Scene.from_config(load_config(config_path) if config_path else load_config())
+    renderer = Renderer(scene)
+    samples = sample_frames(max(count * 4, 64), seed, scene)
+    rng = np.random.default_rng(seed)
+    pick = sorted(int(i) for i in rng.choice(len(samples), size=count, replace=False))
+    tiles = []
+    for i in pick:
+        fr = render_sample(renderer, samples[i], seed)
+        im = fr.image
+        for u in fr.ugvs:
+            im = draw_ground_truth(im, np.nan_to_num(u.corners_px), u.visibility)
+        vis = " ".join("".join(str(int(v)) for v in u.visibility) for u in fr.ugvs) or "neg"
+        tiles.append((im, f"{samples[i].kind} {fr.spec.kind} v={vis}"))
+    return contact_sheet(tiles, path)

@@ -1,0 +1,254 @@
+"""The crawler UGV model: deck box with the paper's dimensions, lower hull, two tracks along the
+sides, and details that make the front differ from the rear.
+
+Frame F^R (metres): origin at the UGV centre, X starboard, Y forward, Z up; the deck's top face
+spans x in [-W/2, W/2], y in [-L/2, L/2] at z = +H/2 (its corners are k1..k4), the tracks touch
+the ground at z = -H/2.
+
+Front (+Y): a sensor head with a lens on top, two headlights and a grille on the front face.
+Rear (-Y): a hatch with a carry handle, a mast with a beacon and a whip antenna, tail lights and a
+connector panel on the rear face. Lid seams and bolts on the top; road wheels on the tracks.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from hil.render.mesh import Face, Part, box, extrude_x, quad
+from hil.render.noise import periodic_noise
+
+#: Livery base colours (BGR): olive, dark green, sand, black, grey, safety orange, navy, white.
+LIVERY_COLOURS = ((55, 95, 90), (50, 80, 55), (115, 160, 190), (38, 38, 40), (110, 112, 108),
+                  (30, 120, 215), (110, 65, 35), (185, 188, 185))
+PX_PER_M = 500.0
+
+
+@dataclass(frozen=True)
+class Livery:
+    """Paint scheme of one UGV: colours and the face textures (BGR uint8)."""
+
+    index: int
+    body: tuple[float, float, float]
+    textures: dict[str, np.ndarray] = field(repr=False)
+
+
+def _paint(rng: np.random.Generator, w: int, h: int, colour) -> np.ndarray:
+    base = np.asarray(colour, np.float32)
+    wear = periodic_noise(rng, (h, w), 2.5)
+    fine = rng.standard_normal((h, w)).astype(np.float32)
+    img = base * (1 + 0.06 * wear[..., None]) + 4 * fine[..., None]
+    dirt = np.clip(periodic_noise(rng, (h, w), 2.0) - 0.8, 0, None)[..., None]
+    img = img * (1 - 0.25 * dirt) + np.array([50, 70, 90], np.float32) * 0.25 * dirt
+    return img
+
+
+def _top_texture(rng, colour, W, L) -> np.ndarray:
+    w, h = int(W * PX_PER_M), int(L * PX_PER_M)   # texture x = UGV x, texture up = UGV +y
+    img = _paint(rng, w, h, colour)
+    dark = tuple(float(c) * 0.45 for c in colour)
+    m = int(0.012 * PX_PER_M)
+    cv2.rectangle(img, (m, m), (w - 1 - m, h - 1 - m), dark, 1, cv2.LINE_AA)
+    # Lid seams: front lid (near the top of the texture = front) and a middle seam.
+    def y_of(yr):  # UGV y (m) -> texture row
+        return int(round((L / 2 - yr) * PX_PER_M))
+    for yr in (L / 2 - 0.17, -0.03):
+        cv2.line(img, (m, y_of(yr)), (w - 1 - m, y_of(yr)), dark, 2, cv2.LINE_AA)
+    # Front lid slightly different shade.
+    img[m + 1:y_of(L / 2 - 0.17) - 1, m + 1:w - 1 - m] *= 1.07
+    # Bolts at lid corners.
+    for yr in (L / 2 - 0.03, L / 2 - 0.15, -0.01, -0.05, -L / 2 + 0.03):
+        for xr in (-W / 2 + 0.03, W / 2 - 0.03):
+            c = (int((xr + W / 2) * PX_PER_M), y_of(yr))
+            cv2.circle(img, c, 3, tuple(float(v) * 0.6 for v in colour), -1, cv2.LINE_AA)
+            cv2.circle(img, (c[0] - 1, c[1] - 1), 1, tuple(min(255.0, float(v) * 1.5 + 30)
+                                                          for v in colour), -1, cv2.LINE_AA)
+    # Vent slots on the front lid, starboard side.
+    for i in range(5):
+        x0 = int((W / 2 - 0.13) * PX_PER_M) + i * 9
+        cv2.rectangle(img, (x0, y_of(L / 2 - 0.05)), (x0 + 4, y_of(L / 2 - 0.12)),
+                      (25, 25, 25), -1, cv2.LINE_AA)
+    # A warning label on the rear port quarter.
+    lx, ly = int(0.05 * PX_PER_M), y_of(-L / 2 + 0.09)
+    cv2.rectangle(img, (lx, ly - 18), (lx + 34, ly), (30, 200, 230), -1, cv2.LINE_AA)
+    cv2.rectangle(img, (lx + 3, ly - 15), (lx + 31, ly - 3), (20, 20, 20), 1, cv2.LINE_AA)
+    # Edge wear: lighter rim.
+    rim = np.zeros((h, w), np.float32)
+    cv2.rectangle(rim, (0, 0), (w - 1, h - 1), 1.0, 3)
+    img = img * (1 + 0.15 * rim[..., None])
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _front_texture(rng, colour, W, Hd) -> np.ndarray:
+    w, h = int(W * PX_PER_M), int(Hd * PX_PER_M)
+    img = _paint(rng, w, h, tuple(float(c) * 0.8 for c in colour))
+    # Black bumper band at the bottom, grille slots in the middle.
+    cv2.rectangle(img, (0, h - 12), (w - 1, h - 1), (28, 28, 30), -1)
+    for i in range(9):
+        x0 = w // 2 - 45 + i * 10
+        cv2.rectangle(img, (x0, 8), (x0 + 5, h - 18), (20, 20, 22), -1, cv2.LINE_AA)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _rear_texture(rng, colour, W, Hd) -> np.ndarray:
+    w, h = int(W * PX_PER_M), int(Hd * PX_PER_M)
+    img = _paint(rng, w, h, colour)
+    # Connector panel with round plugs, a tow eye below.
+    cv2.rectangle(img, (w // 2 - 40, 6), (w // 2 + 40, h - 10), (45, 45, 48), -1, cv2.LINE_AA)
+    for i in range(3):
+        cv2.circle(img, (w // 2 - 24 + 24 * i, h // 2 - 2), 7, (90, 95, 100), -1, cv2.LINE_AA)
+        cv2.circle(img, (w // 2 - 24 + 24 * i, h // 2 - 2), 3, (20, 20, 20), -1, cv2.LINE_AA)
+    cv2.rectangle(img, (0, h - 6), (w - 1, h - 1), (30, 30, 30), -1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _side_texture(rng, colour, L, Hd) -> np.ndarray:
+    w, h = int(L * PX_PER_M), int(Hd * PX_PER_M)
+    img = _paint(rng, w, h, tuple(float(c) * 0.92 for c in colour))
+    cv2.line(img, (0, h - 4), (w - 1, h - 4), tuple(float(c) * 0.5 for c in colour), 2)
+    # Recessed side handle and a small ID plate.
+    cv2.rectangle(img, (w // 2 - 35, 12), (w // 2 + 35, 26), (25, 25, 25), -1, cv2.LINE_AA)
+    cv2.rectangle(img, (40, 10), (80, 28), (200, 200, 200), -1, cv2.LINE_AA)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def track_profile(L: float, H: float, deck_bottom: float) -> np.ndarray:
+    """Convex y-z outline of a track (counter-clockwise, y right, z up), metres."""
+    zb, zt = -H / 2, deck_bottom
+    lf = L / 2 + 0.015
+    a = L / 2 - 0.075
+    return np.array([[-a, zb], [a, zb], [lf - 0.012, zb + 0.05], [lf, zb + 0.085],
+                     [lf - 0.02, zt], [-lf + 0.02, zt], [-lf, zb + 0.085],
+                     [-lf + 0.012, zb + 0.05]])
+
+
+def _track_texture(profile: np.ndarray) -> np.ndarray:
+    """Texture over the profile's bounding box: rubber band with lugs, road wheels, sprocket."""
+    ymin, zmin = profile.min(axis=0)
+    ymax, zmax = profile.max(axis=0)
+    w, h = int((ymax - ymin) * PX_PER_M), int((zmax - zmin) * PX_PER_M)
+    img = np.full((h, w, 3), 34, np.float32)
+    to_px = lambda y, z: (int(round((y - ymin) * PX_PER_M)), int(round((zmax - z) * PX_PER_M)))  # noqa: E731
+    poly = np.array([to_px(y, z) for y, z in profile], np.int32)
+    cv2.polylines(img, [poly], True, (22, 22, 24), 12, cv2.LINE_AA)
+    # Lugs along the band.
+    for i in range(len(poly)):
+        p, q = poly[i].astype(float), poly[(i + 1) % len(poly)].astype(float)
+        n = int(np.linalg.norm(q - p) / 11)
+        for t in np.linspace(0, 1, max(n, 1), endpoint=False):
+            c = p + (q - p) * t
+            cv2.circle(img, (int(c[0]), int(c[1])), 2, (55, 55, 58), -1, cv2.LINE_AA)
+    # Road wheels along the bottom, a sprocket at the rear (left of the texture: -y) and an idler.
+    r = int(0.036 * PX_PER_M)
+    zc = zmin + 0.045
+    for yw in np.linspace(ymin + 0.17, ymax - 0.17, 4):
+        c = to_px(yw, zc)
+        cv2.circle(img, c, r, (70, 72, 76), -1, cv2.LINE_AA)
+        cv2.circle(img, c, r - 6, (95, 98, 102), -1, cv2.LINE_AA)
+        cv2.circle(img, c, 5, (30, 30, 32), -1, cv2.LINE_AA)
+    for yw, rr, teeth in ((ymin + 0.055, 0.042, 10), (ymax - 0.055, 0.036, 0)):
+        c = to_px(yw, zmin + 0.075)
+        rp = int(rr * PX_PER_M)
+        cv2.circle(img, c, rp, (80, 82, 88), -1, cv2.LINE_AA)
+        for k in range(teeth):
+            a = 2 * np.pi * k / teeth
+            e = (int(c[0] + (rp + 3) * np.cos(a)), int(c[1] + (rp + 3) * np.sin(a)))
+            cv2.line(img, c, e, (60, 62, 66), 3, cv2.LINE_AA)
+        cv2.circle(img, c, rp // 2, (40, 40, 44), -1, cv2.LINE_AA)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+@lru_cache(maxsize=32)
+def livery(index: int, W: float = 0.48, L: float = 0.72, deck_h: float = 0.085) -> Livery:
+    """Deterministic livery ``index`` (any int; the colour cycles through LIVERY_COLOURS)."""
+    rng = np.random.default_rng([int(index), 0x06A7])
+    colour = tuple(float(c) for c in np.clip(
+        np.asarray(LIVERY_COLOURS[index % len(LIVERY_COLOURS)], float) * rng.uniform(0.85, 1.15)
+        + rng.normal(0, 6, 3), 10, 245))
+    tex = {"top": _top_texture(rng, colour, W, L), "front": _front_texture(rng, colour, W, deck_h),
+           "rear": _rear_texture(rng, colour, W, deck_h), "side": _side_texture(rng, colour, L, deck_h)}
+    return Livery(index=int(index), body=colour, textures=tex)
+
+
+@lru_cache(maxsize=64)
+def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bool
+                  ) -> tuple[Part, ...]:
+    """The crawler's parts in F^R, in draw order classes (``Part.layer``)."""
+    lv = livery(livery_index, W, L)
+    h2 = H / 2
+    deck_h = 0.085
+    deck_bottom = h2 - deck_h
+    white = (255.0, 255.0, 255.0)
+    parts: list[Part] = []
+    # Lower hull between the tracks (only its ends show).
+    hull = box(-W / 2 + 0.08, W / 2 - 0.08, -L / 2 + 0.04, L / 2 - 0.04, -h2 + 0.045, deck_bottom,
+               (40, 42, 44), skip=("top", "left", "right"), tag="hull")
+    parts.append(Part(tuple(hull), "hull", layer=0))
+    # Tracks.
+    prof = track_profile(L, H, deck_bottom)
+    ttex = _track_texture(prof)
+    for sign in (-1, 1):
+        x_in, x_out = W / 2 - 0.078, W / 2 - 0.004
+        x0, x1 = (x_in, x_out) if sign > 0 else (-x_out, -x_in)
+        faces = extrude_x(prof, x0, x1, (36, 36, 38), side_color=white, side_texture=ttex,
+                          texture_side="+x" if sign > 0 else "-x", tag=f"track{sign:+d}")
+        inner = ".side-x" if sign > 0 else ".side+x"
+        faces = [f for f in faces if not f.tag.endswith(inner)]
+        parts.append(Part(tuple(faces), f"track{sign:+d}", layer=1))
+    # Deck with textured faces, and coplanar decals (lamps) after their host face.
+    t = lv.textures
+    deck = box(-W / 2, W / 2, -L / 2, L / 2, deck_bottom, h2, white, skip=("bottom",),
+               textures={"top": t["top"], "front": t["front"], "rear": t["rear"],
+                         "right": t["side"], "left": t["side"]}, tag="deck")
+    eps = 0.002
+    head = (235, 250, 255) if lights_on else (150, 165, 170)
+    tail = (40, 40, 235) if lights_on else (40, 40, 130)
+    zl0, zl1 = deck_bottom + 0.03, deck_bottom + 0.062
+    for xc in (-W / 2 + 0.07, W / 2 - 0.07):
+        a, b = xc - 0.035, xc + 0.035
+        deck.append(quad([b, L / 2 + eps, zl0], [a, L / 2 + eps, zl0], [a, L / 2 + eps, zl1],
+                         [b, L / 2 + eps, zl1], head, emissive=lights_on, tag="headlight"))
+        deck.append(quad([a, -L / 2 - eps, zl0], [b, -L / 2 - eps, zl0], [b, -L / 2 - eps, zl1],
+                         [a, -L / 2 - eps, zl1], tail, emissive=lights_on, tag="taillight"))
+    parts.append(Part(tuple(deck), "deck", layer=2))
+    dark = (48, 50, 52)
+    body = lv.body
+    # Rear hatch (flat, lies on the deck: drawn before the tall details).
+    hatch = box(-0.13, 0.13, -L / 2 + 0.05, -L / 2 + 0.25, h2, h2 + 0.012,
+                tuple(float(c) * 0.85 for c in body), skip=("bottom",), tag="hatch")
+    parts.append(Part(tuple(hatch), "hatch", layer=3))
+    # Details on top, sorted by distance at draw time.
+    lens_tex = np.full((40, 90, 3), 45, np.uint8)
+    cv2.circle(lens_tex, (45, 20), 14, (15, 15, 15), -1, cv2.LINE_AA)
+    cv2.circle(lens_tex, (45, 20), 14, (120, 120, 120), 2, cv2.LINE_AA)
+    cv2.circle(lens_tex, (40, 15), 3, (210, 210, 210), -1, cv2.LINE_AA)
+    cv2.circle(lens_tex, (75, 20), 4, (40, 200, 40) if lights_on else (30, 60, 30), -1)
+    sensor = box(-0.09, 0.09, L / 2 - 0.11, L / 2 - 0.03, h2, h2 + 0.065, dark,
+                 textures={"front": lens_tex}, colors={"front": white}, skip=("bottom",),
+                 tag="sensor")
+    parts.append(Part(tuple(sensor), "sensor", layer=4))
+    yh = -L / 2 + 0.15
+    for xp in (-0.065, 0.065):
+        post = box(xp - 0.01, xp + 0.01, yh - 0.01, yh + 0.01, h2 + 0.012, h2 + 0.05, (30, 30, 30),
+                   skip=("bottom",), tag="handle_post")
+        parts.append(Part(tuple(post), "handle_post", layer=4))
+    bar = box(-0.075, 0.075, yh - 0.011, yh + 0.011, h2 + 0.05, h2 + 0.066, (30, 30, 30),
+              skip=("bottom",), tag="handle")
+    parts.append(Part(tuple(bar), "handle", layer=4))
+    mx, my = W / 2 - 0.07, -L / 2 + 0.06
+    mast = box(mx - 0.018, mx + 0.018, my - 0.018, my + 0.018, h2, h2 + 0.2, dark,
+               skip=("bottom",), tag="mast")
+    beacon = box(mx - 0.022, mx + 0.022, my - 0.022, my + 0.022, h2 + 0.2, h2 + 0.235,
+                 (20, 140, 240), skip=("bottom",), tag="beacon")
+    parts.append(Part(tuple(mast), "mast", layer=4))
+    parts.append(Part(tuple(beacon), "beacon", layer=5))
+    return tuple(parts)
+
+
+def antenna_segment(W: float, L: float, H: float) -> np.ndarray:
+    """The whip antenna at the rear port corner as a (2, 3) segment in F^R (m)."""
+    x, y = -W / 2 + 0.05, -L / 2 + 0.04
+    return np.array([[x, y, H / 2], [x, y, H / 2 + 0.42]])

@@ -1,0 +1,407 @@
+"""The scene renderer: the carrier camera's view of crawler UGVs on textured ground.
+
+Pipeline per frame (all on the undistorted ideal canvas, then one distortion remap):
+ground texture through the ground-plane homography (tile wrapped, coarse colour map, far-field
+low-pass) -> painted markings -> cast shadows (objects' own, along the light, and large random
+ones) -> hanging frame -> distractors and UGVs far to near (painter's algorithm, back faces
+culled, textured and flat-shaded faces) -> motion blur of moving UGVs -> lens distortion ->
+photometric chain.
+
+Ground truth (:class:`UgvTruth`): the corners are ``CameraModel.project`` of the UGV's corner
+model under ``T_cam_world @ T_world_ugv``, exactly what the renderer draws (the remap is built
+from the same camera model). Visibility per corner: 0 outside the image (or behind the camera),
+1 inside but covered by an object drawn in front of the UGV (a distractor or another UGV) or
+when the UGV's top face is turned away from the camera, 2 visible. The UGV's own thin details
+(mast, antenna, handle) do not make a corner occluded.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike
+
+from hil.render.canvas import IdealCanvas
+from hil.render.crawler import antenna_segment, crawler_parts
+from hil.render.mesh import Part
+from hil.render.objects import distractor_parts, hanging_frame_parts
+from hil.render.photometric import PhotometricChain, line_kernel
+from hil.render.raster import (NEAR, CompiledPart, DrawnFace, clip_near, compile_part, draw_part,
+                               fill_poly)
+from hil.render.spec import SceneSpec
+from hil.render.textures import TILE, ground_texture
+from recovery.geometry import Scene, ground_z, planar_pose, transform_points
+
+
+@dataclass(frozen=True)
+class UgvTruth:
+    """Ground truth of one rendered UGV.
+
+    ``corners_px`` (4, 2) true projected pixels of k1..k4 in the output image (even outside it;
+    NaN rows for corners behind the camera), ``visibility`` (4,) COCO flags 0/1/2.
+    """
+
+    T_world_ugv: np.ndarray
+    T_cam_ugv: np.ndarray
+    corners_px: np.ndarray
+    visibility: np.ndarray
+
+
+@dataclass(frozen=True)
+class RenderedFrame:
+    """A rendered BGR uint8 image and its ground truth."""
+
+    image: np.ndarray = field(repr=False)
+    T_cam_world: np.ndarray
+    ugvs: tuple[UgvTruth, ...]
+    spec: SceneSpec
+
+
+@dataclass
+class _Object:
+    name: str
+    parts: list[CompiledPart]
+    T_world_obj: np.ndarray
+    tint: np.ndarray
+    is_ugv: bool = False
+    ugv_index: int = -1
+    drawn: list[DrawnFace] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class _FarMaps:
+    """Row bands (row0, row1, float32 weights) of the far-field blur, haze and sky blends."""
+
+    blur: tuple[int, int, np.ndarray] | None
+    haze: tuple[int, int, np.ndarray] | None
+    sky: tuple[int, int, np.ndarray] | None
+
+
+def _band(w: np.ndarray) -> tuple[int, int, np.ndarray] | None:
+    rows = np.nonzero(w.max(axis=1) > 1e-3)[0]
+    if len(rows) == 0:
+        return None
+    r0, r1 = int(rows[0]), int(rows[-1]) + 1
+    return r0, r1, np.ascontiguousarray(w[r0:r1], dtype=np.float32)
+
+
+class Renderer:
+    """Renders frames for one :class:`~recovery.geometry.Scene` (camera model and UGV size).
+
+    ``render`` is deterministic: the same poses, spec and ``T_cam_world`` give the same bytes.
+    Not thread-safe (caches); use one instance per process.
+    """
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        self.canvas = IdealCanvas.for_camera(scene.camera)
+        self.ground_z = ground_z(scene.ugv, scene.frame)
+        self.photometric = PhotometricChain(scene.camera.width, scene.camera.height)
+        self._compiled: dict[int, tuple[Part, CompiledPart]] = {}
+        self._far_cache: dict[bytes, _FarMaps] = {}
+        u = scene.ugv
+        self._antenna = antenna_segment(u.width, u.length, u.height)
+        f = scene.frame
+        self._frame_parts = [compile_part(p) for p in hanging_frame_parts(f.length, f.width,
+                                                                          f.height)]
+
+    # ------------------------------------------------------------------ helpers
+    def _compile(self, part: Part) -> CompiledPart:
+        hit = self._compiled.get(id(part))
+        if hit is not None and hit[0] is part:
+            return hit[1]
+        cp = compile_part(part)
+        if len(self._compiled) > 4096:
+            self._compiled.clear()
+        self._compiled[id(part)] = (part, cp)
+        return cp
+
+    def _ground_poly_px(self, T_cam_world: np.ndarray, xy: np.ndarray, z: float) -> np.ndarray:
+        pts = np.column_stack([xy, np.full(len(xy), z)])
+        pc = clip_near(transform_points(T_cam_world, pts))
+        return self.canvas.project(pc) if len(pc) >= 3 else np.zeros((0, 2))
+
+    def _far_maps(self, T_cam_world: np.ndarray) -> _FarMaps:
+        """Distance-dependent blend weights on the canvas for this camera pose (cached)."""
+        key = T_cam_world.tobytes()
+        hit = self._far_cache.get(key)
+        if hit is not None:
+            return hit
+        wc, hc = self.canvas.size
+        step = 4
+        us, vs = np.meshgrid(np.arange(0, wc + step, step, dtype=np.float64),
+                             np.arange(0, hc + step, step, dtype=np.float64))
+        Kinv = np.linalg.inv(self.canvas.K)
+        R_wc = T_cam_world[:3, :3].T
+        C = -R_wc @ T_cam_world[:3, 3]
+        rays = np.stack([us, vs, np.ones_like(us)], axis=-1) @ (R_wc @ Kinv).T
+        dz = rays[..., 2]
+        height = C[2] - self.ground_z
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist = np.where(dz < -1e-6, height * np.linalg.norm(rays, axis=-1) / -dz, 1e4)
+        # Sample the coarse grid at canvas pixel coordinates (grid node j is at pixel j * step).
+        gx, gy = np.meshgrid(np.arange(wc, dtype=np.float32) / step,
+                             np.arange(hc, dtype=np.float32) / step)
+        dist_full = cv2.remap(dist.astype(np.float32), gx, gy, cv2.INTER_LINEAR)
+        blur_w = np.clip((dist_full - 4.0) * (1.0 / 8.0), 0.0, 1.0)
+        haze_w = np.clip((dist_full - 12.0) * (1.0 / 60.0), 0.0, 0.45)
+        sky_w = cv2.remap((dz >= -2e-3).astype(np.float32), gx, gy, cv2.INTER_LINEAR)
+        haze_w = np.maximum(haze_w, sky_w)
+        maps = _FarMaps(blur=_band(blur_w), haze=_band(haze_w), sky=_band(sky_w))
+        if len(self._far_cache) > 8:
+            self._far_cache.clear()
+        self._far_cache[key] = maps
+        return maps
+
+    # ------------------------------------------------------------------ ground
+    def _ground(self, spec: SceneSpec, T_cam_world: np.ndarray, shadow_mask: np.ndarray | None,
+                shadow_box: tuple[int, int, int, int] | None, shadow_gain: float) -> np.ndarray:
+        wc, hc = self.canvas.size
+        R, t = T_cam_world[:3, :3], T_cam_world[:3, 3]
+        H = self.canvas.K @ np.column_stack([R[:, 0], R[:, 1], R[:, 2] * self.ground_z + t])
+        Hinv = np.linalg.inv(H)
+        tex = ground_texture(spec.kind, spec.variant)
+        c, s = np.cos(spec.tex_rotation), np.sin(spec.tex_rotation)
+
+        def tex_map(px_per_m: float) -> np.ndarray:
+            ox, oy = spec.tex_offset
+            return np.array([[px_per_m * c, -px_per_m * s, ox * px_per_m],
+                             [px_per_m * s, px_per_m * c, oy * px_per_m], [0.0, 0.0, 1.0]])
+
+        M = tex_map(TILE / (tex.metres * spec.tex_scale)) @ Hinv
+        ground = cv2.warpPerspective(tex.detail, M, (wc, hc),
+                                     flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                     borderMode=cv2.BORDER_WRAP)
+        for mk in spec.markings:
+            px = self._ground_poly_px(T_cam_world, np.asarray(mk.polygon, float), self.ground_z)
+            if len(px) >= 3:
+                fill_poly(ground, px, tuple(float(v) for v in mk.colour))
+        far = self._far_maps(T_cam_world)
+        if far.blur is not None:
+            r0, r1, w = far.blur
+            band = ground[r0:r1]
+            band[...] = cv2.blendLinear(band, cv2.GaussianBlur(band, (0, 0), 1.1), 1.0 - w, w)
+        # Coarse colour map (with tint and light colour) at quarter resolution, as a uint8 gain.
+        q = 4
+        S = np.array([[q, 0, (q - 1) / 2], [0, q, (q - 1) / 2], [0, 0, 1.0]])
+        mn = tex.macro.shape[0]
+        Mm = tex_map(mn / (tex.macro_metres * spec.tex_scale)) @ Hinv @ S
+        macro = cv2.warpPerspective(tex.macro, Mm, (wc // q + 1, hc // q + 1),
+                                    flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                    borderMode=cv2.BORDER_WRAP)
+        gain_rgb = np.asarray(spec.ground_tint, np.float32) * np.asarray(spec.light.colour,
+                                                                          np.float32)
+        macro = np.clip(macro * (gain_rgb * 128.0), 0, 255).astype(np.uint8)
+        macro = cv2.resize(macro, (wc, hc), interpolation=cv2.INTER_LINEAR)
+        ground = cv2.multiply(ground, macro, scale=1.0 / 128.0)
+        if shadow_mask is not None and shadow_box is not None:
+            x0, y0, x1, y1 = shadow_box
+            roi = ground[y0:y1, x0:x1]
+            m = shadow_mask[y0:y1, x0:x1]
+            dark = cv2.convertScaleAbs(roi, alpha=shadow_gain)
+            roi[...] = cv2.blendLinear(roi, dark, 1.0 - m, m)
+        if far.haze is not None:
+            r0, r1, w = far.haze
+            band = ground[r0:r1]
+            indoor = spec.kind in ("concrete", "sports_hall")
+            col = (np.array([120, 125, 130], np.float32) if indoor
+                   else np.array([225, 205, 185], np.float32)) * gain_rgb
+            fog = np.empty_like(band)
+            fog[...] = np.clip(col, 0, 255).astype(np.uint8)
+            band[...] = cv2.blendLinear(band, fog, 1.0 - w, w)
+        return ground
+
+    # ------------------------------------------------------------------ objects
+    def _objects(self, poses: Sequence[np.ndarray], spec: SceneSpec) -> list[_Object]:
+        u = self.scene.ugv
+        objs: list[_Object] = []
+        tint = np.asarray(spec.ugv_tint, float)
+        for k, T in enumerate(poses):
+            lv = spec.liveries[k % len(spec.liveries)] if spec.liveries else 0
+            parts = crawler_parts(u.width, u.length, u.height, int(lv), bool(spec.lights_on))
+            objs.append(_Object(f"ugv{k}", [self._compile(p) for p in parts], T, tint,
+                                is_ugv=True, ugv_index=k))
+        for i, d in enumerate(spec.distractors):
+            T = planar_pose(d.x, d.y, d.yaw, self.ground_z)
+            objs.append(_Object(f"distractor{i}:{d.kind}",
+                                [self._compile(p) for p in distractor_parts(d)], T,
+                                np.ones(3)))
+        return objs
+
+    def _shadows(self, objs: list[_Object], spec: SceneSpec, T_cam_world: np.ndarray,
+                 sun: np.ndarray) -> tuple[np.ndarray | None, tuple[int, int, int, int] | None]:
+        """Cast-shadow mask (float32 0..1, canvas) and its bounding box, or (None, None)."""
+        wc, hc = self.canvas.size
+        mask = np.zeros((hc, wc), np.uint8)
+        gz = self.ground_z
+        for poly in spec.shadows:
+            px = self._ground_poly_px(T_cam_world, np.asarray(poly, float), gz)
+            if len(px) >= 3:
+                fill_poly(mask, px, 255)
+        if sun[2] > 0.05:
+            for ob in objs:
+                for cp in ob.parts:
+                    pw = transform_points(ob.T_world_obj, cp.verts)
+                    sh = pw[:, :2] - sun[None, :2] * ((pw[:, 2] - gz) / sun[2])[:, None]
+                    hull = cv2.convexHull(sh.astype(np.float32)).reshape(-1, 2).astype(float)
+                    px = self._ground_poly_px(T_cam_world, hull, gz)
+                    if len(px) >= 3:
+                        fill_poly(mask, px, 255)
+                if ob.is_ugv:
+                    a = transform_points(ob.T_world_obj, self._antenna)
+                    sh = a[:, :2] - sun[None, :2] * ((a[:, 2] - gz) / sun[2])[:, None]
+                    pc = transform_points(T_cam_world, np.column_stack([sh, [gz, gz]]))
+                    if np.all(pc[:, 2] > NEAR):
+                        p = self.canvas.project(pc)
+                        cv2.line(mask, tuple(int(v) for v in np.round(p[0] * 16)),
+                                 tuple(int(v) for v in np.round(p[1] * 16)), 255, 1,
+                                 cv2.LINE_AA, 4)
+        pts = cv2.findNonZero(mask)
+        if pts is None:
+            return None, None
+        soft = spec.light.shadow_softness_px
+        x, y, w, h = cv2.boundingRect(pts)
+        pad = int(3 * soft) + 2
+        box = (max(x - pad, 0), max(y - pad, 0), min(x + w + pad, wc), min(y + h + pad, hc))
+        out = mask.astype(np.float32) * (1.0 / 255.0)
+        if soft > 0.3:
+            x0, y0, x1, y1 = box
+            out[y0:y1, x0:x1] = cv2.GaussianBlur(out[y0:y1, x0:x1], (0, 0), soft)
+        return out, box
+
+    def _draw_object(self, img: np.ndarray, ob: _Object, T_cam_world: np.ndarray,
+                     sun: np.ndarray, spec: SceneSpec, norm: float) -> None:
+        T_cam_obj = T_cam_world @ ob.T_world_obj
+        R_wo = ob.T_world_obj[:3, :3]
+        C = -T_cam_world[:3, :3].T @ T_cam_world[:3, 3]
+        lc = np.asarray(spec.light.colour, float)
+
+        def key(cp: CompiledPart) -> tuple[int, float]:
+            c = ob.T_world_obj[:3, :3] @ cp.verts.mean(axis=0) + ob.T_world_obj[:3, 3]
+            return (cp.part.layer, -float(np.linalg.norm(c - C)))
+
+        for cp in sorted(ob.parts, key=key):
+            draw_part(img, self.canvas, cp, T_cam_obj, R_wo, sun, spec.light.ambient,
+                      spec.light.diffuse, norm, lc, ob.tint, ob.drawn)
+        if ob.is_ugv:
+            pc = transform_points(T_cam_obj, self._antenna)
+            if np.all(pc[:, 2] > NEAR):
+                p = self.canvas.project(pc)
+                thick = 2 if pc[0, 2] < 2.5 else 1
+                cv2.line(img, tuple(int(v) for v in np.round(p[0] * 16)),
+                         tuple(int(v) for v in np.round(p[1] * 16)), (35, 35, 35), thick,
+                         cv2.LINE_AA, 4)
+
+    def _motion_blur(self, img: np.ndarray, ob: _Object, T_cam_world: np.ndarray,
+                     velocity: np.ndarray, exposure_s: float) -> None:
+        if exposure_s <= 0 or not ob.drawn:
+            return
+        c0 = ob.T_world_obj[:3, 3]
+        pts = transform_points(T_cam_world, np.stack([c0, c0 + velocity * exposure_s]))
+        if np.any(pts[:, 2] <= NEAR):
+            return
+        p = self.canvas.project(pts)
+        d = p[1] - p[0]
+        length = float(np.hypot(*d))
+        if length < 1.0:
+            return
+        h, w = img.shape[:2]
+        allp = np.concatenate([f.polygon for f in ob.drawn])
+        pad = int(np.ceil(length)) + 2
+        x0 = max(int(allp[:, 0].min()) - pad, 0)
+        y0 = max(int(allp[:, 1].min()) - pad, 0)
+        x1 = min(int(allp[:, 0].max()) + pad + 1, w)
+        y1 = min(int(allp[:, 1].max()) + pad + 1, h)
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return
+        roi = img[y0:y1, x0:x1]
+        mask = np.zeros(roi.shape[:2], np.float32)
+        for f in ob.drawn:
+            fill_poly(mask, f.polygon - (x0, y0), 1.0)
+        k = line_kernel(length, float(np.arctan2(d[1], d[0])))
+        blurred = cv2.filter2D(roi, -1, k, borderType=cv2.BORDER_REPLICATE).astype(np.float32)
+        mb = cv2.filter2D(mask, -1, k, borderType=cv2.BORDER_CONSTANT)
+        a = np.maximum(mb, mask)[..., None]
+        out = roi.astype(np.float32)
+        out += (blurred - out) * a
+        roi[...] = np.clip(out, 0, 255).astype(np.uint8)
+
+    # ------------------------------------------------------------------ API
+    def render(self, poses: Sequence[ArrayLike], spec: SceneSpec, *,
+               velocities: Sequence[ArrayLike] | None = None,
+               T_cam_world: ArrayLike | None = None) -> RenderedFrame:
+        """Render UGVs at ``poses`` (``T_world_ugv`` 4x4 each; may be empty for a negative).
+
+        ``velocities`` (m/s, world, one (3,) per pose) blur moving UGVs over
+        ``spec.photometric.exposure_s``; ``T_cam_world`` overrides the scene's camera pose.
+        """
+        Tcw = self.scene.T_cam_world if T_cam_world is None else np.asarray(T_cam_world, float)
+        if Tcw.shape != (4, 4):
+            raise ValueError(f"T_cam_world must be 4x4, got {Tcw.shape}")
+        poses = [np.asarray(T, dtype=float) for T in poses]
+        for i, T in enumerate(poses):
+            if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+                raise ValueError(f"pose {i} must be a finite 4x4 T_world_ugv")
+        if velocities is not None and len(velocities) != len(poses):
+            raise ValueError(f"{len(velocities)} velocities for {len(poses)} poses")
+        lt = spec.light
+        sun = np.array([np.cos(lt.elevation) * np.cos(lt.azimuth),
+                        np.cos(lt.elevation) * np.sin(lt.azimuth), np.sin(lt.elevation)])
+        light_gain = lt.ambient + lt.diffuse * max(sun[2], 0.0)
+        norm = light_gain   # lit ground = gain 1
+        objs = self._objects(poses, spec)
+        shadow, box = self._shadows(objs, spec, Tcw, sun)
+        img = self._ground(spec, Tcw, shadow, box, lt.ambient / norm)
+        if spec.show_frame:
+            frame_obj = _Object("frame", self._frame_parts,
+                                planar_pose(0.0, 0.0, 0.0, self.ground_z), np.ones(3))
+            self._draw_object(img, frame_obj, Tcw, sun, spec, norm)
+        C = -Tcw[:3, :3].T @ Tcw[:3, 3]
+        order = sorted(range(len(objs)),
+                       key=lambda i: -float(np.hypot(*(objs[i].T_world_obj[:2, 3] - C[:2]))))
+        for i in order:
+            ob = objs[i]
+            self._draw_object(img, ob, Tcw, sun, spec, norm)
+            if ob.is_ugv and velocities is not None:
+                self._motion_blur(img, ob, Tcw, np.asarray(velocities[ob.ugv_index], float),
+                                  spec.photometric.exposure_s)
+        truths = self._truth(objs, order, Tcw)
+        out = self.canvas.distort(img)
+        rng = np.random.default_rng([int(spec.seed) & 0xFFFFFFFF, 0xF0E])
+        out = self.photometric.apply(out, spec.photometric, rng)
+        return RenderedFrame(image=out, T_cam_world=Tcw, ugvs=truths, spec=spec)
+
+    def _truth(self, objs: list[_Object], order: list[int], Tcw: np.ndarray
+               ) -> tuple[UgvTruth, ...]:
+        cam = self.scene.camera
+        corners = self.scene.corners_ugv
+        truths: dict[int, UgvTruth] = {}
+        rank = {i: r for r, i in enumerate(order)}
+        for i, ob in enumerate(objs):
+            if not ob.is_ugv:
+                continue
+            T_cam_ugv = Tcw @ ob.T_world_obj
+            pc = transform_points(T_cam_ugv, corners)
+            px, in_front = cam.project(pc)
+            inside = cam.in_image(px) & in_front
+            vis = np.where(inside, 2, 0).astype(np.int64)
+            # Top face turned away from the camera: the corners are hidden by the body.
+            top_n = T_cam_ugv[:3, 2]
+            if float(top_n @ pc.mean(axis=0)) >= 0:
+                vis[inside] = 1
+            ideal = np.full((4, 2), np.nan)
+            ideal[in_front] = self.canvas.project(pc[in_front])
+            later = [objs[j] for j in order if rank[j] > rank[i]]
+            for c in np.nonzero(vis == 2)[0]:
+                p = (float(ideal[c, 0]), float(ideal[c, 1]))
+                for other in later:
+                    if any(cv2.pointPolygonTest(f.polygon.astype(np.float32).reshape(-1, 1, 2), p,
+                                                True) >= -0.5 for f in other.drawn):
+                        vis[c] = 1
+                        break
+            truths[ob.ugv_index] = UgvTruth(T_world_ugv=ob.T_world_obj.copy(), T_cam_ugv=T_cam_ugv,
+                                            corners_px=px, visibility=vis)
+        return tuple(truths[k] for k in sorted(truths))
