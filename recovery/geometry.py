@@ -195,8 +195,9 @@ class CameraModel:
     def unproject(self, pixels: ArrayLike) -> FloatArray:
         """Undistort (N, 2) pixels to (N, 3) rays in F^C with z = 1 (normalised coordinates)."""
         px = np.asarray(pixels, dtype=float).reshape(-1, 1, 2)
-        norm = cv2.undistortPointsIter(px, self.K, self.distortion, None, None,
-                                       (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9))
+        norm = cv2.undistortPoints(px, self.K, self.distortion, None, None,
+                                   criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20,
+                                             1e-10))
         xy = norm.reshape(-1, 2)
         return np.column_stack([xy, np.ones(len(xy))])
 

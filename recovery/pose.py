@@ -1,0 +1,337 @@
+"""Pose of the UGV from its top-surface corner pixels: LM, EPnP, and the ground-constrained solve.
+
+All solvers take the corner pixels k1..k4 (``(4, 2)``, pixels of the configured camera, lens
+distortion included) and a :class:`recovery.geometry.Scene` (corner model, camera, ``T_cam_world``)
+and return a :class:`PnpResult` with the pose in F^C and F^W, the RMS reprojection error (px) and
+a covariance from the Jacobian at the solution (``sigma_px^2 (J^T J)^-1``).
+
+- :func:`solve_lm`: 6-DoF. IPPE gives both solutions of the planar ambiguity; the one whose up axis
+  agrees with the world's (the UGV drives on the ground) is kept, or the one nearer a prior pose;
+  then ``cv2.solvePnP`` (ITERATIVE, extrinsic guess) refined by ``cv2.solvePnPRefineLM``. When
+  noise puts both IPPE solutions behind the camera (far away, nearly edge-on), LM starts from the
+  ground-constrained solve instead. The
+  corners are solved on z = 0 of an object frame on the top surface and shifted by H/2 afterwards:
+  with the corners at z = +H/2 OpenCV's IPPE has returned poses ~100 px off while reporting success.
+- :func:`solve_epnp`: the paper's EPnP baseline.
+- :func:`solve_ground`: 3-DoF (x, y, yaw in F^W) with z, roll and pitch fixed by the ground plane
+  and the UGV's height (on the frame or off it); works from 2, 3 or 4 corners.
+
+6-DoF covariances are over ``(dx, dy, dz, drx, dry, drz)``: a translation and a small rotation
+about the world axes applied on the left of ``T_world_ugv`` (metres, radians). ``cov_xy_yaw`` is
+the (x, y, yaw) block of it (a rotation about world Z changes Z-X-Y yaw one for one), or the
+ground solve's own 3x3.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from recovery.geometry import (
+    FloatArray,
+    Scene,
+    invert_transform,
+    make_transform,
+    matrix_to_euler_zxy,
+    rot_z,
+    ugv_centre_z,
+)
+
+#: A corner set whose spread (smallest principal extent) is below this is degenerate, pixels.
+MIN_SPREAD_PX = 0.5
+#: Finite-difference steps of the 6-DoF Jacobian: metres, radians.
+_FD_STEP = 1e-6
+
+
+class PoseError(ValueError):
+    """The corner pixels cannot give a pose (NaN, too few corners, degenerate layout)."""
+
+
+@dataclass(frozen=True)
+class PnpResult:
+    """A pose measurement of the UGV.
+
+    Attributes:
+        ok: the solver converged to a pose in front of the camera.
+        method: ``"lm"``, ``"epnp"`` or ``"ground"``.
+        T_cam_ugv: 4x4, F^R into F^C.
+        T_world_ugv: 4x4, F^R into F^W.
+        pose_xy_yaw: (x m, y m, yaw rad) of the UGV in F^W.
+        cov: 6x6 over (dx, dy, dz, drx, dry, drz) world-frame perturbations, or 3x3 over
+            (x, y, yaw) for the ground solve.
+        cov_xy_yaw: 3x3 covariance of ``pose_xy_yaw``.
+        reproj_px: RMS reprojection error over the corners used, pixels.
+        ambiguity_ratio: for LM, reprojection error of the rejected IPPE solution over the kept
+            one's (large: unambiguous; near 1: the planar ambiguity was close); else None.
+        n_corners: how many corners the solve used.
+    """
+
+    ok: bool
+    method: str
+    T_cam_ugv: FloatArray
+    T_world_ugv: FloatArray
+    pose_xy_yaw: FloatArray
+    cov: FloatArray
+    cov_xy_yaw: FloatArray
+    reproj_px: float
+    ambiguity_ratio: float | None
+    n_corners: int
+
+
+def _check_pixels(pixels: ArrayLike, visible: ArrayLike | None, needed: int) -> tuple[
+        FloatArray, NDArray[np.bool_]]:
+    px = np.asarray(pixels, dtype=float)
+    if px.shape != (4, 2):
+        raise PoseError(f"corner pixels must have shape (4, 2), got {px.shape}")
+    vis = np.ones(4, dtype=bool) if visible is None else np.asarray(visible, dtype=bool)
+    if vis.shape != (4,):
+        raise PoseError(f"visible mask must have shape (4,), got {vis.shape}")
+    if not np.all(np.isfinite(px[vis])):
+        raise PoseError("corner pixels contain NaN or inf for a corner marked visible")
+    if vis.sum() < needed:
+        raise PoseError(f"{int(vis.sum())} visible corners, this solver needs at least {needed}")
+    used = px[vis]
+    if len(used) >= 2:
+        centred = used - used.mean(axis=0)
+        extents = np.linalg.svd(centred, compute_uv=False)
+        smallest = extents[-1] if len(used) >= 3 else extents[0]
+        if smallest / math.sqrt(len(used)) < MIN_SPREAD_PX:
+            raise PoseError("corner pixels are degenerate (coincident or collinear)")
+    return px, vis
+
+
+def _pose_xy_yaw(T_world_ugv: FloatArray) -> FloatArray:
+    yaw, _, _ = matrix_to_euler_zxy(T_world_ugv[:3, :3])
+    return np.array([T_world_ugv[0, 3], T_world_ugv[1, 3], yaw])
+
+
+def _reprojection_rms(scene: Scene, T_world_ugv: FloatArray, px: FloatArray,
+                      vis: NDArray[np.bool_]) -> float:
+    proj, in_front = scene.project_corners(T_world_ugv)
+    if not np.all(in_front[vis]):
+        return math.inf
+    return float(np.sqrt(np.mean(np.sum((proj[vis] - px[vis]) ** 2, axis=1))))
+
+
+def _failed(method: str, n: int, size: int) -> PnpResult:
+    nan4 = np.full((4, 4), np.nan)
+    return PnpResult(False, method, nan4, nan4.copy(), np.full(3, np.nan),
+                     np.full((size, size), np.nan), np.full((3, 3), np.nan), math.inf, None, n)
+
+
+def _perturbed(T_world_ugv: FloatArray, delta: FloatArray) -> FloatArray:
+    R_delta, _ = cv2.Rodrigues(delta[3:])
+    return make_transform(R_delta @ T_world_ugv[:3, :3], T_world_ugv[:3, 3] + delta[:3])
+
+
+def _covariance_6dof(scene: Scene, T_world_ugv: FloatArray, sigma_px: float) -> FloatArray:
+    """sigma^2 (J^T J)^-1 with J = d(pixels)/d(world-frame perturbation), central differences."""
+    J = np.zeros((8, 6))
+    for k in range(6):
+        step = np.zeros(6)
+        step[k] = _FD_STEP
+        plus, _ = scene.project_corners(_perturbed(T_world_ugv, step))
+        minus, _ = scene.project_corners(_perturbed(T_world_ugv, -step))
+        J[:, k] = (plus - minus).reshape(-1) / (2 * _FD_STEP)
+    return sigma_px**2 * np.linalg.pinv(J.T @ J)
+
+
+def _result_6dof(method: str, scene: Scene, T_cam_ugv: FloatArray, px: FloatArray,
+                 sigma_px: float, ambiguity: float | None) -> PnpResult:
+    T_world_ugv = invert_transform(scene.T_cam_world) @ T_cam_ugv
+    vis = np.ones(4, dtype=bool)
+    err = _reprojection_rms(scene, T_world_ugv, px, vis)
+    if not math.isfinite(err):
+        return _failed(method, 4, 6)
+    cov = _covariance_6dof(scene, T_world_ugv, sigma_px)
+    idx = [0, 1, 5]
+    return PnpResult(True, method, T_cam_ugv, T_world_ugv, _pose_xy_yaw(T_world_ugv), cov,
+                     cov[np.ix_(idx, idx)], err, ambiguity, 4)
+
+
+def _top_plane_object(scene: Scene) -> tuple[FloatArray, float]:
+    """Corners in an object frame on the top surface (z = 0) and the shift H/2 to the centre."""
+    half_h = float(scene.corners_ugv[0, 2])
+    obj = scene.corners_ugv.copy()
+    obj[:, 2] -= half_h
+    return obj, half_h
+
+
+def _centre_from_top(rvec: ArrayLike, tvec: ArrayLike, half_h: float) -> FloatArray:
+    R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float))
+    t = np.asarray(tvec, dtype=float).reshape(3)
+    # p_cam = R (p_ugv - h) + t: the centre frame has translation t - R h.
+    return make_transform(R, t - R @ np.array([0.0, 0.0, half_h]))
+
+
+def solve_lm(pixels: ArrayLike, scene: Scene, prior_T_world_ugv: ArrayLike | None = None,
+             sigma_px: float = 2.2) -> PnpResult:
+    """6-DoF Levenberg-Marquardt PnP from the 4 corners, initialised from IPPE.
+
+    Args:
+        pixels: (4, 2) corner pixels k1..k4.
+        scene: corner model, camera and ``T_cam_world``.
+        prior_T_world_ugv: a previous pose in F^W; when given, the IPPE solution nearer to it is
+            kept, else the one whose up axis is nearer the world's.
+        sigma_px: pixel noise for the covariance.
+
+    Raises:
+        PoseError: NaN pixels, wrong shape, degenerate corners.
+    """
+    px, _ = _check_pixels(pixels, None, 4)
+    cam = scene.camera
+    obj, half_h = _top_plane_object(scene)
+    img = px.reshape(-1, 1, 2)
+    n, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, img, cam.K, cam.distortion,
+                                                  flags=cv2.SOLVEPNP_IPPE)
+    T_world_cam = invert_transform(scene.T_cam_world)
+    prior = None if prior_T_world_ugv is None else np.asarray(prior_T_world_ugv, dtype=float)
+    errs = np.asarray(errors, dtype=float).reshape(-1)
+    # Far away and nearly edge-on, noise can push both IPPE solutions behind the camera.
+    candidates = [i for i in range(n) if _centre_from_top(rvecs[i], tvecs[i], half_h)[2, 3] > 0]
+
+    def badness(i: int) -> float:
+        T_world_ugv = T_world_cam @ _centre_from_top(rvecs[i], tvecs[i], half_h)
+        if prior is not None:
+            return float(np.linalg.norm(T_world_ugv[:3, 3] - prior[:3, 3])
+                         + np.linalg.norm(T_world_ugv[:3, :3] - prior[:3, :3]))
+        return float(1.0 - T_world_ugv[2, 2])  # the UGV's up axis against the world's
+
+    ambiguity = None
+    if candidates:
+        order = sorted(candidates, key=badness)
+        rvec, tvec = rvecs[order[0]].copy(), tvecs[order[0]].copy()
+        if n > 1:
+            other = 1 - order[0]
+            ambiguity = float(errs[other] / max(errs[order[0]], 1e-9))
+    else:
+        try:
+            start = solve_ground(px, None, scene, sigma_px=sigma_px)
+        except PoseError:
+            return _failed("lm", 4, 6)
+        if not start.ok:
+            return _failed("lm", 4, 6)
+        T_cam_top = start.T_cam_ugv.copy()
+        T_cam_top[:3, 3] += T_cam_top[:3, :3] @ np.array([0.0, 0.0, half_h])
+        rvec, _ = cv2.Rodrigues(T_cam_top[:3, :3])
+        tvec = T_cam_top[:3, 3].reshape(3, 1).copy()
+    ok, rvec, tvec = cv2.solvePnP(obj, img, cam.K, cam.distortion, rvec, tvec,
+                                  useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return _failed("lm", 4, 6)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, cam.K, cam.distortion, rvec, tvec)
+    return _result_6dof("lm", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px,
+                        ambiguity)
+
+
+def solve_epnp(pixels: ArrayLike, scene: Scene, sigma_px: float = 2.2) -> PnpResult:
+    """6-DoF EPnP from the 4 corners: the paper's baseline (no refinement)."""
+    px, _ = _check_pixels(pixels, None, 4)
+    cam = scene.camera
+    obj, half_h = _top_plane_object(scene)
+    ok, rvec, tvec = cv2.solvePnP(obj, px.reshape(-1, 1, 2), cam.K, cam.distortion,
+                                  flags=cv2.SOLVEPNP_EPNP)
+    if not ok:
+        return _failed("epnp", 4, 6)
+    return _result_6dof("epnp", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px, None)
+
+
+def _ground_points(scene: Scene, rays_world: FloatArray, origin: FloatArray,
+                   z_plane: float) -> FloatArray | None:
+    """Intersections of world rays from the camera centre with the plane z = z_plane."""
+    dz = rays_world[:, 2]
+    if np.any(dz >= -1e-9) and origin[2] > z_plane:
+        return None
+    s = (z_plane - origin[2]) / dz
+    if np.any(s <= 0):
+        return None
+    return origin + s[:, None] * rays_world
+
+
+def _kabsch_2d(model: FloatArray, measured: FloatArray) -> tuple[float, float, float]:
+    """(x, y, yaw) that maps 2-D model points onto measured points in least squares."""
+    mc, sc = model.mean(axis=0), measured.mean(axis=0)
+    a, b = model - mc, measured - sc
+    yaw = math.atan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]),
+                     np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    t = sc - rot_z(yaw)[:2, :2] @ mc
+    return float(t[0]), float(t[1]), yaw
+
+
+def _ground_initial(scene: Scene, px: FloatArray, vis: NDArray[np.bool_]) -> tuple[
+        float, float, float]:
+    """Closed-form start: corner rays cut with the top-surface plane, then 2-D Kabsch."""
+    T_world_cam = invert_transform(scene.T_cam_world)
+    rays = scene.camera.unproject(px[vis]) @ T_world_cam[:3, :3].T
+    origin = T_world_cam[:3, 3]
+    half_h = float(scene.corners_ugv[0, 2])
+    best: tuple[float, tuple[float, float, float]] | None = None
+    for z_centre in (0.0, -scene.frame.height):
+        pts = _ground_points(scene, rays, origin, z_centre + half_h)
+        if pts is None:
+            continue
+        guess = _kabsch_2d(scene.corners_ugv[vis, :2], pts[:, :2])
+        err = _reprojection_rms(scene, scene.ugv_pose(*guess), px, vis)
+        if best is None or err < best[0]:
+            best = (err, guess)
+    if best is None:
+        raise PoseError("corner rays do not meet the ground plane (corners above the horizon)")
+    return best[1]
+
+
+def solve_ground(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
+                 init: ArrayLike | None = None, sigma_px: float = 2.2,
+                 iterations: int = 15) -> PnpResult:
+    """3-DoF pose (x, y, yaw in F^W) on the ground plane from 2, 3 or 4 visible corners.
+
+    z, roll and pitch are fixed: the UGV stands level with its centre at
+    :func:`recovery.geometry.ugv_centre_z` (0 m on the frame, -frame.height on the ground). The
+    residual is taken on undistorted normalised image coordinates scaled by (fx, fy), minimised by
+    Gauss-Newton with the analytic Jacobian, started from ``init`` or from a closed-form guess.
+
+    Raises:
+        PoseError: NaN pixels for a visible corner, fewer than 2 visible corners, degenerate
+            corners, or corner rays that never meet the ground.
+    """
+    px, vis = _check_pixels(pixels, visible, 2)
+    cam = scene.camera
+    x, y, yaw = (_ground_initial(scene, px, vis) if init is None
+                 else (float(v) for v in np.asarray(init, dtype=float).reshape(3)))
+    measured = cam.unproject(px[vis])[:, :2]
+    model = scene.corners_ugv[vis]
+    R_cw, t_cw = scene.T_cam_world[:3, :3], scene.T_cam_world[:3, 3]
+    f = np.array([cam.K[0, 0], cam.K[1, 1]])
+    J = np.empty((2 * len(model), 3))
+    for _ in range(iterations):
+        z = float(ugv_centre_z(x, y, scene.frame))
+        c, s = math.cos(yaw), math.sin(yaw)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        dRz = np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 0.0]])
+        P_c = (model @ Rz.T + (x, y, z)) @ R_cw.T + t_cw
+        if np.any(P_c[:, 2] <= 1e-6):
+            return _failed("ground", int(vis.sum()), 3)
+        inv_z = 1.0 / P_c[:, 2]
+        residual = ((P_c[:, :2] * inv_z[:, None] - measured) * f).reshape(-1)
+        dP = np.stack([np.broadcast_to(R_cw[:, 0], P_c.shape), np.broadcast_to(R_cw[:, 1], P_c.shape),
+                       (model @ dRz.T) @ R_cw.T], axis=2)  # (n, 3 coords, 3 params)
+        du = (dP[:, 0, :] - P_c[:, 0:1] * inv_z[:, None] * dP[:, 2, :]) * inv_z[:, None] * f[0]
+        dv = (dP[:, 1, :] - P_c[:, 1:2] * inv_z[:, None] * dP[:, 2, :]) * inv_z[:, None] * f[1]
+        J[0::2], J[1::2] = du, dv
+        step, *_ = np.linalg.lstsq(J, -residual, rcond=None)
+        x, y, yaw = x + step[0], y + step[1], yaw + step[2]
+        if np.max(np.abs(step)) < 1e-9:
+            break
+    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+    T_world_ugv = scene.ugv_pose(x, y, yaw)
+    err = _reprojection_rms(scene, T_world_ugv, px, vis)
+    if not math.isfinite(err):
+        return _failed("ground", int(vis.sum()), 3)
+    JtJ = J.T @ J
+    cov = sigma_px**2 * (np.linalg.inv(JtJ) if np.linalg.cond(JtJ) < 1e12 else np.linalg.pinv(JtJ))
+    return PnpResult(True, "ground", scene.T_cam_world @ T_world_ugv, T_world_ugv,
+                     np.array([x, y, yaw]), cov, cov.copy(), err, None, int(vis.sum()))
+
