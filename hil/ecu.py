@@ -111,6 +111,7 @@ class EcuStats:
     accepted: dict[str, int]         #: accepted frames per message
     rejected: dict[str, int]         #: "MESSAGE/reason" -> count
     watchdog_trips: int
+    last_watchdog_time: float | None  #: when the watchdog last tripped (ECU clock, s)
     status_sent: int
     tx_errors: int
     rx_errors: int
@@ -164,6 +165,7 @@ class UgvEcu:
         self._status_counter = 0
         self._now = 0.0
         self.watchdog_trips = 0
+        self.last_watchdog_time: float | None = None
         self.status_sent = 0
         self.tx_errors = 0
         self.rx_errors = 0
@@ -301,7 +303,8 @@ class UgvEcu:
             return EcuStats(self._now, self._mode, self._faults,
                             (self._setpoints[0], self._setpoints[1]), self._target,
                             self._command, self._last_cmd_time, dict(self._receiver.accepted),
-                            rejected, self.watchdog_trips, self.status_sent, self.tx_errors,
+                            rejected, self.watchdog_trips, self.last_watchdog_time,
+                            self.status_sent, self.tx_errors,
                             self.rx_errors)
 
     def rejected(self, reason: Rejection | None = None, name: str = TRACK_CMD) -> int:
@@ -350,6 +353,7 @@ class UgvEcu:
         if self._last_cmd_time is not None and now - self._last_cmd_time > p.watchdog_s:
             if not f & Fault.WATCHDOG:
                 self.watchdog_trips += 1
+                self.last_watchdog_time = now
                 log.warning("ECU watchdog: no valid TRACK_CMD for %.0f ms",
                             (now - self._last_cmd_time) * 1000)
                 self._receiver.reset_counter(TRACK_CMD)

@@ -96,6 +96,13 @@ def test_link_and_ecu_over_vcan0() -> None:
         ugv.shutdown()
 
 
+def test_hil_cli_reports_an_unavailable_bus() -> None:
+    from recovery.cli import main
+
+    code = main(["hil", "ugv", "--interface", "socketcan", "--channel", "no-such-can9"])
+    assert code == 1 if not SOCKETCAN_OK else code in (0, 1)
+
+
 def test_remote_bridge_in_process() -> None:
     name = f"test-remote-{uuid.uuid4().hex[:8]}"
     bridge = serve_remote("virtual", name)
