@@ -1,0 +1,115 @@
+"""`ugv-recovery detect`, `eval` and `bench detector` end to end with the map-encoder model."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from recovery.cli import main
+from recovery.keypoints.preprocess import grid_to_input
+
+from .models import encoder_model
+from .synth import QUAD_A, QUAD_B, add_ugv, blank_maps, encode_maps_image
+
+pytest.importorskip("onnx", reason="the onnx package builds the test model")
+
+
+@pytest.fixture(scope="module")
+def coco_set(tmp_path_factory):
+    """3 encoded PNG images (UGV B; A and B; none), a COCO file, and the encoder model."""
+    root = tmp_path_factory.mktemp("coco")
+    (root / "images" / "val").mkdir(parents=True)
+    scenes = [[QUAD_B], [QUAD_A, QUAD_B], []]
+    images, anns = [], []
+    for i, quads in enumerate(scenes, start=1):
+        hm, pafs = blank_maps()
+        for q in quads:
+            add_ugv(hm, pafs, q)
+        name = f"images/val/{i:06d}.png"
+        cv2.imwrite(str(root / name), encode_maps_image(hm, pafs))
+        images.append({"id": i, "file_name": name, "width": 640, "height": 360})
+        for k, q in enumerate(quads):
+            px = grid_to_input(q, 8)
+            x0, y0 = px.min(0)
+            x1, y1 = px.max(0)
+            anns.append({"id": 10 * i + k, "image_id": i, "category_id": 1,
+                         "keypoints": [v for x, y in px for v in (float(x), float(y), 2)],
+                         "num_keypoints": 4, "bbox": [x0, y0, x1 - x0, y1 - y0],
+                         "area": float((x1 - x0) * (y1 - y0)), "iscrowd": 0})
+    coco = {"images": images, "annotations": anns,
+            "categories": [{"id": 1, "name": "ugv", "supercategory": "vehicle",
+                            "keypoints": ["k1", "k2", "k3", "k4"],
+                            "skeleton": [[1, 2], [2, 3], [3, 4], [4, 1]]}]}
+    (root / "val.json").write_text(json.dumps(coco))
+    return root, encoder_model(root / "enc.onnx")
+
+
+def _last_json(capsys):
+    return json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+
+
+def test_detect_prints_corners_pose_and_writes_overlay(coco_set, tmp_path, capsys):
+    root, model = coco_set
+    img = root / "images" / "val" / "000002.png"
+    rc = main(["detect", str(img), "--model", str(model), "--overlay", str(tmp_path), "--json"])
+    assert rc == 0
+    out = _last_json(capsys)["images"][0]
+    assert len(out["ugvs"]) == 2
+    errors = [np.abs(np.array(u["corners"]) - grid_to_input(QUAD_A, 8)).max() for u in out["ugvs"]]
+    assert min(errors) < 1.5
+    assert set(out["ugvs"][0]["pose"]) == {"ground", "lm"}
+    overlay = cv2.imread(out["overlay"])
+    assert overlay is not None and overlay.shape == (360, 640, 3)
+
+
+def test_detect_reports_unreadable_image_and_missing_model(coco_set, tmp_path, capsys):
+    _, model = coco_set
+    rc = main(["detect", str(tmp_path / "nope.png"), "--model", str(model), "--json"])
+    assert rc == 1 and "cannot read" in _last_json(capsys)["images"][0]["error"]
+    assert main(["detect", str(tmp_path / "nope.png"), "--model", str(tmp_path / "m.onnx")]) == 2
+    assert "not found" in capsys.readouterr().err
+
+
+def test_eval_prints_the_table_row(coco_set, capsys):
+    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
+    pytest.importorskip("pycocotools")
+    root, model = coco_set
+    assert main(["eval", "--data", str(root / "val.json"), "--model", str(model), "--json"]) == 0
+    row = _last_json(capsys)
+    for key in ("params_m", "gflops", "precision", "recall", "iou", "dist_px", "fps"):
+        assert key in row
+    assert row["precision"] == 1.0 and row["recall"] == 1.0
+    assert (row["tp"], row["fp"], row["fn"]) == (3, 0, 0)
+    assert row["iou"] > 0.95 and row["dist_px"] < 1.5
+    assert row["gflops"] == pytest.approx(13 * 45 * 80 * 192 / 1e9)
+    assert row["params_m"] == pytest.approx((13 * 192 + 13) / 1e6)
+    assert row["oks_ap"] > 0.9 and row["fps"] > 0
+
+
+def test_eval_roi_mode_and_tune(coco_set, capsys):
+    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
+    root, model = coco_set
+    # Image 1 only: UGV B is small enough for a 320 x 192 crop at scale 1, which the encoder
+    # model decodes exactly (a scaled crop would scramble its encoding).
+    assert main(["eval", "--data", str(root / "val.json"), "--model", str(model), "--limit", "1",
+                 "--roi-jitter", "4", "--json"]) == 0
+    row = _last_json(capsys)
+    assert row["recall"] == 1.0 and row["precision"] == 1.0 and row["roi_used"] == 1
+    assert main(["eval", "--data", str(root / "val.json"), "--model", str(model), "--tune",
+                 "--json"]) == 0
+    row = _last_json(capsys)
+    assert row["tuned"]["recall"] == 1.0 and row["tuned"]["trials"] > 10
+
+
+def test_bench_detector_json(coco_set, capsys):
+    _, model = coco_set
+    assert main(["bench", "detector", "--model", str(model), "--frames", "3", "--warmup", "1",
+                 "--json"]) == 0
+    figs = _last_json(capsys)
+    e = figs["models"]["enc.onnx"]
+    assert e["input"] == "360x640" and e["roi_input"] == "192x320"
+    for mode in ("full", "roi"):
+        assert e[mode]["network_ms"]["median"] > 0 and e[mode]["fps"] > 0
