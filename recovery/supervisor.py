@@ -1,0 +1,168 @@
+"""The recovery state machine: which phase the recovery is in, and why it changed.
+
+    CALIBRATE -> WAIT -> ACQUIRE -> APPROACH -> ENTER -> DOCKED
+                                       ^          |
+                                       |        RETRY (back out to staging) -> ABORT
+    HOLD (stop and wait) from ACQUIRE/APPROACH/ENTER/RETRY when the track is lost for too long,
+    the position uncertainty grows too large, or the CAN link or the UGV reports a fault; it goes
+    back to where it came from when all of that clears.
+
+The supervisor is pure logic: it sees one :class:`SupervisorInput` per control tick (times in
+seconds, given by the caller) and decides the state; it never reads a clock and owns no vehicle
+I/O. Every transition is logged with its reason and kept in :attr:`Supervisor.transitions`.
+Only APPROACH, ENTER and RETRY let the vehicle move; every other state commands a stop.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+from dataclasses import dataclass
+
+from recovery.config import SupervisorConfig
+
+log = logging.getLogger(__name__)
+
+
+class State(enum.Enum):
+    CALIBRATE = "CALIBRATE"
+    WAIT = "WAIT"
+    ACQUIRE = "ACQUIRE"
+    APPROACH = "APPROACH"
+    ENTER = "ENTER"
+    DOCKED = "DOCKED"
+    HOLD = "HOLD"
+    RETRY = "RETRY"
+    ABORT = "ABORT"
+
+    @property
+    def moving(self) -> bool:
+        """Whether the vehicle may drive in this state."""
+        return self in (State.APPROACH, State.ENTER, State.RETRY)
+
+
+@dataclass(frozen=True)
+class SupervisorInput:
+    """What the supervisor needs to know at one tick.
+
+    Attributes:
+        t: time, seconds.
+        calibrated: the camera-to-world calibration exists.
+        detected: a UGV detection was accepted this tick (fresh measurement).
+        position_std: largest position standard deviation of the estimate (m); None without one.
+        link_ok: the CAN link is healthy (no error state, commands going out).
+        ugv_fault: the UGV reports a fault (watchdog, E2E, actuator).
+        at_staging: the estimate is at the staging pose, aligned with the frame.
+        docked: the estimate is on the frame within the docking tolerances, stopped.
+        entry_fault: during entry the UGV left the corridor's tolerance (would hit a rail).
+    """
+
+    t: float
+    calibrated: bool
+    detected: bool
+    position_std: float | None
+    link_ok: bool = True
+    ugv_fault: bool = False
+    at_staging: bool = False
+    docked: bool = False
+    entry_fault: bool = False
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One state change: time (s), from, to, and why."""
+
+    t: float
+    source: State
+    target: State
+    reason: str
+
+
+class Supervisor:
+    """The recovery state machine; see the module docstring for the states."""
+
+    def __init__(self, config: SupervisorConfig) -> None:
+        self.config = config
+        self.transitions: list[Transition] = []
+        self.reset()
+
+    def reset(self, calibrated: bool = False) -> None:
+        """Start over: CALIBRATE, or WAIT when a calibration already exists."""
+        self.state = State.WAIT if calibrated else State.CALIBRATE
+        self.retries = 0
+        self._consecutive = 0
+        self._last_detection_t: float | None = None
+        self._held_from: State | None = None
+
+    def _go(self, t: float, target: State, reason: str) -> None:
+        if target is self.state:
+            return
+        transition = Transition(t, self.state, target, reason)
+        self.transitions.append(transition)
+        log.info("%.2f s %s -> %s: %s", t, self.state.value, target.value, reason)
+        self.state = target
+
+    def _hold_reason(self, u: SupervisorInput) -> str | None:
+        if not u.link_ok:
+            return "CAN link fault"
+        if u.ugv_fault:
+            return "UGV reports a fault"
+        if self._last_detection_t is not None and (
+                u.t - self._last_detection_t > self.config.lost_timeout_s):
+            return f"track lost for {u.t - self._last_detection_t:.2f} s"
+        if u.position_std is not None and u.position_std > self.config.max_position_std:
+            return f"position std {u.position_std:.3f} m above {self.config.max_position_std} m"
+        return None
+
+    def update(self, u: SupervisorInput) -> State:
+        """Advance by one tick and return the new state."""
+        if u.detected:
+            self._last_detection_t = u.t
+            self._consecutive += 1
+        else:
+            self._consecutive = 0
+        s = self.state
+        if s is State.CALIBRATE:
+            if u.calibrated:
+                self._go(u.t, State.WAIT, "camera-to-world calibration available")
+            return self.state
+        if s in (State.DOCKED, State.ABORT):
+            return s
+        if s is State.WAIT:
+            if u.detected:
+                self._go(u.t, State.ACQUIRE, "UGV detected")
+            return self.state
+        hold = self._hold_reason(u)
+        if s is State.HOLD:
+            if hold is None and u.detected:
+                resume = self._held_from or State.APPROACH
+                self._go(u.t, resume, "fault cleared and UGV seen again")
+            return self.state
+        if hold is not None:
+            if s is State.ACQUIRE:
+                self._go(u.t, State.WAIT, hold)
+            else:
+                self._held_from = s
+                self._go(u.t, State.HOLD, hold)
+            return self.state
+        if s is State.ACQUIRE:
+            if self._consecutive >= self.config.acquire_frames:
+                self._go(u.t, State.APPROACH, f"{self._consecutive} consecutive detections")
+        elif s is State.APPROACH:
+            if u.docked:
+                self._go(u.t, State.DOCKED, "on the frame within tolerance")
+            elif u.at_staging:
+                self._go(u.t, State.ENTER, "at the staging pose, aligned with the frame")
+        elif s is State.ENTER:
+            if u.docked:
+                self._go(u.t, State.DOCKED, "on the frame within tolerance")
+            elif u.entry_fault:
+                if self.retries >= self.config.max_retries:
+                    self._go(u.t, State.ABORT, f"entry failed after {self.retries} retries")
+                else:
+                    self.retries += 1
+                    self._go(u.t, State.RETRY, f"entry left the corridor (retry {self.retries})")
+        elif s is State.RETRY:
+            if u.at_staging:
+                self._go(u.t, State.ENTER, "back at the staging pose")
+        return self.state

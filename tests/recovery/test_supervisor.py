@@ -1,0 +1,114 @@
+"""The recovery state machine on scripted inputs."""
+
+from dataclasses import replace
+
+import pytest
+
+from recovery.config import load_config
+from recovery.supervisor import State, Supervisor, SupervisorInput
+
+
+@pytest.fixture
+def sup() -> Supervisor:
+    return Supervisor(load_config().supervisor)
+
+
+def tick(t, **kw):
+    base = dict(calibrated=True, detected=True, position_std=0.02)
+    base.update(kw)
+    return SupervisorInput(t=t, **base)
+
+
+def drive_to_approach(sup, t0=0.0, dt=0.1):
+    t = t0
+    sup.update(tick(t))
+    for _ in range(sup.config.acquire_frames + 1):
+        t += dt
+        sup.update(tick(t))
+    assert sup.state is State.APPROACH
+    return t
+
+
+def test_nominal_recovery(sup):
+    assert sup.update(tick(0.0, calibrated=False, detected=False)) is State.CALIBRATE
+    assert sup.update(tick(0.1, detected=False)) is State.WAIT
+    t = drive_to_approach(sup, 0.2)
+    assert sup.update(tick(t + 0.1, at_staging=True)) is State.ENTER
+    assert sup.update(tick(t + 0.2)) is State.ENTER
+    assert sup.update(tick(t + 0.3, docked=True)) is State.DOCKED
+    assert sup.update(tick(t + 0.4, detected=False)) is State.DOCKED  # terminal
+    assert [tr.target for tr in sup.transitions] == [
+        State.WAIT, State.ACQUIRE, State.APPROACH, State.ENTER, State.DOCKED]
+    assert all(tr.reason for tr in sup.transitions)
+
+
+def test_acquire_needs_consecutive_detections(sup):
+    sup.reset(calibrated=True)
+    sup.update(tick(0.0))
+    assert sup.state is State.ACQUIRE
+    for i in range(1, sup.config.acquire_frames - 1):
+        sup.update(tick(0.1 * i))
+    sup.update(tick(0.5, detected=False))
+    assert sup.state is State.ACQUIRE  # a miss restarts the count, not the state
+    for i in range(sup.config.acquire_frames - 1):
+        sup.update(tick(0.6 + 0.1 * i))
+    assert sup.state is State.ACQUIRE
+    sup.update(tick(2.0))
+    assert sup.state is State.APPROACH
+
+
+def test_track_loss_holds_then_resumes(sup):
+    sup.reset(calibrated=True)
+    t = drive_to_approach(sup)
+    lost = sup.config.lost_timeout_s
+    assert sup.update(tick(t + lost * 0.5, detected=False)) is State.APPROACH
+    assert sup.update(tick(t + lost * 1.1, detected=False)) is State.HOLD
+    assert "track lost" in sup.transitions[-1].reason
+    assert sup.update(tick(t + lost * 2.0, detected=False)) is State.HOLD
+    assert sup.update(tick(t + lost * 2.1)) is State.APPROACH
+    assert not State.HOLD.moving and State.APPROACH.moving
+
+
+@pytest.mark.parametrize("fault, reason", [
+    (dict(link_ok=False), "CAN link"),
+    (dict(ugv_fault=True), "UGV reports"),
+    (dict(position_std=1.0), "position std"),
+])
+def test_faults_hold(sup, fault, reason):
+    sup.reset(calibrated=True)
+    t = drive_to_approach(sup)
+    sup.update(tick(t + 0.1, at_staging=True))
+    assert sup.state is State.ENTER
+    assert sup.update(tick(t + 0.2, **fault)) is State.HOLD
+    assert reason in sup.transitions[-1].reason
+    assert sup.update(tick(t + 0.3, **fault)) is State.HOLD
+    assert sup.update(tick(t + 0.4)) is State.ENTER  # back where it was
+
+
+def test_failed_entries_retry_then_abort(sup):
+    sup.reset(calibrated=True)
+    t = drive_to_approach(sup)
+    sup.update(tick(t + 0.1, at_staging=True))
+    for attempt in range(1, sup.config.max_retries + 1):
+        t += 1.0
+        assert sup.update(tick(t, entry_fault=True)) is State.RETRY
+        assert sup.retries == attempt
+        assert sup.update(tick(t + 0.1)) is State.RETRY
+        assert sup.update(tick(t + 0.2, at_staging=True)) is State.ENTER
+    assert sup.update(tick(t + 1.0, entry_fault=True)) is State.ABORT
+    assert sup.update(tick(t + 1.1, at_staging=True)) is State.ABORT
+    assert not State.ABORT.moving
+
+
+def test_loss_during_acquire_returns_to_wait(sup):
+    sup.reset(calibrated=True)
+    sup.update(tick(0.0))
+    assert sup.state is State.ACQUIRE
+    assert sup.update(tick(0.1, link_ok=False)) is State.WAIT
+
+
+def test_input_is_immutable():
+    u = tick(0.0)
+    with pytest.raises(AttributeError):
+        u.t = 1.0  # type: ignore[misc]
+    assert replace(u, t=1.0).t == 1.0
