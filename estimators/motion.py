@@ -178,6 +178,7 @@ class MotionModel:
         Q = np.zeros((STATE_DIM, STATE_DIM))
         xn = x.copy()
         yaw = float(x[IYAW])
+        lat = self.lateral_sigma ** 2 * dt
         if cmd is None:
             v, w = float(x[IV]), float(x[IW])
             xn[IX], xn[IY], xn[IYAW], J = arc(float(x[IX]), float(x[IY]), yaw, v, w, dt)
@@ -187,11 +188,9 @@ class MotionModel:
             F[IYAW, IW] = dt
             qa, qw = self.accel_sigma ** 2, self.yaw_accel_sigma ** 2
             d3, d2 = dt ** 3 / 3.0, dt ** 2 / 2.0
-            # local coordinates (lateral, forward, yaw, v, w)
-            L = np.zeros((5, 5))
-            L[0, 0] = self.lateral_sigma ** 2 * dt
-            L[1, 1], L[1, 3], L[3, 1], L[3, 3] = qa * d3, qa * d2, qa * d2, qa * dt
-            L[2, 2], L[2, 4], L[4, 2], L[4, 4] = qw * d3, qw * d2, qw * d2, qw * dt
+            # local (lateral, forward) position noise and its correlation with v; yaw with omega
+            fwd, fwd_v, var_v = qa * d3, qa * d2, qa * dt
+            var_yaw, yaw_w, var_w = qw * d3, qw * d2, qw * dt
         else:
             vc = 0.5 * (cmd.v_left + cmd.v_right)
             wc = (cmd.v_right - cmd.v_left) / self.track_gauge
@@ -205,14 +204,19 @@ class MotionModel:
             F[IV, IV], F[IW, IW] = 0.0, 0.0
             F[IV, IAV], F[IW, IAW] = vc, wc
             sv2, sw2 = self.command_speed_sigma ** 2, self.command_turn_sigma ** 2
-            L = np.diag([self.lateral_sigma ** 2 * dt, sv2 * dt, sw2 * dt, sv2, sw2])
-        # rotate (lateral, forward) into world (x, y) at the mid-step heading
+            fwd, fwd_v, var_v = sv2 * dt, 0.0, sv2
+            var_yaw, yaw_w, var_w = sw2 * dt, 0.0, sw2
+        # rotate (lateral, forward) into world (x, y) at the mid-step heading: the UGV's
+        # starboard axis is (c, s) and its forward axis (-s, c) in F^W
         ym = 0.5 * (yaw + float(xn[IYAW]))
         c, s = math.cos(ym), math.sin(ym)
-        G = np.zeros((5, 5))
-        G[0:2, 0:2] = ((c, -s), (s, c))
-        G[2, 2] = G[3, 3] = G[4, 4] = 1.0
-        Q[:5, :5] = G @ L @ G.T
+        Q[0, 0] = lat * c * c + fwd * s * s
+        Q[1, 1] = lat * s * s + fwd * c * c
+        Q[0, 1] = Q[1, 0] = (lat - fwd) * c * s
+        Q[0, IV] = Q[IV, 0] = -s * fwd_v
+        Q[1, IV] = Q[IV, 1] = c * fwd_v
+        Q[IYAW, IYAW], Q[IYAW, IW], Q[IW, IYAW] = var_yaw, yaw_w, yaw_w
+        Q[IV, IV], Q[IW, IW] = var_v, var_w
         Q[IAV, IAV] = Q[IAW, IAW] = self.slip_sigma ** 2 * dt
         return xn, F, Q
 
@@ -230,6 +234,7 @@ class MotionModel:
         Q = np.zeros((STATE_DIM, STATE_DIM))
         t = t0
         x = np.array(x, dtype=float)
+        first = True
         while t1 - t > 1e-12:
             cmd, nxt = (None, math.inf) if commands is None else commands.active(t)
             end = min(t1, nxt, t + MAX_STEP_S)
@@ -241,7 +246,10 @@ class MotionModel:
                     end = min(end, stale_at)
             dt = end - t
             x, Fk, Qk = self.step(x, dt, fresh)
-            F = Fk @ F
-            Q = Fk @ Q @ Fk.T + Qk
+            if first:
+                F, Q, first = Fk, Qk, False
+            else:
+                F = Fk @ F
+                Q = Fk @ Q @ Fk.T + Qk
             t = end
         return x, F, Q

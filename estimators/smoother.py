@@ -104,7 +104,8 @@ class FixedLagSmootherTracker(Tracker):
         lag_s: smoother window, s (tracker.lag_s); states older than newest - lag are
             marginalised out. Late measurements older than the window are dropped and counted.
         robust: "huber", "cauchy" or "none": the kernel on corner and pose factors.
-        robust_k: the kernel's threshold on the whitened error.
+        robust_k: the kernel's threshold on the whitened error (2.5: corners that pass the
+            chi-square gate keep nearly full weight; 1.345 costs ~1 % of accuracy here).
         relinearize_threshold: iSAM2 relinearisation threshold on state deltas.
         relinearize_skip: iSAM2 checks for relinearisation every this many updates.
     """
@@ -113,7 +114,7 @@ class FixedLagSmootherTracker(Tracker):
                  lag_s: float = 1.5, gate_probability: float = 0.997,
                  max_measurement_age_s: float = 0.3, init_speed_sigma: float = 0.5,
                  init_turn_sigma: float = 1.0, init_slip_sigma: float = 0.1,
-                 robust: str = "huber", robust_k: float = 1.345,
+                 robust: str = "huber", robust_k: float = 2.5,
                  relinearize_threshold: float = 0.1, relinearize_skip: int = 10) -> None:
         super().__init__(camera, motion, gate_probability, max_measurement_age_s,
                          init_speed_sigma, init_turn_sigma, init_slip_sigma)
@@ -380,6 +381,11 @@ class FixedLagSmootherTracker(Tracker):
         xa, Pa = self._state_at(i)
         x, F, Q = self.motion.propagate(xa, self._times[i], t, self._commands)
         return self._make_estimate(t, x, F @ Pa @ F.T + Q)
+
+    @property
+    def window_start(self) -> float:
+        """Time of the oldest state still in the window, s (-inf before the start)."""
+        return self._times[0] if self._times else -math.inf
 
     def smoothed(self) -> list[Estimate]:
         """The smoothed states in the window, oldest first, with their marginal covariances."""

@@ -12,7 +12,9 @@ Methods, all on the same frames:
 - ``ground``: raw ground-plane solve per frame (2-4 corners), :func:`recovery.pose.solve_ground`;
 - ``ekf_pose``: the EKF fed the pnp6 poses with their full (x, y, yaw) covariance;
 - ``ekf_corners``: the EKF on the corner pixels (tightly coupled);
-- ``smoother_corners``: the GTSAM fixed-lag smoother on the corner pixels.
+- ``smoother_corners``: the GTSAM fixed-lag smoother on the corner pixels (its newest state);
+- ``smoother_lagged``: the same smoother's smoothed estimate ``--lagged`` s in the past (what the
+  window adds; not what the guidance uses).
 
 Figures per method: position RMSE (cm) and yaw RMSE (deg) over the frames it gave a pose for,
 mean 3-DoF NEES with its own covariance, the RMS per-frame Cramer-Rao bound of the ground
@@ -44,8 +46,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--near", type=float, default=1.5,
                         help="within this distance of the frame centre (m), half the frames "
                              "show only 2-3 corners")
-    parser.add_argument("--methods", default="pnp6,ground,ekf_pose,ekf_corners,smoother_corners",
-                        help="comma list of methods")
+    parser.add_argument("--lagged", type=float, default=0.5,
+                        help="smoother_lagged: the smoothed state this many s back")
+    parser.add_argument("--methods", default="pnp6,ground,ekf_pose,ekf_corners,smoother_corners,"
+                        "smoother_lagged", help="comma list of methods")
 
 
 def corner_camera_from_scene(scene):
@@ -141,7 +145,7 @@ def run(args: argparse.Namespace) -> dict:
     camera = corner_camera_from_scene(scene)
     kwargs = tracker_kwargs(config)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
-    known = {"pnp6", "ground", "ekf_pose", "ekf_corners", "smoother_corners"}
+    known = {"pnp6", "ground", "ekf_pose", "ekf_corners", "smoother_corners", "smoother_lagged"}
     if not set(methods) <= known:
         raise SystemExit(f"--methods: unknown {sorted(set(methods) - known)}")
     scores = {m: _Scores() for m in methods}
@@ -154,8 +158,12 @@ def run(args: argparse.Namespace) -> dict:
                     "ekf_corners": EkfTracker(camera, **kwargs),
                     "smoother_corners": FixedLagSmootherTracker(camera, lag_s=config.tracker.lag_s,
                                                                 **kwargs)}
+        history: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
         for t, s, px, vis, n_out in frames:
             planted += n_out
+            history.append((t, s, vis, px))
+            if len(history) > 4 * args.rate * (args.lagged + 1.0):
+                del history[0]
             crb = ground_crb(camera, float(s[0]), float(s[1]), float(s[2]), vis, args.sigma)
             lm = None
             if vis.all() and ("pnp6" in methods or "ekf_pose" in methods):
@@ -179,7 +187,8 @@ def run(args: argparse.Namespace) -> dict:
                     scores["ground"].us.append(dt)
                     scores["ground"].add(s, g.pose_xy_yaw, g.cov_xy_yaw, crb)
             for name, tr in trackers.items():
-                if name not in methods:
+                if name not in methods and not (name == "smoother_corners"
+                                                and "smoother_lagged" in methods):
                     continue
                 tr.predict(t)
                 t0 = time.perf_counter()
@@ -192,9 +201,18 @@ def run(args: argparse.Namespace) -> dict:
                 dt = time.perf_counter() - t0
                 if out.reason not in ("initialised", "not initialised"):
                     scores[name].us.append(dt)
-                if tr.initialised:
+                if tr.initialised and name in methods:
                     e = tr.estimate(t)
                     scores[name].add(s, e.pose_xy_yaw, e.cov[:3, :3], crb)
+            sm = trackers["smoother_corners"]
+            if "smoother_lagged" in methods and sm.initialised:
+                past = [h for h in history if abs(h[0] - (t - args.lagged)) < 0.5 / args.rate]
+                if past and past[0][0] >= sm.window_start:
+                    tp, sp, vp, _ = past[0]
+                    e = sm.estimate(tp)
+                    crbp = ground_crb(camera, float(sp[0]), float(sp[1]), float(sp[2]), vp,
+                                      args.sigma)
+                    scores["smoother_lagged"].add(sp, e.pose_xy_yaw, e.cov[:3, :3], crbp)
         for name, tr in trackers.items():
             if name in methods:
                 rejected[name][0] += tr.stats.rejected_corners
@@ -220,6 +238,8 @@ def run(args: argparse.Namespace) -> dict:
               f"{f['yaw_rmse_deg']:>9.2f}{f['nees_mean']:>8.2f}{f['us_per_update_median']:>9.0f}"
               f"{rej:>10}")
     print(f"planted outlier corners: {planted}")
+    if "smoother_lagged" in methods:
+        print(f"smoother_lagged: estimates {args.lagged} s in the past (no update timing)")
     if {"ekf_corners", "ground", "pnp6", "smoother_corners"} <= set(methods):
         ek, gr, p6, sm = (figures[m]["pos_rmse_cm"] for m in
                           ("ekf_corners", "ground", "pnp6", "smoother_corners"))
