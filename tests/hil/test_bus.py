@@ -100,7 +100,7 @@ def test_hil_cli_reports_an_unavailable_bus() -> None:
     from recovery.cli import main
 
     code = main(["hil", "ugv", "--interface", "socketcan", "--channel", "no-such-can9"])
-    assert code == 1 if not SOCKETCAN_OK else code in (0, 1)
+    assert code == 1   # no such interface, with or without SocketCAN
 
 
 def test_remote_bridge_in_process() -> None:
