@@ -1,0 +1,89 @@
+"""CALIBRATE: the camera-to-world transform from the UGV standing on the frame, as the paper does it.
+
+F^W is defined as F^R while the UGV stands on the hanging frame before it leaves. The corner pixels
+of that pose over several frames are averaged (the scene is static, so averaging the pixels is the
+least-squares combination), one LM PnP gives (R0, T0) = the pose of F^R in F^C, and
+R_c = R0^T, T_c = -R0^T T0 place the camera in the world
+(:func:`recovery.geometry.world_from_initial_pose`). The result is saved as JSON and reloadable.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from recovery.geometry import FloatArray, Scene, invert_transform, world_from_initial_pose
+from recovery.pose import PoseError, solve_lm
+
+
+class CalibrationError(ValueError):
+    """The calibration frames cannot give a camera pose, or a calibration file is invalid."""
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """``T_world_cam`` (4x4, camera into F^W), its RMS reprojection error (px), frames used."""
+
+    T_world_cam: FloatArray
+    reproj_px: float
+    n_frames: int
+
+    def save(self, path: str | Path) -> None:
+        """Write as JSON (metres; the 4x4 row-major)."""
+        Path(path).write_text(json.dumps({
+            "T_world_cam": self.T_world_cam.tolist(), "reproj_px": self.reproj_px,
+            "n_frames": self.n_frames}, indent=2), encoding="utf-8")
+
+    @classmethod
+    def load(cls, path: str | Path) -> Calibration:
+        """Read a file written by :meth:`save`; raises :class:`CalibrationError` if invalid."""
+        try:
+            data = json.loads(Path(path).read_text(encoding="utf-8"))
+            T = np.asarray(data["T_world_cam"], dtype=float)
+            reproj, n = float(data["reproj_px"]), int(data["n_frames"])
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise CalibrationError(f"{path}: not a calibration file: {exc}") from exc
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            raise CalibrationError(f"{path}: T_world_cam must be a finite 4x4 matrix")
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise CalibrationError(f"{path}: T_world_cam's rotation is not a rotation")
+        return cls(T, reproj, n)
+
+
+def calibrate(corner_pixels: ArrayLike, scene: Scene) -> Calibration:
+    """Calibrate from frames of the UGV on the frame.
+
+    Args:
+        corner_pixels: (n_frames, 4, 2) detected corners k1..k4, pixels; frames with NaN corners
+            are skipped.
+        scene: corner model and camera; its ``T_cam_world`` (e.g. from the configured mount) only
+            picks between the two planar PnP solutions.
+
+    Raises:
+        CalibrationError: no frame with all 4 corners, or PnP fails.
+    """
+    px = np.asarray(corner_pixels, dtype=float)
+    if px.ndim != 3 or px.shape[1:] != (4, 2):
+        raise CalibrationError(f"corner pixels must have shape (n, 4, 2), got {px.shape}")
+    complete = np.all(np.isfinite(px), axis=(1, 2))
+    if not complete.any():
+        raise CalibrationError("no calibration frame has all 4 corners")
+    mean_px = px[complete].mean(axis=0)
+    try:
+        result = solve_lm(mean_px, scene)
+    except PoseError as exc:
+        raise CalibrationError(f"calibration PnP failed: {exc}") from exc
+    if not result.ok:
+        raise CalibrationError("calibration PnP found no pose in front of the camera")
+    T_cam_ugv0 = result.T_cam_ugv
+    T_world_cam = world_from_initial_pose(T_cam_ugv0[:3, :3], T_cam_ugv0[:3, 3])
+    calibrated = Scene(scene.corners_ugv, scene.camera, invert_transform(T_world_cam), scene.ugv,
+                       scene.frame)
+    proj, _ = calibrated.project_corners(np.eye(4))
+    reproj = float(np.sqrt(np.mean(np.sum((proj - mean_px) ** 2, axis=1))))
+    return Calibration(T_world_cam, reproj, int(complete.sum()))
