@@ -77,7 +77,9 @@ class CanRecorder(can.Listener):
             self._writer.on_message_received(msg)
             self.count += 1
             if self._text and self.count % self.flush_every == 0:
-                self._writer.file.flush()
+                file = getattr(self._writer, "file", None)
+                if file is not None:
+                    file.flush()
 
     def on_error(self, exc: Exception) -> None:
         self.errors += 1

@@ -37,6 +37,8 @@ from dataclasses import dataclass, fields
 
 import can
 
+from hil.ecu_faults import FaultInjector
+from hil.plant import CrawlerPlant, PlantParams
 from recovery.can.e2e import next_counter
 from recovery.can.protocol import (
     BLOCKING_FAULTS,
@@ -48,11 +50,8 @@ from recovery.can.protocol import (
     Rejection,
     TrackCommand,
     TrackMode,
-    UGV_STATUS,
 )
 from recovery.can.receiver import E2EReceiver
-from hil.ecu_faults import FaultInjector
-from hil.plant import CrawlerPlant, PlantParams
 
 log = logging.getLogger(__name__)
 

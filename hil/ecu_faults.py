@@ -17,6 +17,7 @@ import math
 import threading
 from collections import Counter
 from dataclasses import dataclass, field
+from typing import Any
 
 import can
 import numpy as np
@@ -135,7 +136,7 @@ class FaultInjector:
     def _freeze_counter(self, name: str, msg: can.Message) -> can.Message:
         spec = self.protocol.db.get_message_by_name(name)
         try:
-            values = spec.decode(bytes(msg.data), decode_choices=False)
+            values: dict[str, Any] = dict(spec.decode(bytes(msg.data), decode_choices=False))  # type: ignore[arg-type]
         except Exception:
             return msg
         counter = self._stuck.setdefault(name, int(values["Counter"]))

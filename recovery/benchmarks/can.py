@@ -160,6 +160,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         s = ecu.stats()
         if s.watchdog_trips != trips + 1 or not s.faults & Fault.WATCHDOG:
             raise RuntimeError("bench can: the watchdog did not trip")
+        assert s.last_watchdog_time is not None and s.last_command_time is not None
         reaction_ms.append((s.last_watchdog_time - s.last_command_time) * 1000.0)
         stop_ms.append((t_stop - s.last_command_time) * 1000.0)
         carrier.cut = False

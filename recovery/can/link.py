@@ -34,6 +34,7 @@ from typing import Any
 
 import can
 
+from recovery.can.e2e import next_counter
 from recovery.can.protocol import (
     BLOCKING_FAULTS,
     CARRIER_HEARTBEAT,
@@ -47,7 +48,6 @@ from recovery.can.protocol import (
     UgvStatus,
     with_stamp,
 )
-from recovery.can.e2e import next_counter
 from recovery.can.receiver import E2EReceiver
 
 log = logging.getLogger(__name__)
@@ -383,12 +383,13 @@ class CommandLink:
         if reopen_due:
             self._try_reopen(now)
         with self._lock:
-            cmd_due = self._next_cmd is not None and now >= self._next_cmd
-            if cmd_due:
-                self._next_cmd = _advance(self._next_cmd, self.command_period, now)
-            hb_due = self._next_hb is not None and now >= self._next_hb
-            if hb_due:
-                self._next_hb = _advance(self._next_hb, self.heartbeat_period, now)
+            next_cmd, next_hb = self._next_cmd, self._next_hb
+            cmd_due = next_cmd is not None and now >= next_cmd
+            if next_cmd is not None and cmd_due:
+                self._next_cmd = _advance(next_cmd, self.command_period, now)
+            hb_due = next_hb is not None and now >= next_hb
+            if next_hb is not None and hb_due:
+                self._next_hb = _advance(next_hb, self.heartbeat_period, now)
         if cmd_due:
             self._send_command(now)
         if hb_due:
@@ -485,7 +486,7 @@ class CommandLink:
             self._consecutive = 0
             self._receiver.reset_counter(UGV_STATUS)
             log.info("CAN bus reopened (attempt %d)", attempt)
-            if self._thread is not None or threading.current_thread().name == "CommandLink":
+            if self._thread is not None:  # thread mode reads UGV_STATUS through a Notifier
                 self._attach_notifier()
 
     def _attach_notifier(self) -> None:

@@ -2,11 +2,12 @@
 
 Messages (default ids; the configuration may move them, the data ids stay per message name):
 
-| message | id | from | rate | signals |
-| --- | --- | --- | --- | --- |
-| TRACK_CMD | 0x101 | carrier | 50 Hz | CRC, Counter, Mode (IDLE/DRIVE/STOP), LeftSpeed, RightSpeed (m/s) |
-| CARRIER_HEARTBEAT | 0x100 | carrier | 10 Hz | CRC, Counter, State (STANDBY/ACTIVE/DEGRADED/FAULT), LinkErrors |
-| UGV_STATUS | 0x201 | UGV | 50 Hz | CRC, Counter, Mode, LeftSpeed, RightSpeed (measured), Fault* bits, Battery (%) |
+* TRACK_CMD (0x101, carrier, 50 Hz): CRC, Counter, Mode (IDLE/DRIVE/STOP), LeftSpeed,
+  RightSpeed (m/s set-points);
+* CARRIER_HEARTBEAT (0x100, carrier, 10 Hz): CRC, Counter, State (STANDBY/ACTIVE/DEGRADED/FAULT),
+  LinkErrors;
+* UGV_STATUS (0x201, UGV, 50 Hz): CRC, Counter, Mode, LeftSpeed, RightSpeed (measured),
+  Fault* bits, Battery (%).
 
 Encoding goes through cantools with ``strict=True`` (a value outside its DBC range raises
 :class:`RangeError`); the CRC byte is computed by :mod:`recovery.can.e2e` and encoded through

@@ -12,8 +12,13 @@ import uuid
 import can
 import pytest
 
-from hil.bus import BusUnavailable, open_bus, open_bus_from_config, serve_remote, \
-    socketcan_available
+from hil.bus import (
+    BusUnavailable,
+    open_bus,
+    open_bus_from_config,
+    serve_remote,
+    socketcan_available,
+)
 from hil.ecu import UgvEcu
 from recovery.can import CommandLink, Fault, LinkState, Protocol, TrackMode
 from recovery.config import load_config

@@ -77,7 +77,7 @@ def test_ecu_follows_commands_within_rate_limits(rig) -> None:
     trace: list = []
     r.run(1.5, cmd=(0.5, 0.3), trace=trace)
     accel = r.ecu.params.accel_max
-    for (_, a, _), (_, b, _) in zip(trace, trace[1:]):
+    for (_, a, _), (_, b, _) in zip(trace[:-1], trace[1:], strict=True):
         assert abs(b[0] - a[0]) <= accel * DT + 1e-12
     assert r.ecu.setpoints == pytest.approx((0.5, 0.3))
     assert r.ecu.plant.track_speeds == pytest.approx((0.5, 0.3), abs=0.01)
