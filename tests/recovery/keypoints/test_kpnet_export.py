@@ -8,27 +8,18 @@ import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch exports the untrained network")
-pytest.importorskip("onnx", reason="onnx adds the contract metadata")
+pytest.importorskip("onnx", reason="the exporter needs onnx")
 kpnet_model = pytest.importorskip("recovery.kpnet.model", reason="recovery.kpnet not built yet")
 
 
 @pytest.fixture(scope="module")
 def star_onnx(tmp_path_factory):
-    import onnx
-
+    """An untrained UGV-KPNet* exported by the project's own exporter (recovery.kpnet.export)."""
+    export = pytest.importorskip("recovery.kpnet.export", reason="kpnet exporter not built yet")
     torch.manual_seed(0)
     net = kpnet_model.build_model("star").eval()
     path = tmp_path_factory.mktemp("kpnet") / "star.onnx"
-    torch.onnx.export(kpnet_model.ExportWrapper(net).eval(), (torch.zeros(1, 3, 360, 640),), str(path),
-                      input_names=["image"], output_names=["heatmaps", "pafs"], opset_version=17,
-                      dynamo=False, dynamic_axes={"image": {0: "n", 2: "h", 3: "w"}})
-    model = onnx.load(str(path))
-    for k, v in {"stride": "8", "variant": "star", "input_height": "360",
-                 "input_width": "640"}.items():
-        model.metadata_props.append(onnx.StringStringEntryProto(key=k, value=v))
-    onnx.save(model, str(path))
-    # A fresh wrapper is in training mode and export restores that mode on every submodule:
-    # without the .eval() above, net would be left training (BatchNorm on batch statistics).
+    export.export_onnx(net, path, (360, 640))
     assert not net.training
     return net, path
 
