@@ -67,6 +67,9 @@ class ControllerParams:
     delay: actuation delay to compensate (s). lateral_tol / longitudinal_tol (m), yaw_tol (rad):
     docking tolerances. settle_speed: track speed (m/s) under which the UGV counts as at rest.
     max_retries: re-plans from the frame back to staging when the UGV came to rest off tolerance.
+    dock_window: number of consecutive measured poses averaged for the docked test.
+    measurement_blend: in (0, 1]; 1 uses each measured pose as is, smaller values blend it with
+    the model prediction from the previous step (a light observer against white state noise).
     """
 
     period: float = 0.1
@@ -76,6 +79,8 @@ class ControllerParams:
     yaw_tol: float = math.radians(2.0)
     settle_speed: float = 0.02
     max_retries: int = 2
+    dock_window: int = 5
+    measurement_blend: float = 1.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period) and self.period > 0):
@@ -85,6 +90,11 @@ class ControllerParams:
         for name in ("lateral_tol", "longitudinal_tol", "yaw_tol", "settle_speed"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
+        if not 0 < self.measurement_blend <= 1:
+            raise ValueError(f"ControllerParams.measurement_blend must lie in (0, 1], got "
+                             f"{self.measurement_blend}")
+        if self.dock_window < 1:
+            raise ValueError(f"ControllerParams.dock_window must be >= 1, got {self.dock_window}")
         if self.max_retries < 0:
             raise ValueError(f"ControllerParams.max_retries must be >= 0, got {self.max_retries}")
 
@@ -117,6 +127,9 @@ class ControllerBase:
         self._stopped = False
         self._retries = 0
         self._last_t: float | None = None
+        self._recent: deque[np.ndarray] = deque(maxlen=self.params.dock_window)
+        self._xhat: np.ndarray | None = None
+        self._xhat_t: float | None = None
 
     @property
     def docked(self) -> bool:
@@ -134,22 +147,43 @@ class ControllerBase:
         return self.frame.is_docked(x, y, yaw, p.lateral_tol, p.longitudinal_tol, p.yaw_tol)
 
     # --------------------------------------------------------------- helpers
-    def _predict(self, t: float, s: np.ndarray) -> np.ndarray:
-        """Pose (x, y, yaw) at ``t + delay`` under the commands already sent."""
-        x, y, yaw = s[0], s[1], s[2]
-        delay = self.params.delay
-        if delay <= 0 or not self._sent:
+    def _propagate(self, pose: np.ndarray, t_a: float, t_b: float) -> np.ndarray:
+        """Pose (x, y, yaw) moved from ``t_a`` to ``t_b`` under the commands already sent, each
+        acting from its send time plus the delay until the next one acts."""
+        x, y, yaw = float(pose[0]), float(pose[1]), float(pose[2])
+        if t_b <= t_a or not self._sent:
             return np.array([x, y, yaw])
-        # command i (sent at ti) acts over [ti + delay, t_{i+1} + delay)
+        delay = self.params.delay
         times = [ti + delay for ti, _ in self._sent]
-        cmds = [u for _, u in self._sent]
-        t_now, t_end = t, t + delay
-        for i, (ta, u) in enumerate(zip(times, cmds)):
+        for i, (ta, (_, u)) in enumerate(zip(times, self._sent)):
             tb = times[i + 1] if i + 1 < len(times) else math.inf
-            lo, hi = max(ta, t_now), min(tb, t_end)
+            lo, hi = max(ta, t_a), min(tb, t_b)
             if hi > lo:
                 x, y, yaw = step_pose(x, y, yaw, u[0], u[1], hi - lo, self.track)
         return np.array([x, y, yaw])
+
+    def _predict(self, t: float, s: np.ndarray) -> np.ndarray:
+        """Pose (x, y, yaw) at ``t + delay``: the (optionally blended) estimate moved forward
+        under the commands already sent."""
+        return self._propagate(self._filter(t, s), t, t + self.params.delay)
+
+    def _filter(self, t: float, s: np.ndarray) -> np.ndarray:
+        """Blend the measured pose with the model prediction from the last step:
+        ``pred + blend * (measured - pred)``; ``blend = 1`` uses the measurement as is."""
+        meas = np.asarray(s[:3], dtype=float)
+        blend = self.params.measurement_blend
+        if blend >= 1.0 or self._xhat is None or self._xhat_t is None or t <= self._xhat_t:
+            est = meas.copy()
+        else:
+            pred = self._propagate(self._xhat, self._xhat_t, t)
+            innov = meas - pred
+            innov[2] = math.remainder(innov[2], 2 * math.pi)
+            if np.hypot(innov[0], innov[1]) > 0.3 or abs(innov[2]) > 0.5:
+                est = meas.copy()  # far from the prediction: trust the measurement
+            else:
+                est = pred + blend * innov
+        self._xhat, self._xhat_t = est, float(t)
+        return est
 
     def _previous_input(self, s: np.ndarray) -> np.ndarray:
         """Track speeds in force when the new command starts: the last one sent, else measured."""
@@ -158,10 +192,18 @@ class ControllerBase:
         ul, ur = track_speeds(s[3], s[4], self.track)
         return self.limits.clip_speed(np.array([ul, ur]))
 
-    def _ensure_path(self, pose: np.ndarray, s: np.ndarray) -> bool:
-        """Plan when there is no path or the pose has left it; returns True when it re-planned."""
+    def _ensure_path(self, pose: np.ndarray, s: np.ndarray, follow: bool = True) -> bool:
+        """Plan when there is no path, when the pose has left it (``follow``: the controller tracks
+        the path itself) or for a retry; returns True when it re-planned."""
         pp = self.path_params
-        if self._path is not None:
+        if self._path is not None and not follow:
+            finished = self._progress >= self._path.t[-1] - 1e-6
+            at_rest = abs(s[3]) < self.params.settle_speed and abs(s[4]) < 0.05
+            if not (finished and at_rest and not self._docked_estimate(pose)
+                    and self._retries < self.params.max_retries and self._path.label != "docked"):
+                return False
+            self._retries += 1
+        elif self._path is not None:
             t_proj, dist, dyaw = self._path.project(pose[0], pose[1], pose[2], self._progress)
             self._progress = max(self._progress, t_proj) if dist < 0.05 else t_proj
             i = int(np.searchsorted(self._path.t, self._progress, side="right") - 1)
@@ -169,7 +211,7 @@ class ControllerBase:
             off = dist > pp.replan_distance or (dyaw > pp.replan_yaw and not turning)
             finished = self._progress >= self._path.t[-1] - 1e-6
             at_rest = abs(s[3]) < self.params.settle_speed and abs(s[4]) < 0.05
-            retry = (finished and at_rest and not self.is_docked(*pose)
+            retry = (finished and at_rest and not self._docked_estimate(pose)
                      and self._retries < self.params.max_retries and self._path.label != "docked")
             if retry:
                 self._retries += 1
@@ -196,12 +238,22 @@ class ControllerBase:
         return TrackCommand(float(t), float(u[0]), float(u[1]), status, float(solve_ms),
                             self._docked)
 
+    def _docked_estimate(self, pose: np.ndarray) -> bool:
+        """Docked test on the mean of the last ``dock_window`` measured poses (noise averaging);
+        False until that many poses have been seen."""
+        if len(self._recent) < self.params.dock_window:
+            return False
+        recent = np.array(self._recent)
+        yaw = math.atan2(np.mean(np.sin(recent[:, 2])), np.mean(np.cos(recent[:, 2])))
+        return self.is_docked(float(np.mean(recent[:, 0])), float(np.mean(recent[:, 1])), yaw)
+
     def _check_docked(self, pose: np.ndarray, s: np.ndarray) -> bool:
         if self._docked:
             return True
+        self._recent.append(np.asarray(pose[:3], dtype=float).copy())
         v_track = abs(s[3]) + self.track.gauge / 2 * abs(s[4])
         path_done = self._path is not None and self._progress >= self._path.t[-1] - 0.5
-        if path_done and self.is_docked(*pose) and v_track < 0.1:
+        if path_done and v_track < 0.05 and self._docked_estimate(pose):
             self._docked = True
         return self._docked
 

@@ -44,11 +44,11 @@ SOLVERS = ("fatrop", "ipopt", "sqpmethod", "rti")
 class MpcWeights:
     """Cost weights (dimensionless multipliers of m^2, rad-like and (m/s)^2 terms)."""
 
-    lateral: float = 200.0
-    longitudinal: float = 20.0
-    heading: float = 4.0
+    lateral: float = 100.0
+    longitudinal: float = 10.0
+    heading: float = 40.0
     input_ref: float = 0.5
-    input_rate: float = 30.0
+    input_rate: float = 150.0
     terminal_factor: float = 5.0
     slack_linear: float = 1.0e3
     slack_quadratic: float = 1.0e5
@@ -61,18 +61,24 @@ class MpcWeights:
 
 @dataclass(frozen=True)
 class MpcParams:
-    """Horizon ``horizon_steps`` x ``dt`` s, solver name and its iteration cap, integrator substeps,
-    corridor opening slope beyond the mouth (m/m)."""
+    """Horizon ``horizon_steps`` x ``dt`` s, solver name, its iteration cap and tolerance,
+    integrator substeps, corridor opening slope beyond the mouth (m/m), and ``jit``: compile the
+    problem's functions with the system C compiler (about 2x faster evaluation; the build then
+    takes tens of seconds)."""
 
     horizon_steps: int = 25
     dt: float = 0.1
     solver: str = "fatrop"
     max_iter: int = 50
+    tol: float = 1e-4
     substeps: int = 1
     mouth_opening_slope: float = 20.0
     weights: MpcWeights = MpcWeights()
+    jit: bool = False
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.tol) and self.tol > 0):
+            raise ValueError(f"MpcParams.tol must be a finite value > 0, got {self.tol}")
         if self.horizon_steps < 2:
             raise ValueError(f"MpcParams.horizon_steps must be >= 2, got {self.horizon_steps}")
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -89,7 +95,7 @@ class MpcParams:
 class MpcSolution:
     """One solve: ``success`` (solver converged and all numbers finite), the state trajectory
     ``states`` (N+1, 5), the controls ``controls`` (N, 3: uL, uR, slack), solver ``status`` text,
-    ``iterations`` and wall time ``solve_s`` (s)."""
+    ``iterations``, wall time ``solve_s`` (s) and process CPU time ``cpu_s`` (s)."""
 
     success: bool
     states: np.ndarray
@@ -97,6 +103,7 @@ class MpcSolution:
     status: str
     iterations: int
     solve_s: float
+    cpu_s: float = 0.0
 
 
 class DockingOcp:
@@ -189,15 +196,18 @@ class DockingOcp:
 
     @staticmethod
     def _options(params: MpcParams, equality: list[bool]) -> dict:
-        common = {"print_time": False, "expand": True, "error_on_fail": False}
+        common: dict = {"print_time": False, "expand": True, "error_on_fail": False}
+        if params.jit:
+            common.update({"jit": True, "compiler": "shell",
+                           "jit_options": {"flags": ["-O2"], "verbose": False}})
         if params.solver == "fatrop":
             return {**common, "structure_detection": "auto", "equality": equality,
                     "debug": False,
-                    "fatrop": {"print_level": 0, "max_iter": params.max_iter, "tol": 1e-6,
+                    "fatrop": {"print_level": 0, "max_iter": params.max_iter, "tol": params.tol,
                                "mu_init": 1e-2}}
         if params.solver == "ipopt":
             return {**common, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": params.max_iter,
-                                        "tol": 1e-6, "mu_init": 1e-2,
+                                        "tol": params.tol, "mu_init": 1e-2,
                                         "warm_start_init_point": "yes"}}
         qp = {"print_iter": False, "print_header": False, "print_info": False,
               "error_on_fail": False}
@@ -250,7 +260,7 @@ class DockingOcp:
         if not (np.all(np.isfinite(p)) and np.all(np.isfinite(guess))):
             raise ValueError("DockingOcp.solve: non-finite initial state, reference or guess")
         guess = np.clip(guess, self._lbx, self._ubx)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             sol = self._solver(x0=guess, p=p, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg,
                                ubg=self._ubg)
@@ -258,16 +268,15 @@ class DockingOcp:
             w = np.asarray(sol["x"], dtype=float).ravel()
             status = str(stats.get("return_status", stats.get("success", "")))
             ok = bool(stats.get("success", False))
-            iters = int(stats.get("iter_count", stats.get("iterations", {}).get("n_iter", 0))
-                        if isinstance(stats.get("iter_count", 0), (int, float)) else 0)
+            iters = int(stats.get("iter_count", 0) or 0)
         except RuntimeError as exc:  # casadi raises on evaluation errors (NaN in the functions)
             w = guess.copy()
             status, ok, iters = f"exception: {exc}", False, 0
-        solve_s = time.perf_counter() - t0
+        solve_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
         if self.params.solver == "rti":
             ok = bool(np.all(np.isfinite(w)))  # one SQP step by design: finite is success
         if not np.all(np.isfinite(w)):
             ok = False
             w = guess.copy()
         states, controls = self.unpack(w)
-        return MpcSolution(ok, states, controls, status, iters, solve_s)
+        return MpcSolution(ok, states, controls, status, iters, solve_s, cpu_s)

@@ -70,7 +70,7 @@ class MpcController(ControllerBase):
         replanned = self._ensure_path(pose, s)
         x_init = np.array([pose[0], pose[1], pose[2], u_prev[0], u_prev[1]])
         refs = self.references(x_init)
-        guess = self._guess(x_init, refs, replanned)
+        guess = self._guess(x_init, refs, replanned, t)
         sol = self.ocp.solve(x_init, refs, guess)
         self.n_solves += 1
         self.last_solution = sol
@@ -111,11 +111,18 @@ class MpcController(ControllerBase):
         out[:, 5] = near.astype(float)
         return out
 
-    def _guess(self, x_init: np.ndarray, refs: np.ndarray, replanned: bool) -> np.ndarray:
+    def _guess(self, x_init: np.ndarray, refs: np.ndarray, replanned: bool,
+               t: float) -> np.ndarray:
         n = self.mpc.horizon_steps
-        if self._plan is not None and not replanned:
-            states = np.vstack([self._plan.states[1:], self._plan.states[-1:]])
-            controls = np.vstack([self._plan.controls[1:], self._plan.controls[-1:]])
+        shift_k = int(round((t - self._plan_t) / self.mpc.dt)) if self._plan is not None else 0
+        usable = (self._plan is not None and np.all(np.isfinite(self._plan.states))
+                  and np.all(np.isfinite(self._plan.controls)))
+        if usable and not replanned and 1 <= shift_k < n:
+            # the previous solution shifted by the time elapsed, its tail held
+            states = np.vstack([self._plan.states[shift_k:]]
+                               + [self._plan.states[-1:]] * shift_k)
+            controls = np.vstack([self._plan.controls[shift_k:]]
+                                 + [self._plan.controls[-1:]] * shift_k)
             states[0] = x_init
             shift = 2 * math.pi * round((x_init[2] - states[1, 2]) / (2 * math.pi))
             states[1:, 2] += shift

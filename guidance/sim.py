@@ -43,6 +43,7 @@ class Episode:
     rail_violation: bool
     path_length: float
     solve_ms: list[float] = field(default_factory=list)
+    solve_cpu_ms: list[float] = field(default_factory=list)
     statuses: dict[str, int] = field(default_factory=dict)
     trajectory: np.ndarray | None = None
 
@@ -68,6 +69,7 @@ def run_episode(controller, frame: FrameGeometry, limits: TrackLimits, plant: Pl
     violation = frame.rail_violation(x, y, yaw)
     length = 0.0
     solve_ms: list[float] = []
+    solve_cpu_ms: list[float] = []
     statuses: dict[str, int] = {}
     traj = []
     docked_at = math.nan
@@ -82,6 +84,9 @@ def run_episode(controller, frame: FrameGeometry, limits: TrackLimits, plant: Pl
             statuses[cmd.status] = statuses.get(cmd.status, 0) + 1
             if cmd.solve_ms > 0:
                 solve_ms.append(cmd.solve_ms)
+                last = getattr(controller, "last_solution", None)
+                if last is not None:
+                    solve_cpu_ms.append(last.cpu_s * 1e3)
             pending.append((t + plant.delay, np.array([cmd.v_left, cmd.v_right])))
             if controller.docked and math.isnan(docked_at):
                 docked_at = t
@@ -109,4 +114,5 @@ def run_episode(controller, frame: FrameGeometry, limits: TrackLimits, plant: Pl
     return Episode(success=docked and within and not violation, docked=docked,
                    time_to_dock=docked_at, final_pose=np.array([x, y, yaw]),
                    rail_violation=violation, path_length=length, solve_ms=solve_ms,
+                   solve_cpu_ms=solve_cpu_ms,
                    statuses=statuses, trajectory=np.array(traj) if keep_trajectory else None)
