@@ -261,8 +261,7 @@ class FixedLagSmootherTracker(Tracker):
     def _measure(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
         newest_t = self._times[-1]
         late = t < newest_t - SAME_STATE_S
-        if late and (t < self._t - self.max_measurement_age_s
-                     or t < self._times[0] - SAME_STATE_S):
+        if t < self._t - self.max_measurement_age_s or (late and t < self._times[0] - SAME_STATE_S):
             self._counts["too_old"] += 1
             return UpdateOutcome(False, "too old", late=True)
         # which state the measurement belongs to, and the prior to gate it against

@@ -121,15 +121,18 @@ class _Scores:
             self.crb2.append(float(crb[0, 0] + crb[1, 1]))
 
     def figures(self) -> dict:
+        """The figures; None where a method gave nothing to measure (JSON has no NaN)."""
         def rms(v):
             return float(math.sqrt(np.mean(v))) if v else float("nan")
-        return {"pos_rmse_cm": 100 * rms(self.pos2),
+        out = {"pos_rmse_cm": 100 * rms(self.pos2),
                 "yaw_rmse_deg": math.degrees(rms(self.yaw2)),
                 "nees_mean": float(np.mean(self.nees)) if self.nees else float("nan"),
                 "crb_cm": 100 * rms(self.crb2),
                 "us_per_update_median": float(np.median(self.us)) * 1e6 if self.us
                 else float("nan"),
                 "frames": len(self.pos2)}
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in out.items()}
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -231,26 +234,30 @@ def run(args: argparse.Namespace) -> dict:
             f"{'us/upd':>9}{'rej c/m':>10}")
     print(head)
     print("-" * len(head))
+    def num(v, width, digits):
+        return f"{'-':>{width}}" if v is None else f"{v:>{width}.{digits}f}"
+
     for m in methods:
         f = figures[m]
         rej = f"{f['rejected_corners']}/{f['rejected_measurements']}" if m in rejected else "-"
-        print(f"{m:<17}{f['frames']:>7}{f['pos_rmse_cm']:>9.2f}{f['crb_cm']:>9.2f}"
-              f"{f['yaw_rmse_deg']:>9.2f}{f['nees_mean']:>8.2f}{f['us_per_update_median']:>9.0f}"
-              f"{rej:>10}")
+        print(f"{m:<17}{f['frames']:>7}{num(f['pos_rmse_cm'], 9, 2)}{num(f['crb_cm'], 9, 2)}"
+              f"{num(f['yaw_rmse_deg'], 9, 2)}{num(f['nees_mean'], 8, 2)}"
+              f"{num(f['us_per_update_median'], 9, 0)}{rej:>10}")
     print(f"planted outlier corners: {planted}")
     if "smoother_lagged" in methods:
         print(f"smoother_lagged: estimates {args.lagged} s in the past (no update timing)")
     if {"ekf_corners", "ground", "pnp6", "smoother_corners"} <= set(methods):
-        ek, gr, p6, sm = (figures[m]["pos_rmse_cm"] for m in
+        ek, gr, p6, sm = (figures[m]["pos_rmse_cm"] or math.inf for m in
                           ("ekf_corners", "ground", "pnp6", "smoother_corners"))
         checks = {
             "ekf_corners <= ground / 2": ek <= gr / 2,
             "ekf_corners <= pnp6 / 8": ek <= p6 / 8,
             "ekf_corners < per-frame CRB": ek < figures["ekf_corners"]["crb_cm"],
             "smoother_corners <= ekf_corners": sm <= ek,
-            "ekf update <= 300 us": figures["ekf_corners"]["us_per_update_median"] <= 300,
+            "ekf update <= 300 us":
+                (figures["ekf_corners"]["us_per_update_median"] or math.inf) <= 300,
             "smoother update <= 1000 us":
-                figures["smoother_corners"]["us_per_update_median"] <= 1000,
+                (figures["smoother_corners"]["us_per_update_median"] or math.inf) <= 1000,
         }
         for name, ok in checks.items():
             print(f"  target {name}: {'met' if ok else 'NOT met'}")

@@ -238,3 +238,18 @@ def test_make_tracker_kinds():
     assert isinstance(make_tracker("smoother", default_camera()), FixedLagSmootherTracker)
     with pytest.raises(ValueError, match="kind"):
         make_tracker("ukf", default_camera())
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_recovers_from_a_confident_wrong_state(kind):
+    """Rejected measurements do not update, so the covariance grows until the gate lets the
+    corners in again; the counts show what happened meanwhile."""
+    times, states = straight_drive(n=120)
+    tr = make_tracker(kind, default_camera())
+    tr.reset(0.0, states[0, :3] + (0.4, 0.0, 0.0), np.diag([0.005, 0.005, 0.005]) ** 2,
+             v=states[0, 3], omega=states[0, 4])
+    _run(tr, times, states, np.random.default_rng(10))
+    assert tr.stats.rejected_measurements >= 1
+    e = tr.estimate()
+    assert math.hypot(e.x - states[-1, 0], e.y - states[-1, 1]) < 3 * e.position_std
+    assert tr.stats.consecutive_rejections == 0
