@@ -32,9 +32,13 @@ class KeypointDetector:
         model_path: ONNX file; None = the full model shipped in recovery/data/models/.
         threads: onnxruntime intra-op threads (CPU provider).
         input_size: (height, width) of the full-frame input; None = the model's (metadata).
-        roi_input_size: (height, width) of the ROI input, multiples of the stride. Needs a model
-            exported with dynamic H, W; with a static model the ROI crop is fed at the static
-            size (still a zoom, but not faster) and a warning is logged.
+        roi_input_size: smallest (height, width) of the ROI input, multiples of the stride. With a
+            model exported with dynamic H, W the crop keeps the full-frame scale and its input
+            grows in steps of ``roi_multiple`` px when the predicted region needs more (so the
+            ROI result matches full frame when the prediction is right, at a fraction of the
+            cost). With a static model the ROI crop is fed at the static size (still a zoom, but
+            not faster) and a warning is logged.
+        roi_multiple: ROI input sizes are multiples of this (px).
         assembler: the QuadAssembler (thresholds); None = defaults.
         roi_margin, roi_min_margin_px: growth of the predicted region (fraction of its larger
             side, and at least this many original pixels).
@@ -50,7 +54,8 @@ class KeypointDetector:
                  roi_input_size: tuple[int, int] = (192, 320),
                  assembler: QuadAssembler | None = None, roi_margin: float = 0.25,
                  roi_min_margin_px: float = 16.0, roi_min_corners: int = 3,
-                 roi_border_px: float = 4.0, validate: bool = True) -> None:
+                 roi_border_px: float = 4.0, roi_multiple: int = 32,
+                 validate: bool = True) -> None:
         self.session, self.info = open_session(model_path, threads)
         s = self.info.stride
         self.input_size = tuple(input_size) if input_size else (self.info.input_height,
@@ -74,6 +79,9 @@ class KeypointDetector:
         self.roi_min_margin_px = float(roi_min_margin_px)
         self.roi_min_corners = int(roi_min_corners)
         self.roi_border_px = float(roi_border_px)
+        if roi_multiple < 1 or roi_multiple % s:
+            raise ValueError(f"roi_multiple {roi_multiple} must be a multiple of the stride {s}")
+        self.roi_multiple = int(roi_multiple)
         self.threads = int(threads)
         if validate:
             h, w = self.input_size
@@ -105,7 +113,7 @@ class KeypointDetector:
 
         roi: optional predicted region in original pixels, a box [x0, y0, x1, y1] or (N, 2)
         points such as the tracker's predicted quad. When given, the network runs on a crop
-        around it at ``roi_input_size``; if that finds no acceptable UGV (see the class doc) and
+        around it (see the class doc for its size); if that finds no acceptable UGV (see the class doc) and
         ``fallback`` is true, the full frame is run instead (result.roi is then None and
         timings_ms carries "roi_rejected"). Corners are returned in original-image pixels.
         """
@@ -114,10 +122,13 @@ class KeypointDetector:
         full_scale = min(self.input_size[1] / w, self.input_size[0] / h)
         rejected_ms = None
         if roi is not None:
-            box = roi_box(roi, w, h, self.roi_input_size[1], self.roi_input_size[0], full_scale,
-                          self.info.stride, self.roi_margin, self.roi_min_margin_px)
-            if box is not None:
-                result = self._run(image, box, self.roi_input_size, return_maps)
+            plan = roi_box(roi, w, h, self.roi_input_size[1], self.roi_input_size[0], full_scale,
+                           self.info.stride, self.roi_margin, self.roi_min_margin_px,
+                           full_input=self.input_size if self.info.dynamic_hw else None,
+                           multiple=self.roi_multiple)
+            if plan is not None:
+                box, size = plan
+                result = self._run(image, box, size, return_maps)
                 if not fallback or self._roi_accepted(result, box, w, h):
                     return result
                 rejected_ms = sum(result.timings_ms.values())

@@ -125,17 +125,24 @@ def letterbox(image: np.ndarray, out_h: int, out_w: int, crop: tuple[int, int, i
 
 
 def roi_box(region: np.ndarray, image_w: int, image_h: int, roi_w: int, roi_h: int,
-            full_scale: float, stride: int, margin: float = 0.25, min_margin_px: float = 16.0
-            ) -> tuple[int, int, int, int] | None:
-    """The crop (x0, y0, x1, y1) for a predicted region, or None when it misses the image.
+            full_scale: float, stride: int, margin: float = 0.25, min_margin_px: float = 16.0,
+            full_input: tuple[int, int] | None = None, multiple: int = 32
+            ) -> tuple[tuple[int, int, int, int], tuple[int, int]] | None:
+    """The crop (x0, y0, x1, y1) for a predicted region and its network input (h, w), or None
+    when the region misses the image.
 
     region: (4,) box [x0, y0, x1, y1] or (N, 2) points (e.g. a predicted quad; NaN rows skipped),
     original-image pixels. The region's box grows by ``margin`` of its larger side (at least
-    ``min_margin_px``), then to the ROI input's aspect ratio, and to at least roi_w / full_scale
-    x roi_h / full_scale so the crop is never enlarged beyond the full-frame scale (the network
-    then sees the UGV as large as in full-frame mode, or smaller). The origin snaps to the
-    full-frame stride grid so that, at equal scale, the ROI grid coincides with the full-frame
-    grid. The crop is shifted (not shrunk) to fit in the image where possible.
+    ``min_margin_px``) and to at least roi_w / full_scale x roi_h / full_scale.
+
+    - Dynamic model (``full_input`` = the full-frame input (h, w)): the crop keeps the full-frame
+      scale, so the network sees the UGV exactly as large as in full-frame mode; its input is the
+      crop at that scale rounded up to ``multiple`` px (at least roi_h x roi_w, at most the full
+      input). The origin snaps to the full-frame stride grid, so the ROI output grid coincides
+      with the full-frame one.
+    - Static model (``full_input`` None): the crop takes the aspect ratio of roi_w x roi_h and is
+      scaled to exactly that input (smaller or equal to full-frame scale).
+    The crop is shifted (not shrunk) to fit in the image where possible.
     """
     r = np.asarray(region, dtype=np.float64)
     if r.shape == (4,):
@@ -152,15 +159,26 @@ def roi_box(region: np.ndarray, image_w: int, image_h: int, roi_w: int, roi_h: i
         return None
     m = max(margin * max(bx1 - bx0, by1 - by0), min_margin_px)
     bx0, by0, bx1, by1 = bx0 - m, by0 - m, bx1 + m, by1 + m
-    aspect = roi_w / roi_h
-    cw, ch = bx1 - bx0, by1 - by0
-    cw, ch = max(cw, ch * aspect, roi_w / full_scale), max(ch, cw / aspect, roi_h / full_scale)
-    cw, ch = max(cw, ch * aspect), max(ch, cw / aspect)
-    cw, ch = min(math.ceil(cw), image_w), min(math.ceil(ch), image_h)
+    cw = max(bx1 - bx0, roi_w / full_scale)
+    ch = max(by1 - by0, roi_h / full_scale)
+    if full_input is None:
+        aspect = roi_w / roi_h
+        cw, ch = max(cw, ch * aspect), max(ch, cw / aspect)
+        in_h, in_w = roi_h, roi_w
+    else:
+        def up(v: float, cap: int) -> int:
+            return min(int(math.ceil(v * full_scale / multiple - 1e-9)) * multiple, cap)
+
+        in_h, in_w = up(ch, full_input[0]), up(cw, full_input[1])
+        cw, ch = in_w / full_scale, in_h / full_scale
+    cw, ch = min(int(round(cw)), image_w), min(int(round(ch)), image_h)
+    if full_input is not None:  # a crop clipped by the image: its input shrinks with it
+        in_w = min(in_w, int(math.ceil(cw * full_scale / stride)) * stride)
+        in_h = min(in_h, int(math.ceil(ch * full_scale / stride)) * stride)
     cx, cy = (bx0 + bx1) / 2, (by0 + by1) / 2
     step = max(1, round(stride / full_scale))
     x0 = int(math.floor((cx - cw / 2) / step) * step)
     y0 = int(math.floor((cy - ch / 2) / step) * step)
     x0 = min(max(x0, 0), image_w - cw)
     y0 = min(max(y0, 0), image_h - ch)
-    return x0, y0, x0 + cw, y0 + ch
+    return (x0, y0, x0 + cw, y0 + ch), (in_h, in_w)

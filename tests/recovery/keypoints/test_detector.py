@@ -81,26 +81,40 @@ def test_roi_mode_matches_full_frame(detector, scene_image):
     big = detector.detect(big_img, roi=np.array([*(2 * pred.min(0)), *(2 * pred.max(0))]))
     assert big.roi is not None and (big.roi[2] - big.roi[0]) == 640
     assert np.allclose(big.best.corners, 2 * full.ugvs[1].corners + 0.5, atol=1e-6)
+    # A larger UGV: a larger ROI input at the same scale, the same result.
+    res = detector.detect(scene_image, roi=grid_to_input(QUAD_A, 8) - 5.0)
+    assert res.roi is not None and (res.roi[2] - res.roi[0], res.roi[3] - res.roi[1]) == (320, 256)
+    assert np.allclose(res.best.corners, full.ugvs[0].corners, atol=1e-6)
 
 
-def test_roi_box_geometry():
-    # Small region: the crop is the ROI input size at full-frame scale, snapped to the stride.
-    assert roi_box(np.array([100.0, 100.0, 140.0, 130.0]), 640, 360, 320, 192, 1.0, 8) \
-        == (0, 16, 320, 208)
-    # Large region: margin, then the ROI input's aspect ratio (5:3), inside the image.
-    x0, y0, x1, y1 = roi_box(grid_to_input(QUAD_A, 8), 640, 360, 320, 192, 1.0, 8)
-    assert (x1 - x0) * 3 == pytest.approx((y1 - y0) * 5, abs=5)
-    quad = grid_to_input(QUAD_A, 8)
-    assert x0 <= quad[:, 0].min() - 40 and x1 >= quad[:, 0].max() + 40
-    assert 0 <= x0 and x1 <= 640 and 0 <= y0 and y1 <= 360
+def test_roi_box_dynamic_model_keeps_full_frame_scale():
+    full = (360, 640)
+    # Small region: the minimum ROI input at full-frame scale, origin snapped to the stride.
+    assert roi_box(np.array([100.0, 100.0, 140.0, 130.0]), 640, 360, 320, 192, 1.0, 8,
+                   full_input=full) == ((0, 16, 320, 208), (192, 320))
+    # Large region: the input grows in steps of 32 px, the scale stays 1.
+    quad = grid_to_input(QUAD_A, 8)  # 176 x 152 px, + 44 px margin each side
+    (x0, y0, x1, y1), (h, w) = roi_box(quad, 640, 360, 320, 192, 1.0, 8, full_input=full)
+    assert (w, h) == (x1 - x0, y1 - y0) == (320, 256)
+    assert x0 <= quad[:, 0].min() - 40 and x1 >= quad[:, 0].max() + 40 and x0 % 8 == 0
     # Near the border: shifted inside, never shrunk below the ROI size.
-    assert roi_box(np.array([620.0, 340.0, 630.0, 350.0]), 640, 360, 320, 192, 1.0, 8) \
-        == (320, 168, 640, 360)
-    # 1920 x 1080 at full-frame scale 1/3: crop 960 x 576.
-    b = roi_box(np.array([900.0, 500.0, 950.0, 540.0]), 1920, 1080, 320, 192, 1 / 3, 8)
-    assert (b[2] - b[0], b[3] - b[1]) == (960, 576) and b[0] % 24 == 0
+    assert roi_box(np.array([620.0, 340.0, 630.0, 350.0]), 640, 360, 320, 192, 1.0, 8,
+                   full_input=full) == ((320, 168, 640, 360), (192, 320))
+    # 1920 x 1080 at full-frame scale 1/3: crop 960 x 576 for the 320 x 192 input.
+    b, size = roi_box(np.array([900.0, 500.0, 950.0, 540.0]), 1920, 1080, 320, 192, 1 / 3, 8,
+                      full_input=full)
+    assert (b[2] - b[0], b[3] - b[1]) == (960, 576) and b[0] % 24 == 0 and size == (192, 320)
+    # A region as large as the image: the full frame.
+    assert roi_box(np.array([0.0, 0.0, 639.0, 359.0]), 640, 360, 320, 192, 1.0, 8,
+                   full_input=full) == ((0, 0, 640, 360), (360, 640))
     assert roi_box(np.array([[np.nan, np.nan], [-50.0, -60.0]]), 640, 360, 320, 192, 1.0, 8) \
         is None
+
+
+def test_roi_box_static_model_takes_the_roi_aspect():
+    (x0, y0, x1, y1), size = roi_box(grid_to_input(QUAD_A, 8), 640, 360, 320, 192, 1.0, 8)
+    assert size == (192, 320)
+    assert (x1 - x0) * 3 == pytest.approx((y1 - y0) * 5, abs=5)
 
 
 @pytest.fixture(scope="module")
