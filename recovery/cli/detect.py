@@ -17,13 +17,16 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 
-def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction, name: str,
+               help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
-    p.add_argument("--config", type=Path, default=None, help="configuration TOML (default: shipped)")
-    p.add_argument("--threads", type=int, default=None, help="onnxruntime threads (default: config)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="configuration TOML (default: shipped)")
+    p.add_argument("--threads", type=int, default=None,
+                   help="onnxruntime threads (default: config)")
     p.add_argument("--roi", type=float, nargs=4, metavar=("X0", "Y0", "X1", "Y1"), default=None,
                    help="predicted region: run on a crop around it (falls back to full frame)")
     p.add_argument("--overlay", type=Path, default=None, metavar="OUT_DIR",

@@ -72,7 +72,8 @@ def gaussian_smooth(grid: np.ndarray, sigma: float) -> np.ndarray:
 
 
 def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Bilinear interpolation of a 2-D array at float (x = column, y = row); clamped to the border."""
+    """Bilinear interpolation of a 2-D array at float (x = column, y = row), clamped to the
+    border."""
     h, w = grid.shape
     x = np.clip(np.asarray(x, dtype=np.float64), 0.0, w - 1.0)
     y = np.clip(np.asarray(y, dtype=np.float64), 0.0, h - 1.0)

@@ -15,8 +15,14 @@ from pathlib import Path
 import numpy as np
 
 from recovery.keypoints.assembly import QuadAssembler
-from recovery.keypoints.model import HEATMAPS, INPUT_NAME, PAFS, ModelError, check_outputs, \
-    open_session
+from recovery.keypoints.model import (
+    HEATMAPS,
+    INPUT_NAME,
+    PAFS,
+    ModelError,
+    check_outputs,
+    open_session,
+)
 from recovery.keypoints.preprocess import Letterbox, check_image, grid_to_input, letterbox, roi_box
 from recovery.keypoints.types import DetectionResult, UgvDetection
 
@@ -113,7 +119,8 @@ class KeypointDetector:
 
         roi: optional predicted region in original pixels, a box [x0, y0, x1, y1] or (N, 2)
         points such as the tracker's predicted quad. When given, the network runs on a crop
-        around it (see the class doc for its size); if that finds no acceptable UGV (see the class doc) and
+        around it (see the class doc for its size); if that finds no acceptable UGV (see the
+        class doc) and
         ``fallback`` is true, the full frame is run instead (result.roi is then None and
         timings_ms carries "roi_rejected"). Corners are returned in original-image pixels.
         """

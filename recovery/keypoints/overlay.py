@@ -62,7 +62,7 @@ def box_points(scene: Scene) -> np.ndarray:
 
 def draw_pose(image: np.ndarray, T_world_ugv: np.ndarray, scene: Scene, axis_length: float = 0.3,
               thickness: int = 1) -> np.ndarray:
-    """The reprojected box (12 edges) and the robot axes at the UGV's centre. Returns a new image."""
+    """The reprojected box (12 edges) and the robot axes at the UGV's centre; a new image."""
     out = image.copy()
     h, w = image.shape[:2]
     scale = np.array([w / scene.camera.width, h / scene.camera.height])

@@ -82,21 +82,21 @@ class Letterbox:
 
 
 def grid_to_input(points_grid: np.ndarray, stride: int) -> np.ndarray:
-    """Output-grid pixels -> network-input pixels: ((g + 0.5) * stride - 0.5), the contract's map."""
+    """Output-grid pixels -> network-input pixels, (g + 0.5) * stride - 0.5 (the contract)."""
     return (np.asarray(points_grid, dtype=np.float64) + 0.5) * stride - 0.5
 
 
 def letterbox_geometry(w: int, h: int, out_h: int, out_w: int, crop_x: int = 0, crop_y: int = 0
                        ) -> Letterbox:
-    """The mapping :func:`letterbox` uses for a w x h crop at (crop_x, crop_y) into out_h x out_w."""
+    """The mapping :func:`letterbox` uses for a w x h crop at (crop_x, crop_y), out_h x out_w."""
     scale = min(out_w / w, out_h / h)
     nw, nh = min(out_w, max(1, round(w * scale))), min(out_h, max(1, round(h * scale)))
     return Letterbox(sx=nw / w, sy=nh / h, pad_x=(out_w - nw) // 2, pad_y=(out_h - nh) // 2,
                      crop_x=crop_x, crop_y=crop_y)
 
 
-def letterbox(image: np.ndarray, out_h: int, out_w: int, crop: tuple[int, int, int, int] | None = None
-              ) -> tuple[np.ndarray, Letterbox]:
+def letterbox(image: np.ndarray, out_h: int, out_w: int,
+              crop: tuple[int, int, int, int] | None = None) -> tuple[np.ndarray, Letterbox]:
     """Crop (x0, y0, x1, y1), resize keeping the aspect ratio, pad centred to out_h x out_w.
 
     Returns the network blob (1, 3, out_h, out_w) float32 (RGB, /255, ImageNet normalised) and
@@ -150,7 +150,8 @@ def roi_box(region: np.ndarray, image_w: int, image_h: int, roi_w: int, roi_h: i
     elif r.ndim == 2 and r.shape[1] == 2 and len(r) >= 1:
         pts = r[np.all(np.isfinite(r), axis=1)]
     else:
-        raise ValueError(f"roi must be a box [x0, y0, x1, y1] or (N, 2) points, got shape {r.shape}")
+        raise ValueError("roi must be a box [x0, y0, x1, y1] or (N, 2) points, "
+                         f"got shape {r.shape}")
     if len(pts) == 0 or not np.all(np.isfinite(pts)):
         raise ValueError("roi has no finite points")
     bx0, by0 = pts.min(axis=0)

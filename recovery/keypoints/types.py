@@ -62,7 +62,7 @@ class UgvDetection:
 
     def transformed(self, scale_x: float, scale_y: float, offset_x: float = 0.0,
                     offset_y: float = 0.0) -> UgvDetection:
-        """The same detection with corners mapped by ``x' = x * scale_x + offset_x`` (same for y)."""
+        """The same detection with corners mapped by x' = x * scale_x + offset_x (same for y)."""
         c = self.corners * np.array([scale_x, scale_y]) + np.array([offset_x, offset_y])
         return UgvDetection(corners=c, present=self.present, inferred=self.inferred,
                             scores=self.scores, score=self.score)

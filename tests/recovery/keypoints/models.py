@@ -3,7 +3,7 @@
 - ``encoder_model``: a fixed stride-8 convolution that reads heatmaps/PAFs encoded in the red
   channel of an image (see ``synth.encode_maps_image``): the detector's whole pipeline can then be
   checked against known corners. Built with onnx.helper (no torch).
-- ``tiny_torch_model``: an untrained 3-layer conv net exported with torch.onnx.export (dynamic H, W).
+- ``tiny_torch_model``: an untrained 3-layer conv net, torch.onnx.export (dynamic H, W).
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ def add_corner(hm: np.ndarray, channel: int, x: float, y: float, sigma: float = 
 
 def add_edge(pafs: np.ndarray, edge: int, a: np.ndarray, b: np.ndarray,
              half_width: float = 1.0) -> None:
-    """The unit vector a->b on grid pixels within ``half_width`` of the segment (PAF ground truth)."""
+    """The unit vector a->b on grid pixels within ``half_width`` of the segment (PAF target)."""
     _, h, w = pafs.shape
     a, b = np.asarray(a, float), np.asarray(b, float)
     d = b - a
