@@ -22,6 +22,8 @@ from recovery.geometry import Scene, transform_points
 DEFAULT_MIX = {"random": 0.30, "edge": 0.09, "negative": 0.08, "multi": 0.03}
 #: Share of UGV frames that get an occluding distractor.
 OCCLUDED_SHARE = 0.14
+#: Frames per drive: [low, high).
+DRIVE_FRAMES = (6, 21)
 #: Nearest and farthest UGV centre, metres along world Y in front of the camera mount.
 Y_RANGE = (-0.2, 8.8)
 
@@ -140,13 +142,15 @@ def sample_frames(n: int, seed: int, scene: Scene, mix: dict[str, float] | None 
     frames: list[FrameSample] = []
     group = 0
     kinds = list(mix) + ["drive"]
-    probs = np.array(list(mix.values()) + [max(0.0, 1.0 - sum(mix.values()))])
+    # Shares are of frames: a drive event yields DRIVE_FRAMES frames on average, the rest one.
+    drive_len = (DRIVE_FRAMES[0] + DRIVE_FRAMES[1] - 1) / 2
+    probs = np.array(list(mix.values()) + [max(0.0, 1.0 - sum(mix.values())) / drive_len])
     probs = probs / probs.sum()
     while len(frames) < n:
         kind = kinds[int(rng.choice(len(kinds), p=probs))]
         i = len(frames)
         if kind == "drive":
-            m = int(min(rng.integers(6, 21), n - i))
+            m = int(min(rng.integers(*DRIVE_FRAMES), n - i))
             frames.extend(_drive(rng, view, i, group, m))
         elif kind == "negative":
             frames.append(FrameSample(i, "negative", group, ()))

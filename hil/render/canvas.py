@@ -58,6 +58,10 @@ class IdealCanvas:
         return cls(camera=camera, K=K, size=(w + left + right, h + top + bottom), map1=map1,
                    map2=map2)
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_f", np.array([self.K[0, 0], self.K[1, 1]]))
+        object.__setattr__(self, "_c", np.array([self.K[0, 2], self.K[1, 2]]))
+
     @property
     def offset(self) -> tuple[float, float]:
         """Canvas pixel of the output's principal point minus the camera's (left, top margins)."""
@@ -66,9 +70,10 @@ class IdealCanvas:
     def project(self, points_cam: ArrayLike) -> FloatArray:
         """Ideal canvas pixels (N, 2) of (N, 3) points in F^C with z > 0 (no check here)."""
         p = np.asarray(points_cam, dtype=np.float64).reshape(-1, 3)
-        z = p[:, 2]
-        return np.stack([self.K[0, 0] * p[:, 0] / z + self.K[0, 2],
-                         self.K[1, 1] * p[:, 1] / z + self.K[1, 2]], axis=1)
+        out = p[:, :2] / p[:, 2:3]
+        out *= self._f
+        out += self._c
+        return out
 
     def distort(self, canvas: np.ndarray, interpolation: int = cv2.INTER_LINEAR) -> np.ndarray:
         """Remap an ideal canvas (height, width[, ch]) to the distorted output image."""

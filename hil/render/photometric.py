@@ -8,6 +8,9 @@ import numpy as np
 
 from hil.render.spec import Photometric
 
+NOISE_SCALE = 64.0
+VIGNETTE_STEP = 0.025
+
 
 class PhotometricChain:
     """Applies a :class:`Photometric` to BGR uint8 images of one size (width, height) px."""
@@ -21,9 +24,21 @@ class PhotometricChain:
         rng = np.random.default_rng(0x5E75)
         pad = 64
         self._pad = pad
-        self._noise = [rng.standard_normal((height + pad, width + pad, 3)).astype(np.float32)
-                       for _ in range(noise_bank)]
+        # Unit-variance noise stored as int16 x NOISE_SCALE (added with cv2.addWeighted).
+        self._noise = [np.clip(rng.standard_normal((height + pad, width + pad, 3)) * NOISE_SCALE,
+                               -32000, 32000).astype(np.int16) for _ in range(noise_bank)]
+        self._vignettes: dict[int, np.ndarray] = {}
         self._x = np.arange(256, dtype=np.float64) / 255.0
+
+    def _vignette(self, strength: float) -> np.ndarray:
+        """uint8 3-channel gain map 255 * (1 - strength * r^2), strength quantised (cached)."""
+        k = int(round(strength / VIGNETTE_STEP))
+        hit = self._vignettes.get(k)
+        if hit is None:
+            g = np.clip(255.0 * (1.0 - k * VIGNETTE_STEP * self._r2), 0, 255).astype(np.uint8)
+            hit = np.ascontiguousarray(np.repeat(g[..., None], 3, axis=2))
+            self._vignettes[k] = hit
+        return hit
 
     def lut(self, p: Photometric) -> np.ndarray:
         """The (1, 256, 3) uint8 LUT of exposure, white balance, contrast and gamma."""
@@ -47,19 +62,14 @@ class PhotometricChain:
             out = motion_blur(out, p.shake_px, p.shake_angle)
         if p.blur_sigma > 0.2:
             out = cv2.GaussianBlur(out, (0, 0), p.blur_sigma)
-        if p.vignette > 0 or p.noise_sigma > 0:
-            f = out.astype(np.float32)
-            if p.vignette > 0:
-                f *= (1.0 - p.vignette * self._r2)[..., None]
-            if p.noise_sigma > 0:
-                bank = self._noise[int(rng.integers(len(self._noise)))]
-                ox, oy = (int(v) for v in rng.integers(0, self._pad, 2))
-                w, h = self.size
-                n = bank[oy:oy + h, ox:ox + w]
-                # Shot-noise-like: stronger in bright areas.
-                f += n * (p.noise_sigma * (0.6 + 0.4 * f * (1.0 / 128.0)))
-            np.clip(f, 0, 255, out=f)
-            out = f.astype(np.uint8)
+        if p.vignette > 0:
+            out = cv2.multiply(out, self._vignette(p.vignette), scale=1.0 / 255.0)
+        if p.noise_sigma > 0:
+            bank = self._noise[int(rng.integers(len(self._noise)))]
+            ox, oy = (int(v) for v in rng.integers(0, self._pad, 2))
+            w, h = self.size
+            out = cv2.addWeighted(out, 1.0, bank[oy:oy + h, ox:ox + w],
+                                  float(p.noise_sigma) / NOISE_SCALE, 0.0, dtype=cv2.CV_8U)
         if p.jpeg_quality > 0:
             ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(p.jpeg_quality)])
             if not ok:

@@ -31,7 +31,11 @@ class CompiledPart:
 def compile_part(part: Part) -> CompiledPart:
     verts = np.concatenate([f.verts for f in part.faces])
     starts = np.cumsum([0] + [len(f.verts) for f in part.faces])
-    normals = np.array([f.normal for f in part.faces])
+    v0 = np.array([f.verts[0] for f in part.faces])
+    v1 = np.array([f.verts[1] for f in part.faces])
+    v2 = np.array([f.verts[2] for f in part.faces])
+    normals = np.cross(v1 - v0, v2 - v0)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     colours = np.array([f.color for f in part.faces], dtype=np.float64)
     emissive = np.array([f.emissive for f in part.faces], dtype=bool)
     return CompiledPart(part=part, verts=verts, starts=starts, normals=normals, colours=colours,

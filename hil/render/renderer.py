@@ -29,8 +29,8 @@ from hil.render.crawler import antenna_segment, crawler_parts
 from hil.render.mesh import Part
 from hil.render.objects import distractor_parts, hanging_frame_parts
 from hil.render.photometric import PhotometricChain, line_kernel
-from hil.render.raster import (NEAR, CompiledPart, DrawnFace, clip_near, compile_part, draw_part,
-                               fill_poly)
+from hil.render.raster import (NEAR, SHIFT, CompiledPart, DrawnFace, clip_near, compile_part,
+                               draw_part, fill_poly, to_fixed)
 from hil.render.spec import SceneSpec
 from hil.render.textures import TILE, ground_texture
 from recovery.geometry import Scene, ground_z, planar_pose, transform_points
@@ -58,6 +58,9 @@ class RenderedFrame:
     T_cam_world: np.ndarray
     ugvs: tuple[UgvTruth, ...]
     spec: SceneSpec
+    #: faces drawn, in draw order: (object name, face tag, polygon in *ideal canvas* pixels);
+    #: object names are "frame", "ugv<k>", "distractor<i>:<kind>"
+    faces: tuple[tuple[str, str, np.ndarray], ...] = field(default=(), repr=False)
 
 
 @dataclass
@@ -119,10 +122,28 @@ class Renderer:
         self._compiled[id(part)] = (part, cp)
         return cp
 
-    def _ground_poly_px(self, T_cam_world: np.ndarray, xy: np.ndarray, z: float) -> np.ndarray:
-        pts = np.column_stack([xy, np.full(len(xy), z)])
-        pc = clip_near(transform_points(T_cam_world, pts))
-        return self.canvas.project(pc) if len(pc) >= 3 else np.zeros((0, 2))
+    def _fill_ground_polys(self, img: np.ndarray, T_cam_world: np.ndarray,
+                           polys: Sequence[np.ndarray], colours: Sequence) -> None:
+        """Fill convex ground polygons (world x, y at the ground height), batched."""
+        if not polys:
+            return
+        sizes = [len(p) for p in polys]
+        pts = np.concatenate([np.asarray(p, float).reshape(-1, 2) for p in polys])
+        pc = transform_points(T_cam_world, np.column_stack([pts, np.full(len(pts),
+                                                                         self.ground_z)]))
+        if np.all(pc[:, 2] >= NEAR):
+            fixed = to_fixed(self.canvas.project(pc))
+            a = 0
+            for n, col in zip(sizes, colours, strict=True):
+                cv2.fillConvexPoly(img, fixed[a:a + n], col, cv2.LINE_AA, SHIFT)
+                a += n
+            return
+        a = 0
+        for n, col in zip(sizes, colours, strict=True):
+            pcc = clip_near(pc[a:a + n])
+            a += n
+            if len(pcc) >= 3:
+                fill_poly(img, self.canvas.project(pcc), col)
 
     def _far_maps(self, T_cam_world: np.ndarray) -> _FarMaps:
         """Distance-dependent blend weights on the canvas for this camera pose (cached)."""
@@ -142,14 +163,17 @@ class Renderer:
         height = C[2] - self.ground_z
         with np.errstate(divide="ignore", invalid="ignore"):
             dist = np.where(dz < -1e-6, height * np.linalg.norm(rays, axis=-1) / -dz, 1e4)
-        # Sample the coarse grid at canvas pixel coordinates (grid node j is at pixel j * step).
-        gx, gy = np.meshgrid(np.arange(wc, dtype=np.float32) / step,
-                             np.arange(hc, dtype=np.float32) / step)
-        dist_full = cv2.remap(dist.astype(np.float32), gx, gy, cv2.INTER_LINEAR)
-        blur_w = np.clip((dist_full - 4.0) * (1.0 / 8.0), 0.0, 1.0)
-        haze_w = np.clip((dist_full - 12.0) * (1.0 / 60.0), 0.0, 0.45)
-        sky_w = cv2.remap((dz >= -2e-3).astype(np.float32), gx, gy, cv2.INTER_LINEAR)
-        haze_w = np.maximum(haze_w, sky_w)
+        blur_c = np.clip((dist - 4.0) * (1.0 / 8.0), 0.0, 1.0)
+        sky_c = (dz >= -2e-3).astype(np.float64)
+        haze_c = np.maximum(np.clip((dist - 12.0) * (1.0 / 60.0), 0.0, 0.45), sky_c)
+
+        def full(m: np.ndarray) -> np.ndarray:
+            # Coarse node j sits at pixel j * step: resize the grid then crop to the canvas.
+            big = cv2.resize(m.astype(np.float32), (m.shape[1] * step, m.shape[0] * step),
+                             interpolation=cv2.INTER_LINEAR)
+            return big[:hc, :wc]
+
+        blur_w, haze_w, sky_w = full(blur_c), full(haze_c), full(sky_c)
         maps = _FarMaps(blur=_band(blur_w), haze=_band(haze_w), sky=_band(sky_w))
         if len(self._far_cache) > 8:
             self._far_cache.clear()
@@ -175,10 +199,8 @@ class Renderer:
         ground = cv2.warpPerspective(tex.detail, M, (wc, hc),
                                      flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                      borderMode=cv2.BORDER_WRAP)
-        for mk in spec.markings:
-            px = self._ground_poly_px(T_cam_world, np.asarray(mk.polygon, float), self.ground_z)
-            if len(px) >= 3:
-                fill_poly(ground, px, tuple(float(v) for v in mk.colour))
+        self._fill_ground_polys(ground, T_cam_world, [mk.polygon for mk in spec.markings],
+                                [tuple(float(v) for v in mk.colour) for mk in spec.markings])
         far = self._far_maps(T_cam_world)
         if far.blur is not None:
             r0, r1, w = far.blur
@@ -237,19 +259,16 @@ class Renderer:
         wc, hc = self.canvas.size
         mask = np.zeros((hc, wc), np.uint8)
         gz = self.ground_z
-        for poly in spec.shadows:
-            px = self._ground_poly_px(T_cam_world, np.asarray(poly, float), gz)
-            if len(px) >= 3:
-                fill_poly(mask, px, 255)
+        polys = [np.asarray(p, float) for p in spec.shadows]
         if sun[2] > 0.05:
             for ob in objs:
                 for cp in ob.parts:
                     pw = transform_points(ob.T_world_obj, cp.verts)
                     sh = pw[:, :2] - sun[None, :2] * ((pw[:, 2] - gz) / sun[2])[:, None]
-                    hull = cv2.convexHull(sh.astype(np.float32)).reshape(-1, 2).astype(float)
-                    px = self._ground_poly_px(T_cam_world, hull, gz)
-                    if len(px) >= 3:
-                        fill_poly(mask, px, 255)
+                    polys.append(cv2.convexHull(sh.astype(np.float32)).reshape(-1, 2))
+        self._fill_ground_polys(mask, T_cam_world, polys, [255] * len(polys))
+        if sun[2] > 0.05:
+            for ob in objs:
                 if ob.is_ugv:
                     a = transform_points(ob.T_world_obj, self._antenna)
                     sh = a[:, :2] - sun[None, :2] * ((a[:, 2] - gz) / sun[2])[:, None]
@@ -369,10 +388,14 @@ class Renderer:
                 self._motion_blur(img, ob, Tcw, np.asarray(velocities[ob.ugv_index], float),
                                   spec.photometric.exposure_s)
         truths = self._truth(objs, order, Tcw)
+        faces = [("frame", f.tag, f.polygon) for f in frame_obj.drawn] if spec.show_frame else []
+        for i in order:
+            faces += [(objs[i].name, f.tag, f.polygon) for f in objs[i].drawn]
         out = self.canvas.distort(img)
         rng = np.random.default_rng([int(spec.seed) & 0xFFFFFFFF, 0xF0E])
         out = self.photometric.apply(out, spec.photometric, rng)
-        return RenderedFrame(image=out, T_cam_world=Tcw, ugvs=truths, spec=spec)
+        return RenderedFrame(image=out, T_cam_world=Tcw, ugvs=truths, spec=spec,
+                             faces=tuple(faces))
 
     def _truth(self, objs: list[_Object], order: list[int], Tcw: np.ndarray
                ) -> tuple[UgvTruth, ...]:

@@ -61,7 +61,7 @@ def _markings(rng: np.random.Generator, kind: str) -> tuple[Marking, ...]:
         gauge = rng.uniform(1.2, 1.8)
         amp, wl, ph = rng.uniform(0.2, 1.5), rng.uniform(8, 20), rng.uniform(0, 2 * math.pi)
         for side in (-0.5, 0.5):
-            ts = np.linspace(-25, 25, 101)
+            ts = np.linspace(-25, 25, 41)
             pts = [origin + d * t + nrm * (side * gauge + amp * math.sin(2 * math.pi * t / wl + ph))
                    for t in ts]
             w = rng.uniform(0.15, 0.3)
