@@ -159,7 +159,10 @@ class EkfTracker(Tracker):
         t = check_time(t)
         vl, vr = check_track_speeds(v_left, v_right)
         self._commands.add(TrackCommand(t, vl, vr))
-        if self._initialised and t < self._t:
+        if not self._initialised:
+            self._commands.prune(t)          # only the newest matters before the start
+            return
+        if t < self._t:
             if t < self._t - self.max_measurement_age_s:
                 return  # too old to matter for anything still in the history
             self._refilter(self._restore_index(t, strict=False))
@@ -251,7 +254,8 @@ class EkfTracker(Tracker):
             self._anchor = (last.t, last.x, last.P)
             del self._events[:n - 1]
             del self._keys[:n - 1]
-        self._commands.prune(horizon - self.motion.command_timeout_s)
+        # the oldest restore point is the anchor: keep the command in force there and all later
+        self._commands.prune(self._anchor[0])
 
     # ---------------------------------------------------------------------------- estimate
     def estimate(self, t: float | None = None) -> Estimate:

@@ -210,6 +210,7 @@ class FixedLagSmootherTracker(Tracker):
         t = check_time(t)
         vl, vr = check_track_speeds(v_left, v_right)
         self._commands.add(TrackCommand(t, vl, vr))
+        self._commands.prune(self._times[0] if self._initialised else t)
 
     def update_corners(self, t: float, pixels: ArrayLike, visible: ArrayLike,
                        sigma_px: ArrayLike = 2.2) -> UpdateOutcome:
@@ -352,6 +353,7 @@ class FixedLagSmootherTracker(Tracker):
         if n:
             del self._keys[:n]
             del self._times[:n]
+            self._commands.prune(self._times[0])
         key = self._keys[-1]
         x = self._smoother.calculateEstimateVector(key)
         P = self._smoother.marginalCovariance(key)

@@ -253,3 +253,26 @@ def test_recovers_from_a_confident_wrong_state(kind):
     e = tr.estimate()
     assert math.hypot(e.x - states[-1, 0], e.y - states[-1, 1]) < 3 * e.position_std
     assert tr.stats.consecutive_rejections == 0
+
+
+def test_ekf_late_measurement_after_a_dropout_with_commands_equals_in_order():
+    """The restore point can be older than the history window (after a dropout); the commands
+    in force since then must still be there for the re-filter."""
+    times, states = straight_drive(n=150)
+    rng = np.random.default_rng(11)
+    meas = [noisy_corners(default_camera(), s, rng) for s in states]
+    seen = [k for k in range(1, 150) if not 20 <= k < 110]     # a 3 s dropout
+    a = _started("ekf", times, states)
+    b = _started("ekf", times, states)
+    late = seen.index(110)              # the first frame after the dropout comes late
+    for n, k in enumerate(seen):
+        for j in range(seen[n - 1] + 1 if n else 1, k + 1):   # commands all along, 30 Hz
+            for tr in (a, b):
+                tr.update_control(times[j] - 0.01, 0.3 + 0.1 * math.sin(j / 9), 0.45)
+        a.update_corners(times[k], *meas[k], 2.2)
+        if n == late:
+            continue
+        b.update_corners(times[k], *meas[k], 2.2)
+        if n == late + 2:
+            assert b.update_corners(times[110], *meas[110], 2.2).late
+    np.testing.assert_allclose(b.estimate().state5, a.estimate().state5, atol=1e-10)
