@@ -49,8 +49,10 @@ class Tracker(ABC):
                             ("init_speed_sigma", init_speed_sigma),
                             ("init_turn_sigma", init_turn_sigma),
                             ("init_slip_sigma", init_slip_sigma)):
-            if not math.isfinite(value) or value < 0 or (value == 0 and name != "max_measurement_age_s"):
-                raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+            zero_ok = name == "max_measurement_age_s"
+            if not math.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
+                raise ValueError(f"{name}: must be finite and {'>=' if zero_ok else '>'} 0, "
+                                 f"got {value!r}")
         self.max_measurement_age_s = float(max_measurement_age_s)
         self._init_sigmas = (float(init_speed_sigma), float(init_turn_sigma),
                              float(init_slip_sigma))

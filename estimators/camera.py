@@ -83,7 +83,8 @@ class CornerCamera:
             if not math.isfinite(value) or value < 0:
                 raise ValueError(f"CornerCamera.{name}: must be finite and >= 0, got {value!r}")
         if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"CornerCamera: image size must be > 0, got {self.width}x{self.height}")
+            raise ValueError(f"CornerCamera: image size must be > 0, "
+                             f"got {self.width}x{self.height}")
         object.__setattr__(self, "K", K)
         object.__setattr__(self, "dist", _frozen(self.dist, (5,), "dist"))
         object.__setattr__(self, "T_cam_world", T)
@@ -101,7 +102,8 @@ class CornerCamera:
 
     # ----------------------------------------------------------------------------------- heights
     def centre_z(self, x: float, y: float) -> float:
-        """World z of the UGV's centre at (x, y): 0 on the frame's footprint, -frame_height off it."""
+        """World z of the UGV's centre at (x, y), m: 0 on the frame's footprint, else
+        -frame_height."""
         if abs(x) <= self.frame_half_width and abs(y) <= self.frame_half_length:
             return 0.0
         return -self.frame_height
@@ -126,7 +128,7 @@ class CornerCamera:
         return pw @ self._R.T + self._t, dpw @ self._R.T
 
     def distort(self, ab: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Normalised coordinates (N, 2) -> distorted normalised (N, 2) and d(out)/d(in) (N, 2, 2)."""
+        """Normalised coords (N, 2) -> distorted normalised (N, 2) and d(out)/d(in) (N, 2, 2)."""
         k1, k2, p1, p2, k3 = self.dist
         a, b = ab[:, 0], ab[:, 1]
         r2 = a * a + b * b

@@ -179,14 +179,16 @@ class EkfTracker(Tracker):
             self._events.append(ev)
             self._keys.append(ev.key)
             self._prune()
-            return ev.outcome  # type: ignore[return-value]
+            assert ev.outcome is not None
+            return ev.outcome
         # late: insert in time order, go back and re-filter
         i = bisect.bisect_right(self._keys, ev.key)
         self._events.insert(i, ev)
         self._keys.insert(i, ev.key)
         self._counts["late"] += 1
         self._refilter(i)
-        return replace(ev.outcome, late=True)  # type: ignore[arg-type]
+        assert ev.outcome is not None
+        return replace(ev.outcome, late=True)
 
     def _restore_index(self, t: float, strict: bool) -> int:
         """Index of the first event to re-apply after something changed at time t."""

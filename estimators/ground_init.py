@@ -32,14 +32,12 @@ def _gauss_newton(camera: CornerCamera, pixels: FloatArray, visible: BoolArray,
                   start: FloatArray, iterations: int) -> tuple[FloatArray, float, FloatArray]:
     p = start.copy()
     J = np.zeros((0, 3))
-    cost = math.inf
     for _ in range(iterations):
         pred, J4, front = camera.project(*p)
         if not np.all(front[visible]):
             return p, math.inf, J
         r = (pixels[visible] - pred[visible]).reshape(-1)
         J = J4[visible].reshape(-1, 3)
-        cost = float(r @ r)
         try:
             step = np.linalg.lstsq(J, r, rcond=None)[0]
         except np.linalg.LinAlgError:
@@ -81,4 +79,5 @@ def solve_ground_pose(camera: CornerCamera, pixels: FloatArray, visible: BoolArr
     if np.linalg.cond(JtJ) > 1e12:
         return None
     p[2] = math.atan2(math.sin(p[2]), math.cos(p[2]))
-    return GroundSolve(p, sigma_px ** 2 * np.linalg.inv(JtJ), math.sqrt(cost / vis.sum()))
+    cov = np.asarray(sigma_px ** 2 * np.linalg.inv(JtJ), dtype=np.float64)
+    return GroundSolve(p, cov, math.sqrt(cost / vis.sum()))

@@ -54,7 +54,7 @@ def wrap_angle(a: float) -> float:
 
 def arc(x: float, y: float, yaw: float, v: float, w: float, dt: float
         ) -> tuple[float, float, float, FloatArray]:
-    """Move along a constant-(v, w) arc for dt s; returns (x, y, yaw) and d(x, y)/d(yaw, v, w) (2x3).
+    """Move along a constant-(v, w) arc for dt s: (x, y, yaw) and d(x, y)/d(yaw, v, w) (2x3).
 
     Body frame: X starboard, Y forward; turning with w > 0 bends the path to port (-X).
     """

@@ -139,4 +139,4 @@ def ground_crb(camera: CornerCamera, x: float, y: float, yaw: float, visible: Bo
     JtJ = Jv.T @ Jv
     if len(Jv) < 3 or np.linalg.cond(JtJ) > 1e12:
         return None
-    return sigma_px ** 2 * np.linalg.inv(JtJ)
+    return np.asarray(sigma_px ** 2 * np.linalg.inv(JtJ), dtype=np.float64)

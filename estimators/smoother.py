@@ -279,7 +279,6 @@ class FixedLagSmootherTracker(Tracker):
             x_pred, F, Q = self.motion.propagate(x_prev, t_prev, t, self._commands)
             P_pred = F @ P_prev @ F.T + Q
 
-        factors: list[gtsam.NonlinearFactor] = []
         if kind == "corners":
             px, vis, sigma = data
             g = gate_corners(self.camera, x_pred, P_pred, px, vis, sigma, self._gates)
@@ -302,7 +301,7 @@ class FixedLagSmootherTracker(Tracker):
 
         graph = gtsam.NonlinearFactorGraph()
         values = gtsam.Values()
-        stamps: dict[int, float] = {}
+        stamps: dict = {}
         remove: list[int] = []
         motion_keys: list[int] = []   # keys whose outgoing motion factor is added, in order
         if same:
