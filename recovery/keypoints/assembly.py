@@ -117,9 +117,9 @@ class QuadAssembler:
 
     def __init__(self, peak_threshold: float = 0.3, smooth_sigma: float = 1.0,
                  nms_radius: float = 2.0,
-                 refine_radius: int = 2, refine_floor: float = 0.5, max_peaks: int = 20,
+                 refine_radius: int = 2, refine_floor: float = 0.1, max_peaks: int = 20,
                  paf_threshold: float = 0.05, samples_per_edge: int | None = 10,
-                 min_sample_fraction: float = 0.8, min_edge_length: float = 1.0,
+                 min_sample_fraction: float = 0.8, min_edge_length: float = 0.25,
                  length_prior: float = 0.5, min_corners: int = 2,
                  complete_threshold: float | None = 0.5, min_quad_score: float = 0.0,
                  stride: int = 8) -> None:
