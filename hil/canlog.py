@@ -5,6 +5,9 @@ can-utils reads), ``.asc`` (Vector ASCII), ``.blf`` (Vector binary), ``.csv``. T
 listens on its *own* bus on the run's channel (a third party on the bus, like a CAN logger), so
 it sees the carrier's and the ECU's frames alike.
 
+A channel name whose trailing digits do not fit BLF's 16-bit channel field (e.g. a virtual
+channel ``run-20261213``) is written as BLF's default channel 1 instead of failing every frame.
+
 Durability: for the text formats (``.log``, ``.asc``, ``.csv``) every frame is flushed to the OS
 as it is written (``flush_every=1``), so a run stopped abruptly, even a killed process, leaves
 every frame the recorder had received in the file, each line complete. BLF compresses frames
@@ -55,6 +58,7 @@ class CanRecorder(can.Listener):
         self._lock = threading.Lock()
         self._writer = can.Logger(str(self.path))
         self._text = self.path.suffix.lower() in TEXT_SUFFIXES
+        self._blf = self.path.suffix.lower() == ".blf"
         self._notifier: can.Notifier | None = None
         self._stopped = False
 
@@ -68,12 +72,15 @@ class CanRecorder(can.Listener):
         with self._lock:
             if self._stopped:
                 return
-            if self.channel_name is not None:
+            channel = msg.channel if self.channel_name is None else self.channel_name
+            if self._blf and not _blf_channel_ok(channel):
+                channel = None  # BLF stores a uint16 channel; the writer's default (1) then
+            if channel is not msg.channel:
                 msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
                                   is_extended_id=msg.is_extended_id,
                                   is_remote_frame=msg.is_remote_frame,
                                   is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                                  data=msg.data, is_rx=msg.is_rx, channel=self.channel_name)
+                                  data=msg.data, is_rx=msg.is_rx, channel=channel)
             self._writer.on_message_received(msg)
             self.count += 1
             if self._text and self.count % self.flush_every == 0:
@@ -103,6 +110,13 @@ class CanRecorder(can.Listener):
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def _blf_channel_ok(channel: object) -> bool:
+    """Whether python-can's BLF writer can store ``channel`` (it keeps the trailing digits of a
+    name, plus one, as a uint16: a virtual channel like ``run-20260101`` would overflow)."""
+    number = can.util.channel2int(channel)  # type: ignore[arg-type]
+    return number is None or 0 <= number < 0xFFFF
 
 
 def record(interface: str, channel: str, path: str | Path, **kwargs: Any) -> CanRecorder:

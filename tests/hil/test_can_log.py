@@ -39,7 +39,7 @@ def _wait(predicate, timeout: float = 5.0) -> bool:
 def _record_run(tmp_path: Path, suffixes: tuple[str, ...], channel_name: str | None = None
                 ) -> tuple[list[can.Message], dict[str, Path]]:
     """A stepped 0.6 s HIL run (link + ECU) recorded in each format; the reference sequence."""
-    name = f"test-log-{uuid.uuid4().hex[:8]}"
+    name = f"test-log-{uuid.uuid4().int % 10**9}"   # trailing digits: BLF's channel pitfall
     carrier, ugv, reference = (open_bus("virtual", name) for _ in range(3))
     recorders = {s: CanRecorder(open_bus("virtual", name), tmp_path / f"run{s}",
                                 channel_name=channel_name, own_bus=True).start()
@@ -56,8 +56,10 @@ def _record_run(tmp_path: Path, suffixes: tuple[str, ...], channel_name: str | N
         sent = []
         while (m := reference.recv(0)) is not None:
             sent.append(m)
-        for rec in recorders.values():
-            assert _wait(lambda rec=rec: rec.count == len(sent))
+        for suffix, rec in recorders.items():
+            assert _wait(lambda rec=rec: rec.count >= len(sent), timeout=20.0), \
+                (suffix, rec.count, len(sent), rec.errors)
+            assert rec.count == len(sent) and rec.errors == 0, (suffix, rec.count, len(sent))
     finally:
         for rec in recorders.values():
             rec.stop()
@@ -135,7 +137,7 @@ def test_a_killed_recorder_loses_nothing_in_a_candump_log(tmp_path: Path) -> Non
 
 
 def test_an_exception_mid_run_still_closes_a_complete_blf(tmp_path: Path) -> None:
-    name = f"test-blf-{uuid.uuid4().hex[:8]}"
+    name = f"test-blf-{uuid.uuid4().int % 10**9}"
     tx = open_bus("virtual", name)
     path = tmp_path / "crash.blf"
     try:
