@@ -204,7 +204,7 @@ class DockingOcp:
             return {**common, "structure_detection": "auto", "equality": equality,
                     "debug": False,
                     "fatrop": {"print_level": 0, "max_iter": params.max_iter, "tol": params.tol,
-                               "mu_init": 1e-2}}
+                               "mu_init": 1e-3}}
         if params.solver == "ipopt":
             return {**common, "ipopt": {"print_level": 0, "sb": "yes", "max_iter": params.max_iter,
                                         "tol": params.tol, "mu_init": 1e-2,

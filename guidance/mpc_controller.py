@@ -3,7 +3,8 @@
 Per step: validate the state, predict it over the actuation delay, keep (or re-plan) the reference
 path, sample N+1 references at the path's own timing from the projected progress, warm-start from
 the previous solution shifted by one stage (a fresh roll-out of the reference feed-forward after a
-re-plan), solve, and send the first control.
+re-plan), solve, and send the first control. A warm-started solve that fails is retried once from
+the cold roll-out (a bad warm start must not cost the step).
 
 Failures: a solve that fails, returns non-finite numbers or exceeds ``deadline_s`` sends the
 previous plan's control for this time instead (status "fallback"); after ``max_failures``
@@ -70,8 +71,14 @@ class MpcController(ControllerBase):
         replanned = self._ensure_path(pose, s)
         x_init = np.array([pose[0], pose[1], pose[2], u_prev[0], u_prev[1]])
         refs = self.references(x_init)
-        guess = self._guess(x_init, refs, replanned, t)
+        guess, warm = self._guess(x_init, refs, replanned, t)
         sol = self.ocp.solve(x_init, refs, guess)
+        if not sol.success and warm:
+            # a bad warm start: try once more from the roll-out of the reference feed-forward
+            first = sol
+            sol = self.ocp.solve(x_init, refs, self._cold_guess(x_init, refs))
+            sol = MpcSolution(sol.success, sol.states, sol.controls, sol.status, sol.iterations,
+                              sol.solve_s + first.solve_s, sol.cpu_s + first.cpu_s)
         self.n_solves += 1
         self.last_solution = sol
         late = self.deadline_s is not None and sol.solve_s > self.deadline_s
@@ -112,13 +119,14 @@ class MpcController(ControllerBase):
         return out
 
     def _guess(self, x_init: np.ndarray, refs: np.ndarray, replanned: bool,
-               t: float) -> np.ndarray:
+               t: float) -> tuple[np.ndarray, bool]:
+        """Initial guess and whether it is a warm start (the previous solution, shifted by the
+        time elapsed, its tail held) rather than the cold roll-out."""
         n = self.mpc.horizon_steps
         shift_k = int(round((t - self._plan_t) / self.mpc.dt)) if self._plan is not None else 0
         usable = (self._plan is not None and np.all(np.isfinite(self._plan.states))
                   and np.all(np.isfinite(self._plan.controls)))
         if usable and not replanned and 1 <= shift_k < n:
-            # the previous solution shifted by the time elapsed, its tail held
             states = np.vstack([self._plan.states[shift_k:]]
                                + [self._plan.states[-1:]] * shift_k)
             controls = np.vstack([self._plan.controls[shift_k:]]
@@ -126,8 +134,12 @@ class MpcController(ControllerBase):
             states[0] = x_init
             shift = 2 * math.pi * round((x_init[2] - states[1, 2]) / (2 * math.pi))
             states[1:, 2] += shift
-            return self.ocp.pack(states, controls)
-        # cold start: roll the reference feed-forward out from the state, rate-limited
+            return self.ocp.pack(states, controls), True
+        return self._cold_guess(x_init, refs), False
+
+    def _cold_guess(self, x_init: np.ndarray, refs: np.ndarray) -> np.ndarray:
+        """Roll the reference feed-forward out from the state, rate-limited."""
+        n = self.mpc.horizon_steps
         controls = np.zeros((n, 3))
         u = x_init[3:5].copy()
         for k in range(n):

@@ -368,10 +368,14 @@ def plan_path(x: float, y: float, yaw: float, frame: FrameGeometry, params: Path
 
     candidates: list[tuple[float, list[_Piece], int, str]] = []
 
-    # straight onto the frame from near its axis
-    if (abs(p[0]) <= params.shortcut_lateral and frame.entry_edge_y - 0.3 < p[1]
-            <= s_pt[1] + 0.05 and abs(wrap_angle(yaw - frame.dock_yaw)) <= params.shortcut_yaw):
-        line = _line(p, dock[:2], entry_dir, params.final_speed, params)
+    # onto the frame from near its axis: a gentle S-curve that ends with the docked heading
+    aligned = abs(wrap_angle(yaw - frame.dock_yaw)) <= params.shortcut_yaw
+    if aligned and float(np.hypot(*(p - dock[:2]))) < 0.02:
+        return _hold_path(dock[0], dock[1], frame.dock_yaw, "docked")
+    if (abs(p[0]) <= params.shortcut_lateral and frame.entry_edge_y - 0.3 < p[1] <= s_pt[1] + 0.05
+            and aligned):
+        axis = np.array([0.0, -1.0])  # motion towards the frame along its axis
+        line = _hermite(p, axis, dock[:2], axis, entry_dir, params.final_speed, params)
         if line is None:
             return _hold_path(dock[0], dock[1], frame.dock_yaw, "docked")
         candidates.append((_cost([line], params), [line], -1, "straight-in"))
