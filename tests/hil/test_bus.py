@@ -43,6 +43,10 @@ class _Cuttable(can.BusABC):
     def _recv_internal(self, timeout: float | None):
         return self.inner.recv(timeout), False
 
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
 
 def _wait(predicate, timeout: float = 10.0) -> bool:
     deadline = time.monotonic() + timeout
@@ -134,7 +138,7 @@ def test_carrier_and_ecu_in_two_processes_over_the_remote_bridge() -> None:
         [sys.executable, "-m", "recovery", "hil", "ugv", "--interface", "virtual",
          "--channel", f"test-xproc-{uuid.uuid4().hex[:6]}", "--serve", "0", "--duration", "60"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
-    link = carrier = None
+    link = cuttable = None
     try:
         line = proc.stdout.readline()
         assert line.startswith("READY ws://127.0.0.1:"), (line, proc.stderr.read()
@@ -162,8 +166,8 @@ def test_carrier_and_ecu_in_two_processes_over_the_remote_bridge() -> None:
     finally:
         if link is not None:
             link.close()
-        if carrier is not None:
-            carrier.shutdown()
+        if cuttable is not None:
+            cuttable.shutdown()
         proc.send_signal(signal.SIGTERM)
         out, err = proc.communicate(timeout=20)
     assert proc.returncode == 0, err
