@@ -1,0 +1,93 @@
+"""``ugv-recovery train``: train UGV-KPNet / UGV-KPNet* on COCO keypoint files (needs torch).
+
+Default recipe (fast on CPUs): AdamW lr 2e-3, cosine, bf16 autocast, channels_last, 160 x 256
+crops around the UGV. ``--optimizer sgd`` gives the paper's: SGD lr 0.5, momentum 0.9, weight
+decay 1e-4, lr halved when the validation loss plateaus for 5 epochs (batch 24, 400 epochs on
+whole frames in the paper: add ``--batch 24 --epochs 400 --crop none``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _hw(text: str) -> tuple[int, int] | None:
+    if text.lower() == "none":
+        return None
+    try:
+        h, w = (int(v) for v in text.lower().split("x"))
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(f"expected HxW (e.g. 360x640), got {text!r}") from exc
+    if h <= 0 or w <= 0 or h % 8 or w % 8:
+        raise argparse.ArgumentTypeError(f"H and W must be positive multiples of 8, got {text!r}")
+    return h, w
+
+
+def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+    p = sub.add_parser(name, help=help_text, description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="training COCO keypoint JSON")
+    p.add_argument("--val", help="validation COCO keypoint JSON (whole frames)")
+    p.add_argument("--model", choices=("full", "star"), default="full")
+    p.add_argument("--out", required=True, help="output folder (checkpoints, log.csv, log.json)")
+    p.add_argument("--epochs", type=int, default=30)
+    p.add_argument("--epoch-size", type=int, help="samples per epoch (default: the whole set)")
+    p.add_argument("--batch", type=int, default=16)
+    p.add_argument("--input", type=_hw, default=(360, 640), help="network input HxW (360x640)")
+    p.add_argument("--crop", type=_hw, default=(160, 256),
+                   help="training crop HxW around the UGV, or 'none' for whole frames")
+    p.add_argument("--optimizer", choices=("adamw", "sgd"), default="adamw")
+    p.add_argument("--lr", type=float, help="base lr (adamw 2e-3, sgd 0.5)")
+    p.add_argument("--weight-decay", type=float, help="adamw 1e-2, sgd 1e-4 (authors: 4e-4)")
+    p.add_argument("--no-bf16", action="store_true", help="train in fp32")
+    p.add_argument("--no-channels-last", action="store_true")
+    p.add_argument("--target", choices=("circle", "gaussian"), default="circle",
+                   help="heatmap target: circle masks (paper) or Gaussians (authors' code)")
+    p.add_argument("--radius", type=float, default=8.0, help="circle radius, input px")
+    p.add_argument("--sigma", type=float, default=6.0, help="Gaussian sigma, input px")
+    p.add_argument("--paf-width", type=float, default=6.0,
+                   help="PAF band width, input px (paper 6; authors' code ~16)")
+    p.add_argument("--bg-start", type=float, default=0.05)
+    p.add_argument("--bg-step", type=float, default=0.02)
+    p.add_argument("--no-isb", action="store_true", help="vanilla ShuffleNetV2 blocks")
+    p.add_argument("--no-mc", action="store_true", help="no multi-level connection")
+    p.add_argument("--no-ra", action="store_true", help="plain blocks instead of residual adapters")
+    p.add_argument("--stages", type=int, help="prediction stages (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--workers", type=int, default=0, help="data-loader worker processes")
+    p.add_argument("--val-limit", type=int, default=100, help="validation frames per epoch")
+    p.add_argument("--time-limit-min", type=float, help="stop cleanly (and save) after this")
+    p.add_argument("--schedule", choices=("steps", "time"), default="steps",
+                   help="cosine over the planned steps, or over --time-limit-min (wall clock)")
+    p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        import torch  # noqa: F401
+    except ModuleNotFoundError:
+        print("ugv-recovery train needs torch: pip install 'ugv-recovery[train]'", file=sys.stderr)
+        return 2
+    from recovery.kpnet.train import TrainConfig, Trainer
+
+    cfg = TrainConfig(
+        data=args.data, val=args.val, out=args.out, model=args.model, isb=not args.no_isb,
+        mc=not args.no_mc, ra=not args.no_ra, stages=args.stages, epochs=args.epochs,
+        epoch_size=args.epoch_size, batch=args.batch, input_hw=args.input, crop=args.crop,
+        optimizer=args.optimizer, lr=args.lr, weight_decay=args.weight_decay,
+        bf16=not args.no_bf16, channels_last=not args.no_channels_last, target_kind=args.target,
+        radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
+        bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
+        val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
+        augment=not args.no_augment)
+    trainer = Trainer(cfg, resume=args.resume)
+    last = trainer.run(progress=not args.no_progress)
+    print(json.dumps(last, sort_keys=True))
+    return 0

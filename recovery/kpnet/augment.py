@@ -1,0 +1,143 @@
+"""Geometric and photometric augmentation (numpy + OpenCV), corner order preserved.
+
+One affine map ``A`` (2 x 3) takes original-image pixels to network-input pixels (pixel centres
+at integers): the letterbox to the input size (what the detector does at run time), then a
+random scale (0.8-1.1) and rotation (+-10 deg) about the UGV, then a crop of ``crop`` = (h, w)
+placed so that the UGV is inside it where it fits. No flips: a mirror image would swap the
+corner order (k1..k4 go round the top face in one sense).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+
+@dataclass(frozen=True)
+class AugmentSpec:
+    """Augmentation ranges. ``crop`` None trains on whole ``input_hw`` frames."""
+
+    input_hw: tuple[int, int] = (360, 640)
+    crop: tuple[int, int] | None = (160, 256)
+    scale: tuple[float, float] = (0.8, 1.1)
+    rotation_deg: float = 10.0
+    brightness: float = 0.25
+    contrast: float = 0.3
+    random_crop_prob: float = 0.1
+    enabled: bool = True
+
+
+def letterbox_affine(src_wh: tuple[int, int], dst_hw: tuple[int, int]) -> np.ndarray:
+    """Affine (2 x 3) of the aspect-keeping resize of a ``src_wh`` image, centred in ``dst_hw``."""
+    sw, sh = src_wh
+    dh, dw = dst_hw
+    if sw <= 0 or sh <= 0:
+        raise ValueError(f"image size must be positive, got {src_wh}")
+    s = min(dw / sw, dh / sh)
+    ox = (dw - s * sw) / 2
+    oy = (dh - s * sh) / 2
+    # pixel-centre convention: x' + 0.5 = s (x + 0.5) + ox
+    return np.array([[s, 0, s * 0.5 - 0.5 + ox], [0, s, s * 0.5 - 0.5 + oy]], np.float64)
+
+
+def _h(a: np.ndarray) -> np.ndarray:
+    return np.vstack([a, [0.0, 0.0, 1.0]])
+
+
+def apply_affine(a: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Map (N, 2) points by a 2 x 3 affine."""
+    pts = np.asarray(pts, np.float64).reshape(-1, 2)
+    return pts @ a[:, :2].T + a[:, 2]
+
+
+def sample_affine(rng: np.random.Generator, src_wh: tuple[int, int], spec: AugmentSpec,
+                  centre: np.ndarray | None, extent: np.ndarray | None) -> tuple[np.ndarray,
+                                                                                 tuple[int, int]]:
+    """Random affine from the original image to the network input, and the input (h, w).
+
+    centre: UGV centre in original pixels (None: no UGV). extent: (N, 2) original-pixel points
+    that the crop should contain where it can (the UGV's known corners).
+    """
+    base = letterbox_affine(src_wh, spec.input_hw)
+    ih, iw = spec.input_hw
+    out_hw = spec.crop if spec.crop is not None else spec.input_hw
+    oh, ow = out_hw
+    if not spec.enabled:
+        if spec.crop is None:
+            return base, out_hw
+        c = apply_affine(base, centre[None])[0] if centre is not None else np.array(
+            [iw / 2, ih / 2])
+        t = np.array([[1, 0, ow / 2 - c[0]], [0, 1, oh / 2 - c[1]]], np.float64)
+        return (_h(t) @ _h(base))[:2], out_hw
+    s = rng.uniform(*spec.scale)
+    th = np.deg2rad(rng.uniform(-spec.rotation_deg, spec.rotation_deg))
+    random_crop = centre is None or rng.random() < spec.random_crop_prob
+    if random_crop:
+        c_in = np.array([rng.uniform(0, iw), rng.uniform(0, ih)])
+    else:
+        c_in = apply_affine(base, centre[None])[0]
+    cs, sn = s * np.cos(th), s * np.sin(th)
+    rot = np.array([[cs, -sn, 0], [sn, cs, 0]], np.float64)
+    rot[:, 2] = c_in - rot[:, :2] @ c_in  # rotate/scale about c_in (input frame)
+    m = _h(rot) @ _h(base)
+    if spec.crop is None:
+        ty = rng.uniform(-0.1, 0.1) * oh
+        tx = rng.uniform(-0.1, 0.1) * ow
+        t = np.array([[1, 0, tx], [0, 1, ty]], np.float64)
+        return (_h(t) @ m)[:2], out_hw
+    # place the crop: the UGV's points inside if they fit, else centred with jitter
+    if random_crop:
+        x0 = rng.uniform(-ow * 0.25, iw - ow * 0.75)
+        y0 = rng.uniform(-oh * 0.25, ih - oh * 0.75)
+    else:
+        pts = apply_affine(m[:2], extent) if extent is not None and len(extent) else c_in[None]
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        margin = 4.0
+        x0 = _place(rng, lo[0] - margin, hi[0] + margin, ow)
+        y0 = _place(rng, lo[1] - margin, hi[1] + margin, oh)
+    t = np.array([[1, 0, -x0], [0, 1, -y0]], np.float64)
+    return (_h(t) @ m)[:2], out_hw
+
+
+def _place(rng: np.random.Generator, lo: float, hi: float, size: int) -> float:
+    """Origin of a window of ``size`` that contains [lo, hi] where it fits."""
+    span = hi - lo
+    if span >= size:
+        mid = (lo + hi) / 2
+        return mid - size / 2 + rng.uniform(-0.25, 0.25) * (span - size + 1)
+    return rng.uniform(hi - size, lo)
+
+
+def warp_image(img: np.ndarray, a: np.ndarray, out_hw: tuple[int, int]) -> np.ndarray:
+    """Warp ``img`` (H, W, 3) uint8 by ``a`` into an (h, w, 3) image; outside = black."""
+    oh, ow = out_hw
+    return cv2.warpAffine(img, a.astype(np.float64), (ow, oh), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=(0, 0, 0))
+
+
+def valid_cells(a: np.ndarray, src_wh: tuple[int, int], out_hw: tuple[int, int],
+                stride: int) -> np.ndarray:
+    """Share (0 or 1 per cell, judged at the cell centre) of output cells showing image content."""
+    oh, ow = -(-out_hw[0] // stride), -(-out_hw[1] // stride)
+    cy = (np.arange(oh) + 0.5) * stride - 0.5
+    cx = (np.arange(ow) + 0.5) * stride - 0.5
+    gx, gy = np.meshgrid(cx, cy)
+    inv = cv2.invertAffineTransform(a)
+    pts = apply_affine(inv, np.stack([gx.ravel(), gy.ravel()], 1))
+    sw, sh = src_wh
+    ok = (pts[:, 0] >= -0.5) & (pts[:, 0] <= sw - 0.5) & (pts[:, 1] >= -0.5) & (
+        pts[:, 1] <= sh - 0.5)
+    return ok.reshape(oh, ow).astype(np.float32)
+
+
+def photometric(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec) -> np.ndarray:
+    """Random contrast (x in 1 +- contrast) and brightness (+- brightness * 255), uint8 out."""
+    if not spec.enabled:
+        return img
+    alpha = 1.0 + rng.uniform(-spec.contrast, spec.contrast)
+    beta = rng.uniform(-spec.brightness, spec.brightness) * 255.0
+    mean = float(img.mean())
+    out = (img.astype(np.float32) - mean) * alpha + mean + beta
+    return np.clip(out, 0, 255).astype(np.uint8)

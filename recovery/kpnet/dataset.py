@@ -1,0 +1,154 @@
+"""COCO keypoint files -> network inputs and targets (a torch ``Dataset``).
+
+Reads through :func:`recovery.coco.load_coco_keypoints` (the DATA.md reader API). Per sample:
+BGR image -> letterbox to the input size (as the detector does: INTER_AREA when shrinking) ->
+random affine crop / scale / rotation -> brightness / contrast -> RGB, /255, ImageNet
+normalisation; targets drawn at stride 8 in the crop's pixels. Deterministic: the randomness of
+sample ``i`` in epoch ``e`` comes from ``np.random.default_rng([seed, e, i])``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from recovery.kpnet import MEAN_RGB, STD_RGB
+from recovery.kpnet.augment import (AugmentSpec, apply_affine, letterbox_affine, photometric,
+                                    sample_affine, valid_cells, warp_image)
+from recovery.kpnet.targets import TargetSpec, make_targets, output_size
+
+#: Padding colour (BGR) of the letterbox and of warped-in borders: the ImageNet mean.
+PAD_BGR = tuple(int(round(255 * m)) for m in MEAN_RGB[::-1])
+_MEAN = np.array(MEAN_RGB, np.float32).reshape(3, 1, 1)
+_STD = np.array(STD_RGB, np.float32).reshape(3, 1, 1)
+
+
+def normalise_rgb(img_bgr: np.ndarray) -> np.ndarray:
+    """BGR uint8 (H, W, 3) -> float32 (3, H, W) RGB in [0, 1], ImageNet-normalised."""
+    rgb = img_bgr[:, :, ::-1].transpose(2, 0, 1).astype(np.float32) / 255.0
+    return (rgb - _MEAN) / _STD
+
+
+def letterbox_image(img: np.ndarray, input_hw: tuple[int, int]) -> np.ndarray:
+    """Aspect-keeping resize of a BGR image into ``input_hw``, centred, mean-colour padding."""
+    h, w = img.shape[:2]
+    ih, iw = input_hw
+    a = letterbox_affine((w, h), input_hw)
+    s = a[0, 0]
+    if abs(s - 1.0) < 1e-9 and (h, w) == (ih, iw):
+        return img
+    interp = cv2.INTER_AREA if s < 1 else cv2.INTER_LINEAR
+    if abs(a[0, 2] - (s * 0.5 - 0.5)) < 1e-6 and abs(a[1, 2] - (s * 0.5 - 0.5)) < 1e-6:
+        return cv2.resize(img, (iw, ih), interpolation=interp)  # same aspect: plain resize
+    nw, nh = int(round(w * s)), int(round(h * s))
+    small = cv2.resize(img, (nw, nh), interpolation=interp)
+    canvas = np.empty((ih, iw, 3), np.uint8)
+    canvas[:] = PAD_BGR
+    ox, oy = (iw - nw) // 2, (ih - nh) // 2
+    canvas[oy:oy + nh, ox:ox + nw] = small
+    return canvas
+
+
+@dataclass(frozen=True)
+class Sample:
+    """One frame's UGVs in original pixels (see :meth:`from_coco`)."""
+
+    path: Path
+    width: int
+    height: int
+    corners: tuple[np.ndarray, ...]   # (4, 2) per UGV, true positions where known
+    heat: tuple[np.ndarray, ...]      # (4,) bool: labelled in the image (v > 0)
+    known: tuple[np.ndarray, ...]     # (4,) bool: position known (v > 0 or ugv_gt corner)
+
+
+def samples_from_coco(path: str | Path, check_images: bool = True) -> list[Sample]:
+    """Read a COCO keypoint file into :class:`Sample` records (raises ``CocoError``)."""
+    from recovery.coco import load_coco_keypoints
+
+    ds = load_coco_keypoints(path, check_images=check_images)
+    out = []
+    for im in ds.images:
+        cs, hs, ks = [], [], []
+        for u in im.ugvs:
+            kp = np.asarray(u.keypoints, np.float64).reshape(4, 2).copy()
+            vis = np.asarray(u.visibility).reshape(4)
+            heat = vis > 0
+            known = heat.copy()
+            if u.true_corners is not None:
+                tc = np.asarray(u.true_corners, np.float64).reshape(4, 2)
+                fill = (~heat) & np.all(np.isfinite(tc), axis=1)
+                kp[fill] = tc[fill]
+                known |= fill
+            cs.append(kp)
+            hs.append(heat)
+            ks.append(known)
+        out.append(Sample(Path(im.path), int(im.width), int(im.height), tuple(cs), tuple(hs),
+                          tuple(ks)))
+    return out
+
+
+class KeypointDataset(Dataset):
+    """Augmented (image, heatmaps, pafs) tensors; call :meth:`set_epoch` before each epoch."""
+
+    def __init__(self, samples: list[Sample], augment: AugmentSpec = AugmentSpec(),
+                 targets: TargetSpec = TargetSpec(), seed: int = 0) -> None:
+        if not samples:
+            raise ValueError("dataset has no images")
+        self.samples = samples
+        self.augment = augment
+        self.targets = targets
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return len(self.samples)
+
+    def load(self, i: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
+        """Numpy sample ``i``: image (3, h, w), heatmaps (5, h/8, w/8), pafs (8, h/8, w/8), info."""
+        s = self.samples[i]
+        rng = np.random.default_rng([self.seed, self.epoch, i])
+        img = cv2.imread(str(s.path), cv2.IMREAD_COLOR)
+        if img is None:
+            raise FileNotFoundError(f"cannot read image {s.path}")
+        base_img = letterbox_image(img, self.augment.input_hw)
+        base = letterbox_affine((img.shape[1], img.shape[0]), self.augment.input_hw)
+        # the affine below maps ORIGINAL pixels; compose with the inverse of the letterbox so
+        # that the warp is applied to the letterboxed image (already shrunk with INTER_AREA)
+        ugv = rng.integers(len(s.corners)) if s.corners else None
+        centre = extent = None
+        if ugv is not None:
+            kn = s.known[ugv] | s.heat[ugv]
+            pts = s.corners[ugv][kn]
+            vis_pts = s.corners[ugv][s.heat[ugv]]
+            if len(vis_pts):
+                centre = vis_pts.mean(axis=0)
+                extent = pts
+        a, out_hw = sample_affine(rng, (img.shape[1], img.shape[0]), self.augment, centre, extent)
+        a_h = np.vstack([a, [0, 0, 1]])
+        b_h = np.vstack([base, [0, 0, 1]])
+        warp = (a_h @ np.linalg.inv(b_h))[:2]
+        crop = cv2.warpAffine(base_img, warp, (out_hw[1], out_hw[0]), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_CONSTANT, borderValue=PAD_BGR)
+        crop = photometric(rng, crop, self.augment)
+        stride = self.targets.stride
+        valid = valid_cells(a, (img.shape[1], img.shape[0]), out_hw, stride)
+        corners = [apply_affine(a, c) for c in s.corners]
+        hm, paf = make_targets(corners, list(s.heat), list(s.known),
+                               output_size(*out_hw, stride), self.targets, valid)
+        return normalise_rgb(crop), hm, paf, {"affine": a, "index": i}
+
+    def __getitem__(self, i: int):
+        x, hm, paf, _ = self.load(i)
+        return torch.from_numpy(x), torch.from_numpy(hm), torch.from_numpy(paf)
+
+
+__all__ = ["KeypointDataset", "Sample", "samples_from_coco", "normalise_rgb",
+           "letterbox_image", "warp_image", "PAD_BGR"]

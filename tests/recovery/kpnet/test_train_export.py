@@ -1,0 +1,91 @@
+"""Dataset samples from a COCO file, a tiny resumable training run, ONNX export equivalence."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
+pytest.importorskip("recovery.coco", reason="recovery.coco (the COCO reader) is not built yet")
+
+from recovery.kpnet.augment import AugmentSpec, apply_affine  # noqa: E402
+from recovery.kpnet.dataset import KeypointDataset, samples_from_coco  # noqa: E402
+from recovery.kpnet.targets import TargetSpec  # noqa: E402
+from recovery.kpnet.train import TrainConfig, Trainer, decode_peaks  # noqa: E402
+
+
+def test_dataset_crop_keeps_corners_on_their_targets(tiny_coco):
+    samples = samples_from_coco(tiny_coco)
+    assert len(samples) == 6 and samples[0].heat[0].all()
+    ds = KeypointDataset(samples, AugmentSpec(crop=(160, 256)), TargetSpec(), seed=3)
+    for i in range(3):
+        x, hm, paf, info = ds.load(i)
+        assert x.shape == (3, 160, 256) and hm.shape == (5, 20, 32) and paf.shape == (8, 20, 32)
+        pts = apply_affine(info["affine"], samples[i].corners[0])
+        for c in range(4):
+            x_, y_ = pts[c]
+            if 0 <= x_ < 256 and 0 <= y_ < 160:  # the target's maximum is at the corner
+                iy, ix = np.unravel_index(np.argmax(hm[c]), hm[c].shape)
+                assert abs((ix + 0.5) * 8 - 0.5 - x_) <= 8 and abs((iy + 0.5) * 8 - 0.5 - y_) <= 8
+    # deterministic per (seed, epoch, index); another epoch gives another crop
+    a = ds.load(1)[0]
+    assert np.array_equal(a, ds.load(1)[0])
+    ds.set_epoch(1)
+    assert not np.array_equal(a, ds.load(1)[0])
+
+
+def test_whole_frame_validation_input_is_the_letterbox(tiny_coco):
+    samples = samples_from_coco(tiny_coco)
+    ds = KeypointDataset(samples, AugmentSpec(crop=None, enabled=False), TargetSpec())
+    x, hm, _, info = ds.load(0)
+    assert x.shape == (3, 360, 640)
+    np.testing.assert_allclose(info["affine"], [[1, 0, 0], [0, 1, 0]], atol=1e-9)
+    peaks = decode_peaks(hm, floor=0.0)  # decoding the target itself: corners within 1 px
+    err = np.hypot(*(peaks[:, :2] - samples[0].corners[0]).T)
+    assert np.all(err < 1.0)
+
+
+def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
+    pytest.importorskip("onnx")
+    ort = pytest.importorskip("onnxruntime")
+    from recovery.kpnet.export import export_checkpoint
+
+    cfg = TrainConfig(data=str(tiny_coco), val=str(tiny_coco), out=str(tmp_path / "run"),
+                      model="star", epochs=2, epoch_size=4, batch=2, crop=(96, 128),
+                      val_limit=2, seed=1, warmup_steps=1, stages=1)
+    t = Trainer(cfg)
+    t.cfg.epochs = 1
+    t.run(progress=False)
+    assert (tmp_path / "run" / "last.pt").exists() and len(t.history) == 1
+    cfg2 = TrainConfig(**{**cfg.__dict__, "epochs": 2})
+    t2 = Trainer(cfg2, resume=str(tmp_path / "run" / "last.pt"))
+    assert t2.epoch == 1 and t2.step == 2
+    t2.run(progress=False)
+    log = json.loads((tmp_path / "run" / "log.json").read_text())
+    assert [r["epoch"] for r in log["epochs"]] == [1, 2]
+    assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 3
+    assert np.isfinite(log["epochs"][-1]["val_loss"])
+    out = tmp_path / "m.onnx"
+    diffs = export_checkpoint(tmp_path / "run" / "last.pt", out)
+    assert max(diffs.values()) <= 1e-4
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    meta = sess.get_modelmeta().custom_metadata_map
+    assert meta["stride"] == "8" and meta["variant"] == "star"
+    assert meta["input_height"] == "360" and meta["input_width"] == "640"
+    hm, paf = sess.run(["heatmaps", "pafs"], {"image": np.zeros((1, 3, 360, 640), np.float32)})
+    assert hm.shape == (1, 5, 45, 80) and paf.shape == (1, 8, 45, 80)
+    import onnx
+    assert onnx.load(str(out)).opset_import[0].version >= 17
+
+
+def test_training_is_deterministic_for_a_seed(tiny_coco, tmp_path):
+    def run(folder):
+        cfg = TrainConfig(data=str(tiny_coco), out=str(tmp_path / folder), model="star",
+                          epochs=1, epoch_size=4, batch=2, crop=(64, 96), seed=5,
+                          warmup_steps=1, stages=1, bf16=False, threads=1)
+        t = Trainer(cfg)
+        t.run(progress=False)
+        return t.history[-1]["train_loss"]
+    assert run("a") == pytest.approx(run("b"), rel=1e-6)
