@@ -529,12 +529,11 @@ class CommandLink:
             self._on_frame(msg, now)
 
     def _on_frame(self, msg: can.Message, now: float) -> None:
-        accepted = self._receiver.receive(msg)
-        if accepted is None:
-            return
-        status = with_stamp(self.protocol.ugv_status(accepted.values), now)
-        with self._lock:
-            self._status = status
+        with self._lock:  # the receiver's counters are read by health() from other threads
+            accepted = self._receiver.receive(msg)
+            if accepted is None:
+                return
+            self._status = with_stamp(self.protocol.ugv_status(accepted.values), now)
 
     def _on_rx_error(self, exc: Exception) -> None:
         with self._lock:
