@@ -50,8 +50,8 @@ class MpcWeights:
     input_ref: float = 0.5
     input_rate: float = 150.0
     terminal_factor: float = 5.0
-    slack_linear: float = 1.0e3
-    slack_quadratic: float = 1.0e5
+    slack_linear: float = 1.0e2
+    slack_quadratic: float = 1.0e4
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -69,7 +69,7 @@ class MpcParams:
     horizon_steps: int = 25
     dt: float = 0.1
     solver: str = "fatrop"
-    max_iter: int = 50
+    max_iter: int = 100
     tol: float = 1e-4
     substeps: int = 1
     mouth_opening_slope: float = 20.0
