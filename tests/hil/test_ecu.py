@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import uuid
 
 import can
@@ -253,3 +254,25 @@ def test_params_from_config_and_validation() -> None:
         FaultPlan(drop=1.5)
     with pytest.raises(ValueError, match="t1 > t0"):
         FaultPlan(silent=((1.0, 0.5),))
+
+
+def test_world_owned_time_with_step_plant_false() -> None:
+    """The demo's arrangement: the world steps the plant; the ECU only sets its set-points."""
+    name = f"test-world-{uuid.uuid4().hex[:8]}"
+    carrier, ugv = open_bus("virtual", name), open_bus("virtual", name)
+    plant = CrawlerPlant(PlantParams(slip=0.0), x=0.0, y=-1.0, yaw=math.pi)
+    ecu = UgvEcu(ugv, plant, step_plant=False)
+    link = CommandLink(carrier)
+    try:
+        t, dt = 0.0, 0.01
+        for _ in range(100):
+            link.set_command(0.3, 0.3, stamp=t)
+            link.service(t)
+            ecu.step(t)
+            assert plant.t == pytest.approx(t)   # the ECU never advanced the plant
+            plant.step(dt)                       # the world does
+            t += dt
+        assert plant.y < -1.1 and abs(plant.x) < 1e-9   # yaw = pi: forward is world -Y
+    finally:
+        carrier.shutdown()
+        ugv.shutdown()
