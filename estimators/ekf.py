@@ -222,15 +222,18 @@ class EkfTracker(Tracker):
         if ev.kind == "corners":
             px, vis, sigma = ev.data
             g = gate_corners(self.camera, kf.x, kf.P, px, vis, sigma, self._gates)
+            used = tuple(bool(u) for u in g.used)
             if g.dof == 0:
-                out = UpdateOutcome(False, "no corners", 0, g.rejected)
+                out = UpdateOutcome(False, "no corners", 0, g.rejected, corners_used=used)
             elif not g.accepted:
-                out = UpdateOutcome(False, "gated", int(g.used.sum()), g.rejected, g.nis, g.dof)
+                out = UpdateOutcome(False, "gated", int(g.used.sum()), g.rejected, g.nis, g.dof,
+                                    corners_used=used)
             else:
                 z = g.innovation  # residual already formed: update with h(x) = 0 around it
                 kf.update(z, HJacobian=lambda _x, H=g.H: H, Hx=lambda _x: np.zeros(len(z)),
                           R=g.R)
-                out = UpdateOutcome(True, "ok", int(g.used.sum()), g.rejected, g.nis, g.dof)
+                out = UpdateOutcome(True, "ok", int(g.used.sum()), g.rejected, g.nis, g.dof,
+                                    corners_used=used)
         else:
             z, R = ev.data
             nis = pose_nis(kf.x, kf.P, z, R)

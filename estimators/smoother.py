@@ -282,12 +282,14 @@ class FixedLagSmootherTracker(Tracker):
         if kind == "corners":
             px, vis, sigma = data
             g = gate_corners(self.camera, x_pred, P_pred, px, vis, sigma, self._gates)
+            used = tuple(bool(u) for u in g.used)
             if g.dof == 0 or not g.accepted:
                 out = UpdateOutcome(False, "no corners" if g.dof == 0 else "gated",
-                                    int(g.used.sum()), g.rejected, g.nis, g.dof, late)
+                                    int(g.used.sum()), g.rejected, g.nis, g.dof, late, used)
                 self._count(out)
                 return out
-            out = UpdateOutcome(True, "ok", int(g.used.sum()), g.rejected, g.nis, g.dof, late)
+            out = UpdateOutcome(True, "ok", int(g.used.sum()), g.rejected, g.nis, g.dof, late,
+                                used)
             meas = [(int(j), px[j].copy(), float(sigma[j])) for j in np.flatnonzero(g.used)]
         else:
             z, R = data

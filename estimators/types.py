@@ -89,6 +89,7 @@ class UpdateOutcome:
         nis: normalised innovation squared of what was applied (or tested), NaN if none.
         dof: its degrees of freedom.
         late: the measurement was older than the newest one and re-filtered into place.
+        corners_used: for corner updates, which of k1..k4 passed the single-corner gate.
     """
 
     accepted: bool
@@ -98,3 +99,4 @@ class UpdateOutcome:
     nis: float = math.nan
     dof: int = 0
     late: bool = False
+    corners_used: tuple[bool, ...] | None = None

@@ -34,8 +34,8 @@ import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--drives", type=int, default=4,
-                        help="simulated drives (default 4, ~1 min here; --drives 20 for more)")
+    parser.add_argument("--drives", type=int, default=8,
+                        help="simulated drives (default 8, ~30-40 s here; --drives 40 for more)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--rate", type=float, default=30.0, help="camera rate, Hz")
     parser.add_argument("--duration", type=float, default=30.0, help="longest drive, s")
@@ -95,7 +95,7 @@ def _frames(scene, camera, rng, args):
         for j in np.flatnonzero(out):
             ang = rng.uniform(0, 2 * math.pi)
             noisy[j] += rng.uniform(15.0, 60.0) * np.array([math.cos(ang), math.sin(ang)])
-        frames.append((float(t), s, noisy, vis, int(out.sum())))
+        frames.append((float(t), s, noisy, vis, out))
     return frames
 
 
@@ -124,13 +124,14 @@ class _Scores:
         """The figures; None where a method gave nothing to measure (JSON has no NaN)."""
         def rms(v):
             return float(math.sqrt(np.mean(v))) if v else float("nan")
-        out = {"pos_rmse_cm": 100 * rms(self.pos2),
-                "yaw_rmse_deg": math.degrees(rms(self.yaw2)),
-                "nees_mean": float(np.mean(self.nees)) if self.nees else float("nan"),
-                "crb_cm": 100 * rms(self.crb2),
-                "us_per_update_median": float(np.median(self.us)) * 1e6 if self.us
-                else float("nan"),
-                "frames": len(self.pos2)}
+        median = 100 * math.sqrt(float(np.median(self.pos2))) if self.pos2 else math.nan
+        out = {"pos_rmse_cm": 100 * rms(self.pos2), "pos_median_cm": median,
+               "yaw_rmse_deg": math.degrees(rms(self.yaw2)),
+               "nees_mean": float(np.mean(self.nees)) if self.nees else float("nan"),
+               "crb_cm": 100 * rms(self.crb2),
+               "us_per_update_median": float(np.median(self.us)) * 1e6 if self.us
+               else float("nan"),
+               "frames": len(self.pos2)}
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in out.items()}
 
@@ -154,6 +155,7 @@ def run(args: argparse.Namespace) -> dict:
     scores = {m: _Scores() for m in methods}
     rejected = {m: [0, 0] for m in ("ekf_pose", "ekf_corners", "smoother_corners")}
     planted = 0
+    caught = {m: [0, 0] for m in ("ekf_corners", "smoother_corners")}  # outliers, inliers out
     rng = np.random.default_rng(args.seed)
     for _ in range(args.drives):
         frames = _frames(scene, camera, rng, args)
@@ -162,8 +164,8 @@ def run(args: argparse.Namespace) -> dict:
                     "smoother_corners": FixedLagSmootherTracker(camera, lag_s=config.tracker.lag_s,
                                                                 **kwargs)}
         history: list[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = []
-        for t, s, px, vis, n_out in frames:
-            planted += n_out
+        for t, s, px, vis, outl in frames:
+            planted += int(outl.sum())
             history.append((t, s, vis, px))
             if len(history) > 4 * args.rate * (args.lagged + 1.0):
                 del history[0]
@@ -201,6 +203,10 @@ def run(args: argparse.Namespace) -> dict:
                     out = tr.update_pose(t, lm.pose_xy_yaw, lm.cov_xy_yaw)
                 else:
                     out = tr.update_corners(t, px, vis, args.sigma)
+                    if out.corners_used is not None:
+                        used = np.array(out.corners_used)
+                        caught[name][0] += int((outl & ~used).sum())
+                        caught[name][1] += int((vis & ~outl & ~used).sum())
                 dt = time.perf_counter() - t0
                 if out.reason not in ("initialised", "not initialised"):
                     scores[name].us.append(dt)
@@ -227,11 +233,14 @@ def run(args: argparse.Namespace) -> dict:
             figures[m]["rejected_corners"] = rejected[m][0]
             figures[m]["rejected_measurements"] = rejected[m][1]
         figures[m]["planted_outlier_corners"] = planted
+        if m in caught:
+            figures[m]["outliers_rejected"] = caught[m][0]
+            figures[m]["inliers_rejected"] = caught[m][1]
     print(f"tracker benchmark: {args.drives} drives from {args.start_distance} m, {args.rate} Hz, "
           f"sigma {args.sigma} px, {100 * args.outliers:.0f} % outlier corners, "
           f"{100 * args.drop:.0f} % dropped frames, seed {args.seed}")
-    head = (f"{'method':<17}{'frames':>7}{'pos cm':>9}{'CRB cm':>9}{'yaw deg':>9}{'NEES':>8}"
-            f"{'us/upd':>9}{'rej c/m':>10}")
+    head = (f"{'method':<17}{'frames':>7}{'pos cm':>9}{'med cm':>8}{'CRB cm':>9}{'yaw deg':>9}"
+            f"{'NEES':>8}{'us/upd':>9}{'rej c/m':>10}")
     print(head)
     print("-" * len(head))
     def num(v, width, digits):
@@ -240,10 +249,12 @@ def run(args: argparse.Namespace) -> dict:
     for m in methods:
         f = figures[m]
         rej = f"{f['rejected_corners']}/{f['rejected_measurements']}" if m in rejected else "-"
-        print(f"{m:<17}{f['frames']:>7}{num(f['pos_rmse_cm'], 9, 2)}{num(f['crb_cm'], 9, 2)}"
+        print(f"{m:<17}{f['frames']:>7}{num(f['pos_rmse_cm'], 9, 2)}"
+              f"{num(f['pos_median_cm'], 8, 2)}{num(f['crb_cm'], 9, 2)}"
               f"{num(f['yaw_rmse_deg'], 9, 2)}{num(f['nees_mean'], 8, 2)}"
               f"{num(f['us_per_update_median'], 9, 0)}{rej:>10}")
-    print(f"planted outlier corners: {planted}")
+    print(f"planted outlier corners: {planted}; rejected of them / inliers rejected: "
+          + ", ".join(f"{m} {caught[m][0]} / {caught[m][1]}" for m in caught if m in methods))
     if "smoother_lagged" in methods:
         print(f"smoother_lagged: estimates {args.lagged} s in the past (no update timing)")
     if {"ekf_corners", "ground", "pnp6", "smoother_corners"} <= set(methods):
@@ -259,6 +270,8 @@ def run(args: argparse.Namespace) -> dict:
             "smoother update <= 1000 us":
                 (figures["smoother_corners"]["us_per_update_median"] or math.inf) <= 1000,
         }
+        notes = {"smoother_corners <= ekf_corners":
+                 f" (smoother {100 * (sm / ek - 1):+.2f} % against the EKF)"}
         for name, ok in checks.items():
-            print(f"  target {name}: {'met' if ok else 'NOT met'}")
+            print(f"  target {name}: {'met' if ok else 'NOT met'}{notes.get(name, '')}")
     return figures

@@ -88,6 +88,7 @@ def test_planted_outliers_are_gated_and_counted(kind):
     tr.predict(times[60])
     out = tr.update_corners(times[60], px, vis, 2.2)
     assert out.accepted and out.rejected_corners == 1 and out.used_corners == 3
+    assert out.corners_used == (True, False, True, True)
     assert tr.stats.rejected_corners == before.stats.rejected_corners + 1
     # a whole pose measurement 1 m off is rejected
     out = tr.update_pose(times[61], states[61, :3] + (1.0, 0.0, 0.0), P0 / 4)
