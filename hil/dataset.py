@@ -24,6 +24,7 @@ import numpy as np
 from hil.poses import FrameSample, sample_frames
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
+from hil.render.spec import SceneSpec
 from recovery.geometry import CORNER_NAMES, EDGES, Scene, invert_transform
 
 log = logging.getLogger(__name__)
@@ -96,11 +97,11 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(index), 0xF4A3])
 
 
-def render_sample(renderer: Renderer, sample: FrameSample, seed: int,
-                  camera_jitter: bool = True) -> RenderedFrame:
-    """Render one sampled frame deterministically from (seed, sample.index)."""
+def sample_inputs(scene: Scene, sample: FrameSample, seed: int, camera_jitter: bool = True
+                  ) -> tuple[list[np.ndarray], SceneSpec, list[np.ndarray], np.ndarray]:
+    """The :meth:`Renderer.render` arguments of one sampled frame: (poses ``T_world_ugv``,
+    scene spec, velocities m/s, ``T_cam_world``), a pure function of (seed, sample.index)."""
     rng = frame_rng(seed, sample.index)
-    scene = renderer.scene
     T_world_cam = invert_transform(scene.T_cam_world)
     Twc = jitter_camera(T_world_cam, rng) if camera_jitter else T_world_cam
     spec = random_scene(rng, [(u.x, u.y) for u in sample.ugvs],
@@ -108,7 +109,14 @@ def render_sample(renderer: Renderer, sample: FrameSample, seed: int,
                         negative=not sample.ugvs, seed=int(rng.integers(0, 2**31 - 1)))
     poses = [scene.ugv_pose(u.x, u.y, u.yaw) for u in sample.ugvs]
     vel = [np.array([u.vx, u.vy, 0.0]) for u in sample.ugvs]
-    return renderer.render(poses, spec, velocities=vel, T_cam_world=invert_transform(Twc))
+    return poses, spec, vel, invert_transform(Twc)
+
+
+def render_sample(renderer: Renderer, sample: FrameSample, seed: int,
+                  camera_jitter: bool = True) -> RenderedFrame:
+    """Render one sampled frame deterministically from (seed, sample.index)."""
+    poses, spec, vel, Tcw = sample_inputs(renderer.scene, sample, seed, camera_jitter)
+    return renderer.render(poses, spec, velocities=vel, T_cam_world=Tcw)
 
 
 def _clip_polygon(poly: np.ndarray, w: float, h: float) -> np.ndarray:
@@ -145,7 +153,6 @@ def coco_records(frame: RenderedFrame, image_id: int, file_name: str, seed: int
 
     A UGV with no part of its corner quad inside the image gets no annotation (its ``ugv_gt``
     entry has ``annotation_id`` null)."""
-    cam = frame.spec  # noqa: F841 (kept for symmetry; camera comes from the renderer's scene)
     h, w = frame.image.shape[:2]
     anns: list[dict] = []
     ugvs_gt: list[dict] = []

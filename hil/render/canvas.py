@@ -65,7 +65,8 @@ class IdealCanvas:
     @property
     def offset(self) -> tuple[float, float]:
         """Canvas pixel of the output's principal point minus the camera's (left, top margins)."""
-        return (float(self.K[0, 2] - self.camera.K[0, 2]), float(self.K[1, 2] - self.camera.K[1, 2]))
+        return (float(self.K[0, 2] - self.camera.K[0, 2]),
+                float(self.K[1, 2] - self.camera.K[1, 2]))
 
     def project(self, points_cam: ArrayLike) -> FloatArray:
         """Ideal canvas pixels (N, 2) of (N, 3) points in F^C with z > 0 (no check here)."""

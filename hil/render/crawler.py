@@ -18,7 +18,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from hil.render.mesh import Face, Part, box, extrude_x, quad
+from hil.render.mesh import Part, box, extrude_x, quad
 from hil.render.noise import periodic_noise
 
 #: Livery base colours (BGR): olive, dark green, sand, black, grey, safety orange, navy, white.
@@ -169,7 +169,8 @@ def livery(index: int, W: float = 0.48, L: float = 0.72, deck_h: float = 0.085) 
         np.asarray(LIVERY_COLOURS[index % len(LIVERY_COLOURS)], float) * rng.uniform(0.85, 1.15)
         + rng.normal(0, 6, 3), 10, 245))
     tex = {"top": _top_texture(rng, colour, W, L), "front": _front_texture(rng, colour, W, deck_h),
-           "rear": _rear_texture(rng, colour, W, deck_h), "side": _side_texture(rng, colour, L, deck_h)}
+           "rear": _rear_texture(rng, colour, W, deck_h),
+           "side": _side_texture(rng, colour, L, deck_h)}
     return Livery(index=int(index), body=colour, textures=tex)
 
 

@@ -79,7 +79,8 @@ class PhotometricChain:
 
 
 def line_kernel(length_px: float, angle: float) -> np.ndarray:
-    """Normalised linear motion-blur kernel ``length_px`` long at ``angle`` rad (x right, y down)."""
+    """Normalised linear motion-blur kernel ``length_px`` long at ``angle`` rad (x right,
+    y down)."""
     n = int(np.ceil(length_px)) | 1
     k = np.zeros((n, n), np.float32)
     c = (n - 1) / 2

@@ -29,8 +29,17 @@ from hil.render.crawler import antenna_segment, crawler_parts
 from hil.render.mesh import Part
 from hil.render.objects import distractor_parts, hanging_frame_parts
 from hil.render.photometric import PhotometricChain, line_kernel
-from hil.render.raster import (NEAR, SHIFT, CompiledPart, DrawnFace, clip_near, compile_part,
-                               draw_part, fill_poly, to_fixed)
+from hil.render.raster import (
+    NEAR,
+    SHIFT,
+    CompiledPart,
+    DrawnFace,
+    clip_near,
+    compile_part,
+    draw_part,
+    fill_poly,
+    to_fixed,
+)
 from hil.render.spec import SceneSpec
 from hil.render.textures import TILE, ground_texture
 from recovery.geometry import Scene, ground_z, planar_pose, transform_points
@@ -80,15 +89,22 @@ class _FarMaps:
 
     blur: tuple[int, int, np.ndarray] | None
     haze: tuple[int, int, np.ndarray] | None
-    sky: tuple[int, int, np.ndarray] | None
 
 
-def _band(w: np.ndarray) -> tuple[int, int, np.ndarray] | None:
-    rows = np.nonzero(w.max(axis=1) > 1e-3)[0]
+def _band(coarse: np.ndarray, step: int, wc: int, hc: int) -> tuple[int, int, np.ndarray] | None:
+    """Full-resolution weights over the canvas rows where a coarse-grid map (node j at pixel
+    j * step) is non-zero: (row0, row1, float32 weights of shape (row1 - row0, wc))."""
+    rows = np.nonzero(coarse.max(axis=1) > 1e-3)[0]
     if len(rows) == 0:
         return None
-    r0, r1 = int(rows[0]), int(rows[-1]) + 1
-    return r0, r1, np.ascontiguousarray(w[r0:r1], dtype=np.float32)
+    g0, g1 = max(int(rows[0]) - 1, 0), min(int(rows[-1]) + 2, coarse.shape[0])
+    sub = coarse[g0:g1].astype(np.float32)
+    big = cv2.resize(sub, (sub.shape[1] * step, sub.shape[0] * step),
+                     interpolation=cv2.INTER_LINEAR)
+    r0 = g0 * step
+    r1 = min((g1 - 1) * step + 1, hc)
+    w = np.ascontiguousarray(big[:r1 - r0, :wc])
+    return r0, r1, w
 
 
 class Renderer:
@@ -146,13 +162,16 @@ class Renderer:
                 fill_poly(img, self.canvas.project(pcc), col)
 
     def _far_maps(self, T_cam_world: np.ndarray) -> _FarMaps:
-        """Distance-dependent blend weights on the canvas for this camera pose (cached)."""
+        """Distance-dependent blend weights on the canvas for this camera pose (cached).
+
+        Computed on a coarse grid (every ``step`` px) and resized, only over the rows they touch.
+        """
         key = T_cam_world.tobytes()
         hit = self._far_cache.get(key)
         if hit is not None:
             return hit
         wc, hc = self.canvas.size
-        step = 4
+        step = 8
         us, vs = np.meshgrid(np.arange(0, wc + step, step, dtype=np.float64),
                              np.arange(0, hc + step, step, dtype=np.float64))
         Kinv = np.linalg.inv(self.canvas.K)
@@ -166,15 +185,7 @@ class Renderer:
         blur_c = np.clip((dist - 4.0) * (1.0 / 8.0), 0.0, 1.0)
         sky_c = (dz >= -2e-3).astype(np.float64)
         haze_c = np.maximum(np.clip((dist - 12.0) * (1.0 / 60.0), 0.0, 0.45), sky_c)
-
-        def full(m: np.ndarray) -> np.ndarray:
-            # Coarse node j sits at pixel j * step: resize the grid then crop to the canvas.
-            big = cv2.resize(m.astype(np.float32), (m.shape[1] * step, m.shape[0] * step),
-                             interpolation=cv2.INTER_LINEAR)
-            return big[:hc, :wc]
-
-        blur_w, haze_w, sky_w = full(blur_c), full(haze_c), full(sky_c)
-        maps = _FarMaps(blur=_band(blur_w), haze=_band(haze_w), sky=_band(sky_w))
+        maps = _FarMaps(blur=_band(blur_c, step, wc, hc), haze=_band(haze_c, step, wc, hc))
         if len(self._far_cache) > 8:
             self._far_cache.clear()
         self._far_cache[key] = maps
@@ -205,7 +216,7 @@ class Renderer:
         if far.blur is not None:
             r0, r1, w = far.blur
             band = ground[r0:r1]
-            band[...] = cv2.blendLinear(band, cv2.GaussianBlur(band, (0, 0), 1.1), 1.0 - w, w)
+            band[...] = cv2.blendLinear(band, cv2.blur(band, (3, 3)), 1.0 - w, w)
         # Coarse colour map (with tint and light colour) at quarter resolution, as a uint8 gain.
         q = 4
         S = np.array([[q, 0, (q - 1) / 2], [0, q, (q - 1) / 2], [0, 0, 1.0]])
@@ -285,10 +296,10 @@ class Renderer:
         x, y, w, h = cv2.boundingRect(pts)
         pad = int(3 * soft) + 2
         box = (max(x - pad, 0), max(y - pad, 0), min(x + w + pad, wc), min(y + h + pad, hc))
-        out = mask.astype(np.float32) * (1.0 / 255.0)
-        if soft > 0.3:
-            x0, y0, x1, y1 = box
-            out[y0:y1, x0:x1] = cv2.GaussianBlur(out[y0:y1, x0:x1], (0, 0), soft)
+        x0, y0, x1, y1 = box
+        out = np.zeros((hc, wc), np.float32)
+        roi = mask[y0:y1, x0:x1].astype(np.float32) * (1.0 / 255.0)
+        out[y0:y1, x0:x1] = cv2.GaussianBlur(roi, (0, 0), soft) if soft > 0.3 else roi
         return out, box
 
     def _draw_object(self, img: np.ndarray, ob: _Object, T_cam_world: np.ndarray,

@@ -211,7 +211,7 @@ def random_scene(rng: np.random.Generator, ugv_xy: Sequence[tuple[float, float]]
     if kind not in SCENE_KINDS:
         raise ValueError(f"unknown scene kind {kind!r}; expected one of {SCENE_KINDS}")
     liveries = tuple(int(v) for v in rng.integers(0, LIVERIES, max(1, len(ugv_xy))))
-    from hil.render.crawler import LIVERY_COLOURS   # body colours for look-alike blocks
+    from hil.render.crawler import LIVERY_COLOURS  # body colours for look-alike blocks
     body = LIVERY_COLOURS[liveries[0] % len(LIVERY_COLOURS)]
     distractors: list[Distractor] = []
     n_d = int(rng.integers(2, 7)) if negative else int(rng.choice([0, 1, 1, 2, 2, 3, 4]))

@@ -13,7 +13,8 @@ import argparse
 import sys
 
 
-def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction, name: str,
+               help_text: str) -> argparse.ArgumentParser:
     parser = sub.add_parser(name, help=help_text, description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--n", type=int, help="number of frames")
@@ -36,8 +37,13 @@ def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> ar
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.dataset import (DatasetError, parse_splits, preview_from_dataset, preview_rendered,
-                             write_dataset)
+    from hil.dataset import (
+        DatasetError,
+        parse_splits,
+        preview_from_dataset,
+        preview_rendered,
+        write_dataset,
+    )
 
     try:
         if args.out is None:

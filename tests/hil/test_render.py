@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.render import Photometric, Renderer, SceneSpec
+from hil.render import Light, Photometric, Renderer, SceneSpec
 from hil.render.canvas import IdealCanvas
 from hil.render.objects import Distractor
 from hil.render.textures import SCENE_KINDS, TILE, ground_texture
@@ -24,8 +24,6 @@ def scene() -> Scene:
 def renderer(scene: Scene) -> Renderer:
     return Renderer(scene)
 
-
-from hil.render import Light
 
 #: Light from straight above with no diffuse term: no visible shadows, plain photometrics.
 PLAIN = SceneSpec(kind="concrete", show_frame=False,
@@ -100,7 +98,7 @@ def test_visibility_outside_the_image(scene: Scene, renderer: Renderer) -> None:
     # Far to the left at 2 m: the port corners leave the image.
     T = None
     for x in np.linspace(-1.0, -3.0, 81):
-        T = scene.ugv_pose(float(x), 1.5, math.pi / 2)   # facing -X: k1, k2 on the left? check
+        T = scene.ugv_pose(float(x), 1.5, math.pi / 2)   # facing -X, sliding out to the left
         px, front = scene.project_corners(T)
         inside = scene.camera.in_image(px)
         if 0 < inside.sum() < 4:
