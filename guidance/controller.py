@@ -155,7 +155,7 @@ class ControllerBase:
             return np.array([x, y, yaw])
         delay = self.params.delay
         times = [ti + delay for ti, _ in self._sent]
-        for i, (ta, (_, u)) in enumerate(zip(times, self._sent)):
+        for i, (ta, (_, u)) in enumerate(zip(times, self._sent, strict=True)):
             tb = times[i + 1] if i + 1 < len(times) else math.inf
             lo, hi = max(ta, t_a), min(tb, t_b)
             if hi > lo:
@@ -257,7 +257,8 @@ class ControllerBase:
             self._docked = True
         return self._docked
 
-    def _common_step(self, t: float, state) -> tuple[np.ndarray, np.ndarray, np.ndarray] | TrackCommand:
+    def _common_step(self, t: float, state
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | TrackCommand:
         """Validate, predict and handle docked / stopped; returns (s, pose_at_delay, u_prev) or a
         finished command."""
         s = parse_state(state)

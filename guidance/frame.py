@@ -53,7 +53,8 @@ class FrameGeometry:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"FrameGeometry.{name} must be a finite value > 0 m, got {value}")
         if not (math.isfinite(self.mouth_widening) and self.mouth_widening >= 0):
-            raise ValueError(f"FrameGeometry.mouth_widening must be >= 0 m, got {self.mouth_widening}")
+            raise ValueError(f"FrameGeometry.mouth_widening must be >= 0 m, got "
+                             f"{self.mouth_widening}")
         if self.ugv_width >= self.frame_width:
             raise ValueError(f"FrameGeometry.ugv_width ({self.ugv_width}) must be < frame_width "
                              f"({self.frame_width})")
@@ -151,7 +152,7 @@ class FrameGeometry:
         return np.where(span, margin, np.inf)
 
     def rail_violation(self, x: float, y: float, yaw: float, tol: float = 0.0) -> bool:
-        """Whether any footprint corner inside the corridor lies more than ``tol`` m across a rail."""
+        """Whether a footprint corner inside the corridor lies more than ``tol`` m across a rail."""
         return bool(np.min(self.rail_margins(x, y, yaw)) < -tol)
 
     # ---------------------------------------------------------------- docked

@@ -58,7 +58,7 @@ def cos(a: Any) -> Any:
 
 @dataclass(frozen=True)
 class TrackParams:
-    """Track model: effective gauge ``gauge`` (m, > 0) and longitudinal efficiency ``eta`` (0, 1]."""
+    """Track model: effective gauge ``gauge`` (m, > 0), longitudinal efficiency ``eta`` (0, 1.5]."""
 
     gauge: float = 0.40
     eta: float = 1.0

@@ -157,7 +157,7 @@ class DockingOcp:
                 add(xk - x_init, [0.0] * NX, [0.0] * NX, True)
             add(uk[0:2] - xk[3:5], [-rate, -rate], [rate, rate], False)
             cxs, cys = frame.corners(xk[0], xk[1], xk[2])
-            for cx, cy in zip(cxs, cys):
+            for cx, cy in zip(cxs, cys, strict=True):
                 hw = half_width(cy)
                 add(rk[5] * (cx - hw) - uk[2], [-ca.inf], [0.0], False)
                 add(rk[5] * (-cx - hw) - uk[2], [-ca.inf], [0.0], False)

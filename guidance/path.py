@@ -41,11 +41,12 @@ class PathParams:
     cruise_speed: track-travel speed cap on the approach, m/s. final_speed: cap on the straight-in,
     m/s. accel: along-path acceleration/braking, m/s^2. turn_rate: turn-in-place yaw rate, rad/s.
     gauge: effective track gauge for track-travel accounting, m. ds: sampling step, m. dyaw:
-    turn-in-place sampling step, rad. align_tol: largest angle (rad) between the drive direction and the chord to skip the initial
-    turn. tangent_scales: Hermite tangent lengths over the chord to try. reverse_penalty: extra cost per metre reversed on the approach. cusp_penalty: cost of a
-    cusp, m. shortcut_lateral / shortcut_yaw: a pose this close to the frame axis (m, rad) and in
-    front of the staging pose takes the straight line in. replan_distance / replan_yaw: distance (m)
-    or heading error (rad) from the path that triggers a re-plan.
+    turn-in-place sampling step, rad. tangent_scales: Hermite tangent lengths over the chord to
+    try. align_tol: largest angle (rad) between the drive direction and the chord to skip the
+    initial turn. reverse_penalty: extra cost per metre reversed on the approach. cusp_penalty:
+    cost of a cusp, m. shortcut_lateral / shortcut_yaw: a pose this close to the frame axis (m,
+    rad) and in front of the staging pose takes the straight line in. replan_distance /
+    replan_yaw: distance (m) or heading error (rad) from the path that triggers a re-plan.
     """
 
     cruise_speed: float = 0.5

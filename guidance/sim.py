@@ -19,7 +19,8 @@ from guidance.kinematics import TrackLimits, TrackParams, body_velocity, step_po
 @dataclass(frozen=True)
 class PlantParams:
     """Plant: ``track`` its true track parameters, actuation ``delay`` (s), state noise
-    ``pos_sigma`` (m) and ``yaw_sigma`` (rad) seen by the controller, integration step ``dt`` (s)."""
+    ``pos_sigma`` (m) and ``yaw_sigma`` (rad) seen by the controller, integration step ``dt``
+    (s)."""
 
     track: TrackParams = TrackParams()
     delay: float = 0.05
@@ -65,7 +66,6 @@ def run_episode(controller, frame: FrameGeometry, limits: TrackLimits, plant: Pl
     pending: list[tuple[float, np.ndarray]] = []  # (time it takes effect, command)
     u_target = np.zeros(2)
     t = 0.0
-    next_control = 0.0
     violation = frame.rail_violation(x, y, yaw)
     length = 0.0
     solve_ms: list[float] = []
@@ -78,7 +78,8 @@ def run_episode(controller, frame: FrameGeometry, limits: TrackLimits, plant: Pl
     while t < t_max:
         if k % steps_per_control == 0:
             v, omega = body_velocity(u_act[0], u_act[1], plant.track)
-            noisy = np.array([x + rng.normal(0, plant.pos_sigma), y + rng.normal(0, plant.pos_sigma),
+            noisy = np.array([x + rng.normal(0, plant.pos_sigma),
+                              y + rng.normal(0, plant.pos_sigma),
                               wrap_angle(yaw + rng.normal(0, plant.yaw_sigma)), v, omega])
             cmd = controller.step(t, noisy)
             statuses[cmd.status] = statuses.get(cmd.status, 0) + 1

@@ -10,8 +10,8 @@ gauge differs from the model's by up to +-``slip`` (uniform) and whose track eff
 Success: docked (the controller says so) with the true pose within 3 cm lateral, 5 cm along the
 axis and 2 deg of the docked pose, and no footprint corner ever across a rail in the corridor.
 Path length ratio: driven length over ``|start - staging| + staging distance`` (a lower bound on
-the shortest feasible path). Solve times: wall time of each MPC solve (ms), and its process CPU time (ms), which is the fairer
-figure on a shared, loaded machine.
+the shortest feasible path). Solve times: wall time of each MPC solve (ms), and its process CPU
+time (ms), which is the fairer figure on a shared, loaded machine.
 """
 
 from __future__ import annotations
@@ -61,7 +61,8 @@ def _starts(n: int, seed: int, frame) -> list[tuple[float, float, float]]:
         if np.any(np.isfinite(frame.rail_margins(x, y, yaw))):
             continue
         c = frame.corner_array(x, y, yaw)
-        near = (c[:, 1] <= frame.mouth_y + 0.3) & (np.abs(c[:, 0]) <= frame.half_width(c[:, 1]) + 0.3)
+        near = ((c[:, 1] <= frame.mouth_y + 0.3)
+                & (np.abs(c[:, 0]) <= frame.half_width(c[:, 1]) + 0.3))
         if np.any(near) or np.any(c[:, 1] < -frame.frame_length / 2):
             continue
         out.append((x, y, yaw))
@@ -90,11 +91,12 @@ def _summary(episodes, starts, frame, wall_s: float) -> dict:
     stage = frame.staging_pose()
     ratio = np.array([e.path_length / (math.hypot(s[0] - stage[0], s[1] - stage[1])
                                        + frame.staging_distance)
-                      for e, s in zip(episodes, starts) if e.success])
+                      for e, s in zip(episodes, starts, strict=True) if e.success])
     lat = np.array([abs(e.final_pose[0]) for e in episodes if e.docked]) * 1e3
     yaw = np.array([abs(frame.dock_errors(*e.final_pose)[2]) for e in episodes if e.docked])
     solve = np.concatenate([np.asarray(e.solve_ms) for e in episodes]) if episodes else np.zeros(0)
-    cpu = np.concatenate([np.asarray(e.solve_cpu_ms) for e in episodes]) if episodes else np.zeros(0)
+    cpu = (np.concatenate([np.asarray(e.solve_cpu_ms) for e in episodes]) if episodes
+           else np.zeros(0))
     fallback = int(sum(e.statuses.get("fallback", 0) for e in episodes))
 
     def q(a: np.ndarray, p: float) -> float | None:
@@ -127,7 +129,7 @@ def _run_controller(make, starts, plants, frame, limits, period, t_max, seed):
     ctrl = make()
     episodes = []
     t0 = time.perf_counter()
-    for i, (start, plant) in enumerate(zip(starts, plants)):
+    for i, (start, plant) in enumerate(zip(starts, plants, strict=True)):
         rng = np.random.default_rng([seed, 3, i])
         episodes.append(run_episode(ctrl, frame, limits, plant, start, rng, period=period,
                                     t_max=t_max))
@@ -135,42 +137,38 @@ def _run_controller(make, starts, plants, frame, limits, period, t_max, seed):
 
 
 def run(args: argparse.Namespace) -> dict:
-    from guidance.baseline import GracefulController
-    from guidance.controller import ControllerParams
+    from guidance.factory import make_controller
     from guidance.frame import FrameGeometry
     from guidance.kinematics import TrackLimits, TrackParams
-    from guidance.mpc import MpcParams
-    from guidance.mpc_controller import MpcController
-    from guidance.path import PathParams
     from recovery.config import load_config
 
     if args.n < 1:
         raise SystemExit("bench guidance: --n must be >= 1")
     cfg = load_config()
-    lim_cfg, g_cfg = cfg.limits, cfg.guidance
+    lim_cfg, g_cfg, sup = cfg.limits, cfg.guidance, cfg.supervisor
     frame = FrameGeometry(frame_length=cfg.frame.length, frame_width=cfg.frame.width,
                           ugv_length=cfg.ugv.length, ugv_width=cfg.ugv.width,
                           staging_distance=g_cfg.staging_distance, entry=g_cfg.entry)
     track = TrackParams(gauge=lim_cfg.track_gauge)
     limits = TrackLimits(speed_max=lim_cfg.track_speed_max, accel_max=lim_cfg.track_accel_max)
-    path = PathParams(cruise_speed=lim_cfg.approach_speed, gauge=lim_cfg.track_gauge)
-    sup = cfg.supervisor
-    ctrl_params = ControllerParams(period=args.period, delay=args.delay,
-                                   lateral_tol=sup.docked_lateral_tol,
-                                   yaw_tol=math.radians(sup.docked_yaw_tol_deg),
-                                   measurement_blend=args.blend)
     horizon = args.horizon or g_cfg.horizon_steps
     dt = args.dt or g_cfg.dt
     deadline = args.deadline_ms / 1e3 if args.deadline_ms > 0 else None
+    common = dict(frame_length=cfg.frame.length, frame_width=cfg.frame.width,
+                  ugv_length=cfg.ugv.length, ugv_width=cfg.ugv.width,
+                  track_speed_max=lim_cfg.track_speed_max, track_accel_max=lim_cfg.track_accel_max,
+                  approach_speed=lim_cfg.approach_speed, track_gauge=lim_cfg.track_gauge,
+                  entry=g_cfg.entry, staging_distance=g_cfg.staging_distance,
+                  max_solver_failures=g_cfg.max_solver_failures, period=args.period,
+                  delay=args.delay, lateral_tol=sup.docked_lateral_tol,
+                  yaw_tol=math.radians(sup.docked_yaw_tol_deg), measurement_blend=args.blend)
 
     def make_mpc(solver: str):
-        return lambda: MpcController(frame, track, limits, path, ctrl_params,
-                                     MpcParams(horizon_steps=horizon, dt=dt, solver=solver,
-                                               jit=args.jit),
-                                     max_failures=g_cfg.max_solver_failures, deadline_s=deadline)
+        return lambda: make_controller("mpc", horizon_steps=horizon, dt=dt, solver=solver,
+                                       deadline_s=deadline, jit=args.jit, **common)
 
     def make_baseline():
-        return GracefulController(frame, track, limits, path, ctrl_params)
+        return make_controller("baseline", **common)
 
     starts = _starts(args.n, args.seed, frame)
     plants = _plants(args.n, args.seed, track, args.slip, args.delay, args.pos_noise,

@@ -8,8 +8,15 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from guidance.kinematics import (TrackLimits, TrackParams, body_velocity, forward_axis,
-                                 starboard_axis, step_pose, track_speeds)
+from guidance.kinematics import (
+    TrackLimits,
+    TrackParams,
+    body_velocity,
+    forward_axis,
+    starboard_axis,
+    step_pose,
+    track_speeds,
+)
 from recovery.geometry import rot_z
 
 PARAMS = TrackParams(gauge=0.40, eta=0.9)
@@ -73,7 +80,7 @@ def test_symbolic_equals_numpy() -> None:
     batch = rng.uniform([-3, -3, -math.pi, -0.6, -0.6], [3, 3, math.pi, 0.6, 0.6], (20, 5))
     numeric = np.column_stack(step_pose(batch[:, 0], batch[:, 1], batch[:, 2], batch[:, 3],
                                         batch[:, 4], 0.1, PARAMS, substeps=2))
-    for row, expect in zip(batch, numeric):
+    for row, expect in zip(batch, numeric, strict=True):
         assert np.allclose(np.asarray(f(row)).ravel(), expect, atol=1e-12)
         assert np.allclose(np.asarray(g(row)).ravel(), expect, atol=1e-12)
         scalar = step_pose(*row, 0.1, PARAMS, substeps=2)

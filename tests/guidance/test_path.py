@@ -24,7 +24,8 @@ def _check_common(path, frame: FrameGeometry) -> None:
     # the outer track never exceeds the cruise speed
     ul, ur = track_speeds(path.v, path.omega, TrackParams(gauge=PP.gauge))
     assert np.max(np.maximum(np.abs(ul), np.abs(ur))) <= PP.cruise_speed + 1e-6
-    assert not any(frame.rail_violation(a, b, c) for a, b, c in zip(path.x, path.y, path.yaw))
+    poses = zip(path.x, path.y, path.yaw, strict=True)
+    assert not any(frame.rail_violation(a, b, c) for a, b, c in poses)
 
 
 @pytest.mark.parametrize("start", [(0.0, 5.0, 0.0), (3.0, 4.0, 1.0), (-4.0, 6.0, math.pi),
@@ -51,7 +52,8 @@ def test_turn_in_place_at_staging_when_shorter() -> None:
     turn = (path.direction == 0) & (np.abs(path.y - F.staging_distance) < 1e-9)
     assert np.any(turn), "expected a turn in place at the staging pose"
     assert np.all(before[before != 0] == 1)
-    assert abs(path.yaw[i] - path.yaw[i - np.count_nonzero(turn)]) == pytest.approx(math.pi, abs=1e-6)
+    turned = abs(path.yaw[i] - path.yaw[i - np.count_nonzero(turn)])
+    assert turned == pytest.approx(math.pi, abs=1e-6)
 
 
 def test_no_turn_when_backing_from_axis() -> None:
