@@ -92,6 +92,11 @@ class Tracker(ABC):
 
     @property
     @abstractmethod
+    def time(self) -> float:
+        """The tracker's current time, s (-inf before it starts)."""
+
+    @property
+    @abstractmethod
     def stats(self) -> TrackerStats:
         """Counts of updates, rejections, late and dropped measurements since the last reset."""
 

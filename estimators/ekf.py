@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 from dataclasses import dataclass, field, replace
 
@@ -38,6 +39,8 @@ from estimators.motion import IYAW, STATE_DIM, CommandLog, MotionModel, TrackCom
 from estimators.types import Estimate, NotInitialisedError, TrackerStats, UpdateOutcome
 
 FloatArray = NDArray[np.float64]
+
+logger = logging.getLogger(__name__)
 
 #: Times closer than this (s) count as equal.
 _EPS_T = 1e-9
@@ -171,6 +174,8 @@ class EkfTracker(Tracker):
     def _ingest(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
         if t < self._t - self.max_measurement_age_s or t < self._anchor[0]:
             self._counts["too_old"] += 1
+            logger.debug("EKF: %s at t=%.3f s dropped, older than %.3f s before t=%.3f s",
+                         kind, t, self.max_measurement_age_s, self._t)
             return UpdateOutcome(False, "too old")
         ev = _Event(t, self._seq, kind, data)
         self._seq += 1
@@ -245,6 +250,9 @@ class EkfTracker(Tracker):
                 out = UpdateOutcome(True, "ok", nis=nis, dof=3)
         kf.x[IYAW] = wrap_angle(float(kf.x[IYAW]))
         kf.P = 0.5 * (kf.P + kf.P.T)
+        if not out.accepted and logger.isEnabledFor(logging.DEBUG):
+            logger.debug("EKF: %s at t=%.3f s rejected (%s, NIS %.1f, %d dof)", ev.kind, ev.t,
+                         out.reason, out.nis, out.dof)
         ev.outcome = out
         ev.x, ev.P = kf.x.copy(), kf.P.copy()
         self._count(out, +1)

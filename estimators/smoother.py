@@ -23,6 +23,7 @@ not grow without bound. The newest state and its marginal covariance are what th
 from __future__ import annotations
 
 import bisect
+import logging
 import math
 from collections.abc import Callable
 
@@ -46,6 +47,8 @@ from estimators.motion import IYAW, STATE_DIM, CommandLog, MotionModel, TrackCom
 from estimators.types import Estimate, NotInitialisedError, TrackerStats, UpdateOutcome
 
 FloatArray = NDArray[np.float64]
+
+logger = logging.getLogger(__name__)
 
 #: Measurements closer than this in time (s) share a state.
 SAME_STATE_S = 1e-4
@@ -264,6 +267,8 @@ class FixedLagSmootherTracker(Tracker):
         late = t < newest_t - SAME_STATE_S
         if t < self._t - self.max_measurement_age_s or (late and t < self._times[0] - SAME_STATE_S):
             self._counts["too_old"] += 1
+            logger.debug("smoother: %s at t=%.3f s dropped (too old for t=%.3f s or the window)",
+                         kind, t, self._t)
             return UpdateOutcome(False, "too old", late=True)
         # which state the measurement belongs to, and the prior to gate it against
         if not late:
@@ -361,6 +366,9 @@ class FixedLagSmootherTracker(Tracker):
         self._newest = (self._times[-1], x, 0.5 * (P + P.T))
 
     def _count(self, out: UpdateOutcome) -> None:
+        if not out.accepted and logger.isEnabledFor(logging.DEBUG):
+            logger.debug("smoother: measurement rejected (%s, NIS %.1f, %d dof)", out.reason,
+                         out.nis, out.dof)
         c = self._counts
         c["updates"] += int(out.accepted)
         c["rejected_corners"] += out.rejected_corners
