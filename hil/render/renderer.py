@@ -83,6 +83,10 @@ class _Object:
     drawn: list[DrawnFace] = field(default_factory=list)
 
 
+#: Ground gain at the darkest point of the contact shadow under an object.
+AO_DARK = 0.5
+
+
 @dataclass(frozen=True)
 class _FarMaps:
     """Row bands (row0, row1, float32 weights) of the far-field blur, haze and sky blends."""
@@ -265,11 +269,33 @@ class Renderer:
         return objs
 
     def _shadows(self, objs: list[_Object], spec: SceneSpec, T_cam_world: np.ndarray,
-                 sun: np.ndarray) -> tuple[np.ndarray | None, tuple[int, int, int, int] | None]:
-        """Cast-shadow mask (float32 0..1, canvas) and its bounding box, or (None, None)."""
+                 sun: np.ndarray, shadow_gain: float
+                 ) -> tuple[np.ndarray | None, tuple[int, int, int, int] | None]:
+        """Shadow mask (float32 0..1 on the canvas, 1 = ground gain ``AO_DARK``) and its bounding
+        box, or (None, None). Sun shadows reach ``shadow_gain`` (ambient only); contact shadows
+        under the objects reach ``AO_DARK`` whatever the light."""
         wc, hc = self.canvas.size
         mask = np.zeros((hc, wc), np.uint8)
         gz = self.ground_z
+        dark = min(shadow_gain, AO_DARK)
+        sun_val = 255 if shadow_gain <= dark else int(round(255 * (1 - shadow_gain) / (1 - dark)))
+        # Contact shadow (ambient occlusion) under each object: nested footprints, darker inside.
+        ao_polys, ao_vals = [], []
+        for ob in objs:
+            pw = np.concatenate([transform_points(ob.T_world_obj, cp.verts) for cp in ob.parts])
+            low = pw[pw[:, 2] < gz + 0.15, :2]
+            if len(low) < 3:
+                continue
+            hull = cv2.convexHull(low.astype(np.float32)).reshape(-1, 2).astype(float)
+            c = hull.mean(axis=0)
+            for grow, val in ((0.16, 80), (0.09, 150), (0.03, 220)):
+                d = hull - c
+                r = np.linalg.norm(d, axis=1, keepdims=True)
+                ao_polys.append(c + d * (1.0 + grow / np.maximum(r, 1e-6)))
+                ao_vals.append(val)
+        self._fill_ground_polys(mask, T_cam_world, ao_polys, ao_vals)
+        ao = mask
+        mask = np.zeros((hc, wc), np.uint8)
         polys = [np.asarray(p, float) for p in spec.shadows]
         if sun[2] > 0.05:
             for ob in objs:
@@ -277,7 +303,7 @@ class Renderer:
                     pw = transform_points(ob.T_world_obj, cp.verts)
                     sh = pw[:, :2] - sun[None, :2] * ((pw[:, 2] - gz) / sun[2])[:, None]
                     polys.append(cv2.convexHull(sh.astype(np.float32)).reshape(-1, 2))
-        self._fill_ground_polys(mask, T_cam_world, polys, [255] * len(polys))
+        self._fill_ground_polys(mask, T_cam_world, polys, [sun_val] * len(polys))
         if sun[2] > 0.05:
             for ob in objs:
                 if ob.is_ugv:
@@ -287,8 +313,9 @@ class Renderer:
                     if np.all(pc[:, 2] > NEAR):
                         p = self.canvas.project(pc)
                         cv2.line(mask, tuple(int(v) for v in np.round(p[0] * 16)),
-                                 tuple(int(v) for v in np.round(p[1] * 16)), 255, 1,
+                                 tuple(int(v) for v in np.round(p[1] * 16)), sun_val, 1,
                                  cv2.LINE_AA, 4)
+        mask = cv2.max(mask, ao)
         pts = cv2.findNonZero(mask)
         if pts is None:
             return None, None
@@ -299,7 +326,7 @@ class Renderer:
         x0, y0, x1, y1 = box
         out = np.zeros((hc, wc), np.float32)
         roi = mask[y0:y1, x0:x1].astype(np.float32) * (1.0 / 255.0)
-        out[y0:y1, x0:x1] = cv2.GaussianBlur(roi, (0, 0), soft) if soft > 0.3 else roi
+        out[y0:y1, x0:x1] = cv2.GaussianBlur(roi, (0, 0), max(soft, 1.0))
         return out, box
 
     def _draw_object(self, img: np.ndarray, ob: _Object, T_cam_world: np.ndarray,
@@ -383,8 +410,9 @@ class Renderer:
         light_gain = lt.ambient + lt.diffuse * max(sun[2], 0.0)
         norm = light_gain   # lit ground = gain 1
         objs = self._objects(poses, spec)
-        shadow, box = self._shadows(objs, spec, Tcw, sun)
-        img = self._ground(spec, Tcw, shadow, box, lt.ambient / norm)
+        shadow_gain = lt.ambient / norm
+        shadow, box = self._shadows(objs, spec, Tcw, sun, shadow_gain)
+        img = self._ground(spec, Tcw, shadow, box, min(shadow_gain, AO_DARK))
         if spec.show_frame:
             frame_obj = _Object("frame", self._frame_parts,
                                 planar_pose(0.0, 0.0, 0.0, self.ground_z), np.ones(3))
