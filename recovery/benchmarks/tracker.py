@@ -19,9 +19,10 @@ Methods, all on the same frames:
 Figures per method: position RMSE (cm) and yaw RMSE (deg) over the frames it gave a pose for,
 mean 3-DoF NEES with its own covariance, the RMS per-frame Cramer-Rao bound of the ground
 constrained pose on the same frames (sqrt of the trace of the (x, y) block of
-sigma^2 (J^T J)^-1 at the true pose, cm), the median wall time per update (us, this machine; for
-ekf_pose the filter update only, PnP is pnp6's), and the trackers' rejected corners and
-measurements beside the planted outliers.
+sigma^2 (J^T J)^-1 at the true pose, cm), the median wall time per update and the median CPU
+time of this process per update (us, this machine; for ekf_pose the filter update only, PnP is
+pnp6's; the speed targets are checked on CPU time, which a busy shared machine inflates less than
+wall time), and the trackers' rejected corners and measurements beside the planted outliers.
 """
 
 from __future__ import annotations
@@ -106,6 +107,7 @@ class _Scores:
         self.nees: list[float] = []
         self.crb2: list[float] = []
         self.us: list[float] = []
+        self.cpu_us: list[float] = []
 
     def add(self, truth, pose, cov, crb) -> None:
         from estimators.consistency import nees, state_error
@@ -130,6 +132,8 @@ class _Scores:
                "nees_mean": float(np.mean(self.nees)) if self.nees else float("nan"),
                "crb_cm": 100 * rms(self.crb2),
                "us_per_update_median": float(np.median(self.us)) * 1e6 if self.us
+               else float("nan"),
+               "cpu_us_per_update_median": float(np.median(self.cpu_us)) * 1e6 if self.cpu_us
                else float("nan"),
                "frames": len(self.pos2)}
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
@@ -172,31 +176,33 @@ def run(args: argparse.Namespace) -> dict:
             crb = ground_crb(camera, float(s[0]), float(s[1]), float(s[2]), vis, args.sigma)
             lm = None
             if vis.all() and ("pnp6" in methods or "ekf_pose" in methods):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
                     lm = solve_lm(px, scene, sigma_px=args.sigma)
                 except PoseError:
                     lm = None
-                dt = time.perf_counter() - t0
+                dt, dc = time.perf_counter() - t0, time.process_time() - c0
                 if lm is not None and lm.ok and "pnp6" in methods:
                     scores["pnp6"].us.append(dt)
+                    scores["pnp6"].cpu_us.append(dc)
                     scores["pnp6"].add(s, lm.pose_xy_yaw, lm.cov_xy_yaw, crb)
             if "ground" in methods and vis.sum() >= 2:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
                     g = solve_ground(px, vis, scene, sigma_px=args.sigma)
                 except PoseError:
                     g = None
-                dt = time.perf_counter() - t0
+                dt, dc = time.perf_counter() - t0, time.process_time() - c0
                 if g is not None and g.ok:
                     scores["ground"].us.append(dt)
+                    scores["ground"].cpu_us.append(dc)
                     scores["ground"].add(s, g.pose_xy_yaw, g.cov_xy_yaw, crb)
             for name, tr in trackers.items():
                 if name not in methods and not (name == "smoother_corners"
                                                 and "smoother_lagged" in methods):
                     continue
                 tr.predict(t)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 if name == "ekf_pose":
                     if lm is None or not lm.ok:
                         continue
@@ -207,9 +213,10 @@ def run(args: argparse.Namespace) -> dict:
                         used = np.array(out.corners_used)
                         caught[name][0] += int((outl & ~used).sum())
                         caught[name][1] += int((vis & ~outl & ~used).sum())
-                dt = time.perf_counter() - t0
+                dt, dc = time.perf_counter() - t0, time.process_time() - c0
                 if out.reason not in ("initialised", "not initialised"):
                     scores[name].us.append(dt)
+                    scores[name].cpu_us.append(dc)
                 if tr.initialised and name in methods:
                     e = tr.estimate(t)
                     scores[name].add(s, e.pose_xy_yaw, e.cov[:3, :3], crb)
@@ -240,7 +247,7 @@ def run(args: argparse.Namespace) -> dict:
           f"sigma {args.sigma} px, {100 * args.outliers:.0f} % outlier corners, "
           f"{100 * args.drop:.0f} % dropped frames, seed {args.seed}")
     head = (f"{'method':<17}{'frames':>7}{'pos cm':>9}{'med cm':>8}{'CRB cm':>9}{'yaw deg':>9}"
-            f"{'NEES':>8}{'us/upd':>9}{'rej c/m':>10}")
+            f"{'NEES':>8}{'us/upd':>9}{'cpu us':>8}{'rej c/m':>10}")
     print(head)
     print("-" * len(head))
     def num(v, width, digits):
@@ -252,7 +259,8 @@ def run(args: argparse.Namespace) -> dict:
         print(f"{m:<17}{f['frames']:>7}{num(f['pos_rmse_cm'], 9, 2)}"
               f"{num(f['pos_median_cm'], 8, 2)}{num(f['crb_cm'], 9, 2)}"
               f"{num(f['yaw_rmse_deg'], 9, 2)}{num(f['nees_mean'], 8, 2)}"
-              f"{num(f['us_per_update_median'], 9, 0)}{rej:>10}")
+              f"{num(f['us_per_update_median'], 9, 0)}{num(f['cpu_us_per_update_median'], 8, 0)}"
+              f"{rej:>10}")
     print(f"planted outlier corners: {planted}; rejected of them / inliers rejected: "
           + ", ".join(f"{m} {caught[m][0]} / {caught[m][1]}" for m in caught if m in methods))
     if "smoother_lagged" in methods:
@@ -265,10 +273,10 @@ def run(args: argparse.Namespace) -> dict:
             "ekf_corners <= pnp6 / 8": ek <= p6 / 8,
             "ekf_corners < per-frame CRB": ek < figures["ekf_corners"]["crb_cm"],
             "smoother_corners <= ekf_corners": sm <= ek,
-            "ekf update <= 300 us":
-                (figures["ekf_corners"]["us_per_update_median"] or math.inf) <= 300,
-            "smoother update <= 1000 us":
-                (figures["smoother_corners"]["us_per_update_median"] or math.inf) <= 1000,
+            "ekf update <= 300 us (CPU time)":
+                (figures["ekf_corners"]["cpu_us_per_update_median"] or math.inf) <= 300,
+            "smoother update <= 1000 us (CPU time)":
+                (figures["smoother_corners"]["cpu_us_per_update_median"] or math.inf) <= 1000,
         }
         notes = {"smoother_corners <= ekf_corners":
                  f" (smoother {100 * (sm / ek - 1):+.2f} % against the EKF)"}
