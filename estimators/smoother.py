@@ -3,7 +3,10 @@
 Variables: one 7-vector per measurement time, the state of :mod:`estimators.motion` (pose x, y,
 yaw on the ground plane plus v, omega and the slip factors), so the ground-plane and height
 constraint holds by construction (z, roll, pitch are not variables). Yaw is a real number kept
-continuous between neighbouring states; every factor wraps the yaw differences it forms.
+continuous between neighbouring states; every factor wraps the yaw differences it forms. Pose and
+velocity share one variable (rather than a Pose2 and a velocity key) so that one
+``marginalCovariance`` call gives the newest state's full covariance, pose-velocity cross terms
+included, and so that the motion factor is exactly the EKF's motion model.
 
 Factors (``gtsam.CustomFactor`` with analytic Jacobians unless said):
 - a Gaussian prior on the first state (``PriorFactorVector``);
