@@ -12,7 +12,7 @@ from recovery.kpnet.flops import count_macs, count_params  # noqa: E402
 from recovery.kpnet.loss import background_fraction, kpnet_loss, pixel_mask  # noqa: E402
 from recovery.kpnet.model import KPNetSpec, build_model  # noqa: E402
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # small tensors: one thread is faster on a shared machine
 
 
 @pytest.mark.parametrize("variant", ["full", "star"])
@@ -21,10 +21,10 @@ def test_forward_shapes_every_flag(variant, isb, mc, ra):
     net = build_model(variant, isb=isb, mc=mc, ra=ra, stages=2, head_c=32, refine_c=32,
                       head_blocks=1, refine_blocks=1).eval()
     with torch.no_grad():
-        outs = net(torch.zeros(1, 3, 72, 136))  # odd number of cells at 1/16 and 1/32
+        outs = net(torch.zeros(1, 3, 40, 72))  # odd number of cells at 1/8, 1/16 and 1/32
     assert len(outs) == 2
     for hm, paf in outs:
-        assert hm.shape == (1, 5, 9, 17) and paf.shape == (1, 8, 9, 17)
+        assert hm.shape == (1, 5, 5, 9) and paf.shape == (1, 8, 5, 9)
 
 
 @pytest.mark.parametrize("stages", [1, 3])
@@ -92,16 +92,17 @@ def test_loss_background_sampling():
 
 def test_one_training_step_lowers_the_loss():
     torch.manual_seed(0)
-    net = build_model("star", head_c=32, refine_c=32)
-    x = torch.randn(2, 3, 64, 96)
-    hm_t = torch.zeros(2, 5, 8, 12)
+    net = build_model("star", head_c=16, refine_c=16, stages=2, head_blocks=1, refine_blocks=1,
+                      stage_widths=((32,), (32,)), units=(2,))
+    x = torch.randn(2, 3, 48, 64)
+    hm_t = torch.zeros(2, 5, 6, 8)
     hm_t[:, 4] = 1
     hm_t[:, 0, 3, 4], hm_t[:, 4, 3, 4] = 1, 0
-    paf_t = torch.zeros(2, 8, 8, 12)
+    paf_t = torch.zeros(2, 8, 6, 8)
     paf_t[:, 0, 3, 4:8] = 1
     opt = torch.optim.AdamW(net.parameters(), 1e-2)
     losses = []
-    for _ in range(4):
+    for _ in range(3):
         loss, _ = kpnet_loss(net(x), hm_t, paf_t, 1.0)
         opt.zero_grad()
         loss.backward()

@@ -53,8 +53,9 @@ def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
     from recovery.kpnet.export import export_checkpoint
 
     cfg = TrainConfig(data=str(tiny_coco), val=str(tiny_coco), out=str(tmp_path / "run"),
-                      model="star", epochs=2, epoch_size=4, batch=2, crop=(96, 128),
-                      val_limit=2, seed=1, warmup_steps=1, stages=1)
+                      model="star", epochs=2, epoch_size=4, batch=2, crop=(64, 96),
+                      input_hw=(96, 160), val_limit=2, seed=1, warmup_steps=1, stages=1,
+                      threads=1)
     t = Trainer(cfg)
     t.cfg.epochs = 1
     t.run(progress=False)
@@ -73,9 +74,9 @@ def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
     sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
     meta = sess.get_modelmeta().custom_metadata_map
     assert meta["stride"] == "8" and meta["variant"] == "star"
-    assert meta["input_height"] == "360" and meta["input_width"] == "640"
+    assert meta["input_height"] == "96" and meta["input_width"] == "160"
     hm, paf = sess.run(["heatmaps", "pafs"], {"image": np.zeros((1, 3, 360, 640), np.float32)})
-    assert hm.shape == (1, 5, 45, 80) and paf.shape == (1, 8, 45, 80)
+    assert hm.shape == (1, 5, 45, 80) and paf.shape == (1, 8, 45, 80)  # dynamic height/width
     import onnx
     assert onnx.load(str(out)).opset_import[0].version >= 17
 
