@@ -83,6 +83,8 @@ class _Object:
     drawn: list[DrawnFace] = field(default_factory=list)
 
 
+#: Ground seen only farther than this (m) is sampled nearest-neighbour (then low-passed).
+NEAREST_FROM_M = 5.0
 #: Ground gain at the darkest point of the contact shadow under an object.
 AO_DARK = 0.5
 
@@ -93,6 +95,7 @@ class _FarMaps:
 
     blur: tuple[int, int, np.ndarray] | None
     haze: tuple[int, int, np.ndarray] | None
+    nearest_rows: int = 0
 
 
 def _band(coarse: np.ndarray, step: int, wc: int, hc: int) -> tuple[int, int, np.ndarray] | None:
@@ -189,7 +192,15 @@ class Renderer:
         blur_c = np.clip((dist - 4.0) * (1.0 / 8.0), 0.0, 1.0)
         sky_c = (dz >= -2e-3).astype(np.float64)
         haze_c = np.maximum(np.clip((dist - 12.0) * (1.0 / 60.0), 0.0, 0.45), sky_c)
-        maps = _FarMaps(blur=_band(blur_c, step, wc, hc), haze=_band(haze_c, step, wc, hc))
+        # Rows above this one see only ground farther than NEAREST_FROM_M: sampled nearest.
+        far_rows = np.nonzero(dist.min(axis=1) >= NEAREST_FROM_M)[0]
+        split = 0
+        if len(far_rows) and far_rows[0] == 0:
+            run = np.nonzero(np.diff(far_rows) != 1)[0]
+            last = far_rows[run[0]] if len(run) else far_rows[-1]
+            split = int(min(max(last - 1, 0) * step, hc))
+        maps = _FarMaps(blur=_band(blur_c, step, wc, hc), haze=_band(haze_c, step, wc, hc),
+                        nearest_rows=split)
         if len(self._far_cache) > 8:
             self._far_cache.clear()
         self._far_cache[key] = maps
@@ -211,12 +222,17 @@ class Renderer:
                              [px_per_m * s, px_per_m * c, oy * px_per_m], [0.0, 0.0, 1.0]])
 
         M = tex_map(TILE / (tex.metres * spec.tex_scale)) @ Hinv
-        ground = cv2.warpPerspective(tex.detail, M, (wc, hc),
-                                     flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                                     borderMode=cv2.BORDER_WRAP)
+        far = self._far_maps(T_cam_world)
+        split = far.nearest_rows
+        ground = np.empty((hc, wc, 3), np.uint8)
+        for r0, r1, interp in ((0, split, cv2.INTER_NEAREST), (split, hc, cv2.INTER_LINEAR)):
+            if r1 > r0:
+                shift = np.array([[1.0, 0, 0], [0, 1.0, r0], [0, 0, 1.0]])
+                cv2.warpPerspective(tex.detail, M @ shift, (wc, r1 - r0), dst=ground[r0:r1],
+                                    flags=interp | cv2.WARP_INVERSE_MAP,
+                                    borderMode=cv2.BORDER_WRAP)
         self._fill_ground_polys(ground, T_cam_world, [mk.polygon for mk in spec.markings],
                                 [tuple(float(v) for v in mk.colour) for mk in spec.markings])
-        far = self._far_maps(T_cam_world)
         if far.blur is not None:
             r0, r1, w = far.blur
             band = ground[r0:r1]
