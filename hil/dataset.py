@@ -401,8 +401,10 @@ def contact_sheet(tiles: Iterable[tuple[np.ndarray, str]], path: str | Path, col
     ims = []
     for img, caption in tiles:
         t = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        cv2.putText(t, caption, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(t, caption, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1,
+        (tw, th), _ = cv2.getTextSize(caption, cv2.FONT_HERSHEY_SIMPLEX, 0.4, 1)
+        band = t[0:th + 8, 0:tw + 8]
+        band[...] = (band.astype(np.uint16) * 2 // 5).astype(np.uint8)   # darken behind text
+        cv2.putText(t, caption, (4, th + 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1,
                     cv2.LINE_AA)
         ims.append(t)
     if not ims:
@@ -413,7 +415,7 @@ def contact_sheet(tiles: Iterable[tuple[np.ndarray, str]], path: str | Path, col
     rows = [np.hstack(ims[i:i + cols]) for i in range(0, len(ims), cols)]
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    if not cv2.imwrite(str(path), np.vstack(rows)):
+    if not cv2.imwrite(str(path), np.vstack(rows), [cv2.IMWRITE_PNG_COMPRESSION, 9]):
         raise DatasetError(f"could not write the contact sheet to {path}")
     return path
 
