@@ -25,7 +25,7 @@ from hil.poses import FrameSample, sample_frames
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
-from recovery.geometry import CORNER_NAMES, EDGES, Scene, invert_transform
+from recovery.geometry import CORNER_NAMES, EDGES, Scene, ground_z, invert_transform
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +106,8 @@ def sample_inputs(scene: Scene, sample: FrameSample, seed: int, camera_jitter: b
     Twc = jitter_camera(T_world_cam, rng) if camera_jitter else T_world_cam
     spec = random_scene(rng, [(u.x, u.y) for u in sample.ugvs],
                         camera_xy=(float(Twc[0, 3]), float(Twc[1, 3])), occlude=sample.occluded,
-                        negative=not sample.ugvs, seed=int(rng.integers(0, 2**31 - 1)))
+                        negative=not sample.ugvs, seed=int(rng.integers(0, 2**31 - 1)),
+                        camera_height=float(Twc[2, 3] - ground_z(scene.ugv, scene.frame)))
     poses = [scene.ugv_pose(u.x, u.y, u.yaw) for u in sample.ugvs]
     vel = [np.array([u.vx, u.vy, 0.0]) for u in sample.ugvs]
     return poses, spec, vel, invert_transform(Twc)

@@ -199,12 +199,40 @@ def _photometric(rng: np.random.Generator) -> Photometric:
         shake_angle=float(rng.uniform(0, math.pi)))
 
 
+def _occluder(rng: np.random.Generator, ugv: tuple[float, float], camera_xy: tuple[float, float],
+              camera_height: float, body: Sequence[float], ugv_top: float = 0.23) -> Distractor:
+    """A distractor on the line of sight from the camera to (near) the UGV, 0.5-1.3 m in front
+    of it, tall enough to hide part of the UGV's top (``camera_height``, ``ugv_top`` are heights
+    above the ground, m)."""
+    ux, uy = ugv
+    cx, cy = camera_xy
+    dx, dy = ux - cx, uy - cy
+    dist = max(math.hypot(dx, dy), 1e-6)
+    back = min(rng.uniform(0.5, 1.3), 0.8 * dist)     # in front of the UGV centre, m
+    t = 1.0 - back / dist
+    sight = camera_height - t * (camera_height - ugv_top)   # line-of-sight height there, m
+    lat = rng.uniform(-0.3, 0.3)
+    ox = cx + dx * t - dy / dist * lat
+    oy = cy + dy * t + dx / dist * lat
+    kinds = ["box", "barrel", "person", "pole"] + (["cone"] if sight < 0.6 else [])
+    if sight > 0.9:
+        kinds = ["person", "pole"]
+    d = _distractor(rng, str(rng.choice(kinds)), float(ox), float(oy), body)
+    sx, sy, sz = d.size
+    need = sight + rng.uniform(0.02, 0.3)
+    if sz < need and d.kind in ("box", "barrel", "pole"):
+        d = Distractor(d.kind, d.x, d.y, d.yaw, (sx, sy, float(need)), d.colour, d.colour2)
+    return d
+
+
 def random_scene(rng: np.random.Generator, ugv_xy: Sequence[tuple[float, float]] = (),
                  camera_xy: tuple[float, float] = (0.0, -2.0), kind: str | None = None,
-                 occlude: bool = False, negative: bool = False, seed: int = 0) -> SceneSpec:
+                 occlude: bool = False, negative: bool = False, seed: int = 0,
+                 camera_height: float = 1.6) -> SceneSpec:
     """A random :class:`SceneSpec` for UGVs at ``ugv_xy`` (world m).
 
-    ``occlude`` puts a distractor between the camera at ``camera_xy`` and the first UGV;
+    ``occlude`` puts a distractor between the camera at ``camera_xy`` (``camera_height`` m
+    above the ground) and the first UGV;
     ``negative`` adds more distractors (including crawler-coloured blocks).
     """
     kind = kind or SCENE_KINDS[int(rng.integers(len(SCENE_KINDS)))]
@@ -232,18 +260,7 @@ def random_scene(rng: np.random.Generator, ugv_xy: Sequence[tuple[float, float]]
                 distractors.append(_distractor(rng, dk, float(x), float(y), body))
                 break
     if occlude and ugv_xy:
-        ux, uy = ugv_xy[0]
-        dx, dy = ux - cx, uy - cy
-        dist = math.hypot(dx, dy)
-        f = rng.uniform(0.15, 0.45) if dist > 2.5 else rng.uniform(0.35, 0.6)
-        back = max(dist * (1 - f), 0.6)       # distance of the occluder in front of the UGV
-        back = min(back, dist - 0.6)
-        t = (dist - back) / dist
-        lat = rng.uniform(-0.35, 0.35)
-        ox = cx + dx * t - dy / dist * lat
-        oy = cy + dy * t + dx / dist * lat
-        dk = str(rng.choice(["box", "pole", "person", "barrel", "cone"]))
-        distractors.append(_distractor(rng, dk, float(ox), float(oy), body))
+        distractors.append(_occluder(rng, ugv_xy[0], camera_xy, camera_height, body))
     tex_scale = float(rng.uniform(0.8, 1.25))
     return SceneSpec(
         kind=kind, variant=int(rng.integers(TEXTURE_VARIANTS)),
