@@ -162,3 +162,95 @@ def draw_part(img: np.ndarray, canvas: IdealCanvas, cp: CompiledPart, T_cam_obj:
                                             min(float(colour[2]), 255.0)), cv2.LINE_AA, SHIFT)
         if drawn is not None:
             drawn.append(DrawnFace(px, cp.part.name, face.tag))
+
+
+@dataclass(frozen=True)
+class CompiledObject:
+    """All faces of an object's parts stacked, for one transform per object and frame."""
+
+    parts: tuple[Part, ...]
+    faces: tuple  # tuple[Face, ...] in part order
+    verts: np.ndarray          # (N, 3)
+    starts: np.ndarray         # (F + 1,)
+    normals: np.ndarray        # (F, 3)
+    colours: np.ndarray        # (F, 3)
+    emissive: np.ndarray       # (F,)
+    part_faces: tuple[tuple[int, int], ...]
+    part_centroids: np.ndarray  # (P, 3)
+    layers: np.ndarray          # (P,)
+
+
+def compile_object(parts: tuple[Part, ...]) -> CompiledObject:
+    cps = [compile_part(p) for p in parts]
+    faces = tuple(f for p in parts for f in p.faces)
+    verts = np.concatenate([c.verts for c in cps])
+    starts = np.cumsum([0] + [len(f.verts) for f in faces])
+    ranges = []
+    k = 0
+    for p in parts:
+        ranges.append((k, k + len(p.faces)))
+        k += len(p.faces)
+    return CompiledObject(
+        parts=parts, faces=faces, verts=verts, starts=starts,
+        normals=np.concatenate([c.normals for c in cps]),
+        colours=np.concatenate([c.colours for c in cps]),
+        emissive=np.concatenate([c.emissive for c in cps]), part_faces=tuple(ranges),
+        part_centroids=np.array([c.verts.mean(axis=0) for c in cps]),
+        layers=np.array([p.layer for p in parts]))
+
+
+def draw_object(img: np.ndarray, canvas: IdealCanvas, co: CompiledObject, T_cam_obj: np.ndarray,
+                R_world_obj: np.ndarray, sun: np.ndarray, ambient: float, diffuse: float,
+                norm: float, light_colour: np.ndarray, tint: np.ndarray,
+                drawn: list[DrawnFace] | None = None) -> None:
+    """Draw an object: parts by (layer, far to near), faces in order, back faces culled.
+
+    Face gain = (ambient + diffuse * max(0, n . sun)) / norm (``norm`` makes lit ground 1).
+    """
+    R, t = T_cam_obj[:3, :3], T_cam_obj[:3, 3]
+    vc = co.verts @ R.T + t
+    starts = co.starts
+    facing = np.einsum("ij,ij->i", co.normals @ R.T, vc[starts[:-1]]) < -1e-9
+    if not facing.any():
+        return
+    lam = np.clip((co.normals @ R_world_obj.T) @ sun, 0.0, None)
+    gains = np.minimum((ambient + diffuse * lam) / norm, 1.6)
+    colours = co.colours * (gains[:, None] * (light_colour * tint))
+    colours[co.emissive] = co.colours[co.emissive] * tint
+    np.minimum(colours, 255.0, out=colours)
+    all_front = bool(np.all(vc[:, 2] >= NEAR))
+    if all_front:
+        px_all = canvas.project(vc)
+        fx_all = to_fixed(px_all)
+    depth = np.linalg.norm(co.part_centroids @ R.T + t, axis=1)
+    order = np.lexsort((-depth, co.layers))
+    faces = co.faces
+    names = [p.name for p in co.parts]
+    for pi in order:
+        f0, f1 = co.part_faces[pi]
+        for fi in range(f0, f1):
+            if not facing[fi]:
+                continue
+            face = faces[fi]
+            a, b = starts[fi], starts[fi + 1]
+            if all_front:
+                px = px_all[a:b]
+                fixed = fx_all[a:b]
+            else:
+                poly_c = clip_near(vc[a:b])
+                if len(poly_c) < 3:
+                    continue
+                px = canvas.project(poly_c)
+                fixed = to_fixed(px)
+            colour = colours[fi]
+            done = False
+            if face.texture is not None and face.tex_quad is not None:
+                tq = face.tex_quad @ R.T + t
+                if np.all(tq[:, 2] > NEAR):
+                    done = draw_textured(img, px, canvas.project(tq), face.texture,
+                                         colour / 255.0)
+            if not done:
+                cv2.fillConvexPoly(img, fixed, (float(colour[0]), float(colour[1]),
+                                                float(colour[2])), cv2.LINE_AA, SHIFT)
+            if drawn is not None:
+                drawn.append(DrawnFace(px, names[pi], face.tag))

@@ -32,11 +32,11 @@ from hil.render.photometric import PhotometricChain, line_kernel
 from hil.render.raster import (
     NEAR,
     SHIFT,
-    CompiledPart,
+    CompiledObject,
     DrawnFace,
     clip_near,
-    compile_part,
-    draw_part,
+    compile_object,
+    draw_object,
     fill_poly,
     to_fixed,
 )
@@ -75,7 +75,7 @@ class RenderedFrame:
 @dataclass
 class _Object:
     name: str
-    parts: list[CompiledPart]
+    compiled: CompiledObject
     T_world_obj: np.ndarray
     tint: np.ndarray
     is_ugv: bool = False
@@ -126,24 +126,24 @@ class Renderer:
         self.canvas = IdealCanvas.for_camera(scene.camera)
         self.ground_z = ground_z(scene.ugv, scene.frame)
         self.photometric = PhotometricChain(scene.camera.width, scene.camera.height)
-        self._compiled: dict[int, tuple[Part, CompiledPart]] = {}
+        self._compiled: dict[int, tuple[tuple[Part, ...], CompiledObject]] = {}
         self._far_cache: dict[bytes, _FarMaps] = {}
         u = scene.ugv
         self._antenna = antenna_segment(u.width, u.length, u.height)
         f = scene.frame
-        self._frame_parts = [compile_part(p) for p in hanging_frame_parts(f.length, f.width,
-                                                                          f.height)]
+        self._frame = compile_object(hanging_frame_parts(f.length, f.width, f.height))
 
     # ------------------------------------------------------------------ helpers
-    def _compile(self, part: Part) -> CompiledPart:
-        hit = self._compiled.get(id(part))
-        if hit is not None and hit[0] is part:
+    def _compile(self, parts: tuple[Part, ...]) -> CompiledObject:
+        """Compiled object for a (cached, so long-lived) parts tuple."""
+        hit = self._compiled.get(id(parts))
+        if hit is not None and hit[0] is parts:
             return hit[1]
-        cp = compile_part(part)
+        co = compile_object(parts)
         if len(self._compiled) > 4096:
             self._compiled.clear()
-        self._compiled[id(part)] = (part, cp)
-        return cp
+        self._compiled[id(parts)] = (parts, co)
+        return co
 
     def _fill_ground_polys(self, img: np.ndarray, T_cam_world: np.ndarray,
                            polys: Sequence[np.ndarray], colours: Sequence) -> None:
@@ -275,12 +275,12 @@ class Renderer:
         for k, T in enumerate(poses):
             lv = spec.liveries[k % len(spec.liveries)] if spec.liveries else 0
             parts = crawler_parts(u.width, u.length, u.height, int(lv), bool(spec.lights_on))
-            objs.append(_Object(f"ugv{k}", [self._compile(p) for p in parts], T, tint,
-                                is_ugv=True, ugv_index=k))
+            objs.append(_Object(f"ugv{k}", self._compile(parts), T, tint, is_ugv=True,
+                                ugv_index=k))
         for i, d in enumerate(spec.distractors):
             T = planar_pose(d.x, d.y, d.yaw, self.ground_z)
             objs.append(_Object(f"distractor{i}:{d.kind}",
-                                [self._compile(p) for p in distractor_parts(d)], T,
+                                self._compile(distractor_parts(d)), T,
                                 np.ones(3)))
         return objs
 
@@ -298,7 +298,7 @@ class Renderer:
         # Contact shadow (ambient occlusion) under each object: nested footprints, darker inside.
         ao_polys, ao_vals = [], []
         for ob in objs:
-            pw = np.concatenate([transform_points(ob.T_world_obj, cp.verts) for cp in ob.parts])
+            pw = transform_points(ob.T_world_obj, ob.compiled.verts)
             low = pw[pw[:, 2] < gz + 0.15, :2]
             if len(low) < 3:
                 continue
@@ -315,10 +315,12 @@ class Renderer:
         polys = [np.asarray(p, float) for p in spec.shadows]
         if sun[2] > 0.05:
             for ob in objs:
-                for cp in ob.parts:
-                    pw = transform_points(ob.T_world_obj, cp.verts)
-                    sh = pw[:, :2] - sun[None, :2] * ((pw[:, 2] - gz) / sun[2])[:, None]
-                    polys.append(cv2.convexHull(sh.astype(np.float32)).reshape(-1, 2))
+                co = ob.compiled
+                pw = transform_points(ob.T_world_obj, co.verts)
+                sh = pw[:, :2] - sun[None, :2] * ((pw[:, 2] - gz) / sun[2])[:, None]
+                for f0, f1 in co.part_faces:
+                    part_pts = sh[co.starts[f0]:co.starts[f1]]
+                    polys.append(cv2.convexHull(part_pts.astype(np.float32)).reshape(-1, 2))
         self._fill_ground_polys(mask, T_cam_world, polys, [sun_val] * len(polys))
         if sun[2] > 0.05:
             for ob in objs:
@@ -348,17 +350,9 @@ class Renderer:
     def _draw_object(self, img: np.ndarray, ob: _Object, T_cam_world: np.ndarray,
                      sun: np.ndarray, spec: SceneSpec, norm: float) -> None:
         T_cam_obj = T_cam_world @ ob.T_world_obj
-        R_wo = ob.T_world_obj[:3, :3]
-        C = -T_cam_world[:3, :3].T @ T_cam_world[:3, 3]
-        lc = np.asarray(spec.light.colour, float)
-
-        def key(cp: CompiledPart) -> tuple[int, float]:
-            c = ob.T_world_obj[:3, :3] @ cp.verts.mean(axis=0) + ob.T_world_obj[:3, 3]
-            return (cp.part.layer, -float(np.linalg.norm(c - C)))
-
-        for cp in sorted(ob.parts, key=key):
-            draw_part(img, self.canvas, cp, T_cam_obj, R_wo, sun, spec.light.ambient,
-                      spec.light.diffuse, norm, lc, ob.tint, ob.drawn)
+        draw_object(img, self.canvas, ob.compiled, T_cam_obj, ob.T_world_obj[:3, :3], sun,
+                    spec.light.ambient, spec.light.diffuse, norm,
+                    np.asarray(spec.light.colour, float), ob.tint, ob.drawn)
         if ob.is_ugv:
             pc = transform_points(T_cam_obj, self._antenna)
             if np.all(pc[:, 2] > NEAR):
@@ -430,7 +424,7 @@ class Renderer:
         shadow, box = self._shadows(objs, spec, Tcw, sun, shadow_gain)
         img = self._ground(spec, Tcw, shadow, box, min(shadow_gain, AO_DARK))
         if spec.show_frame:
-            frame_obj = _Object("frame", self._frame_parts,
+            frame_obj = _Object("frame", self._frame,
                                 planar_pose(0.0, 0.0, 0.0, self.ground_z), np.ones(3))
             self._draw_object(img, frame_obj, Tcw, sun, spec, norm)
         C = -Tcw[:3, :3].T @ Tcw[:3, 3]
