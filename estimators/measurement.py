@@ -150,42 +150,61 @@ class CornerGate:
 
 def gate_corners(camera: CornerCamera, x: FloatArray, P: FloatArray, pixels: FloatArray,
                  visible: BoolArray, sigma: FloatArray, gates: FloatArray) -> CornerGate:
-    """Chi-square gate each visible corner, then the survivors together (see module docstring)."""
-    pred, H4, front = corner_model(camera, x)
-    cand = visible & front
-    corner_nis = np.full(4, np.nan)
-    idx = np.flatnonzero(cand)
-    n_vis = int(visible.sum())
-    if len(idx) == 0:
-        return CornerGate(np.zeros(4, dtype=bool), corner_nis, n_vis, math.nan, 0, False,
-                          np.zeros(0), np.zeros((0, STATE_DIM)), np.zeros((0, 0)))
-    Hc = H4[idx].reshape(2 * len(idx), STATE_DIM)
-    r = (pixels[idx] - pred[idx]).reshape(-1)
-    var = np.repeat(sigma[idx] ** 2, 2)
-    Hp = Hc[:, :3]
-    S = Hp @ P[:3, :3] @ Hp.T
-    S[np.diag_indices_from(S)] += var
-    keep = []
-    for n, j in enumerate(idx):
-        a, b, c = S[2 * n, 2 * n], S[2 * n, 2 * n + 1], S[2 * n + 1, 2 * n + 1]
-        r0, r1 = r[2 * n], r[2 * n + 1]
-        d = (c * r0 * r0 - 2.0 * b * r0 * r1 + a * r1 * r1) / (a * c - b * b)
+    """Chi-square gate each visible corner, then the survivors together (see module docstring).
+
+    The per-corner part is scalar Python (4 corners of 2x2 algebra are cheaper so than numpy's
+    per-call overhead); only x, y, yaw enter the corner model.
+    """
+    xs, ys, yaw = float(x[0]), float(x[1]), float(x[IYAW])
+    p = P[:3, :3].tolist()
+    gate2 = float(gates[2])
+    corner_nis = [math.nan] * 4
+    used = [False] * 4
+    rows: list[tuple[float, ...]] = []
+    resid: list[float] = []
+    var: list[float] = []
+    n_vis = 0
+    for j in range(4):
+        if not visible[j]:
+            continue
+        n_vis += 1
+        res = camera.project_one(j, xs, ys, yaw)
+        if res is None:
+            continue
+        u, v, J = res
+        a0, a1, a2, b0, b1, b2 = J
+        # H P H^T for the 2x3 Jacobian rows a and b
+        pa = [p[i][0] * a0 + p[i][1] * a1 + p[i][2] * a2 for i in range(3)]
+        pb = [p[i][0] * b0 + p[i][1] * b1 + p[i][2] * b2 for i in range(3)]
+        s2 = float(sigma[j]) ** 2
+        saa = a0 * pa[0] + a1 * pa[1] + a2 * pa[2] + s2
+        sab = b0 * pa[0] + b1 * pa[1] + b2 * pa[2]
+        sbb = b0 * pb[0] + b1 * pb[1] + b2 * pb[2] + s2
+        r0 = float(pixels[j, 0]) - u
+        r1 = float(pixels[j, 1]) - v
+        d = (sbb * r0 * r0 - 2.0 * sab * r0 * r1 + saa * r1 * r1) / (saa * sbb - sab * sab)
         corner_nis[j] = d
-        if d <= gates[2]:
-            keep.append(n)
-    used = np.zeros(4, dtype=bool)
-    used[idx[keep]] = True
-    m = len(keep)
+        if d <= gate2:
+            used[j] = True
+            rows.append((a0, a1, a2))
+            rows.append((b0, b1, b2))
+            resid.extend((r0, r1))
+            var.extend((s2, s2))
+    used_arr = np.array(used)
+    m = len(resid) // 2
     rejected = n_vis - m
     if m == 0:
-        return CornerGate(used, corner_nis, rejected, math.nan, 0, False, np.zeros(0),
-                          np.zeros((0, STATE_DIM)), np.zeros((0, 0)))
-    rows = np.array([[2 * n, 2 * n + 1] for n in keep]).reshape(-1)
-    y = r[rows]
-    Su = S[np.ix_(rows, rows)]
-    nis = float(y @ np.linalg.solve(Su, y))
-    return CornerGate(used, corner_nis, rejected, nis, 2 * m, nis <= gates[2 * m], y, Hc[rows],
-                      np.diag(var[rows]))
+        return CornerGate(used_arr, np.array(corner_nis), rejected, math.nan, 0, False,
+                          np.zeros(0), np.zeros((0, STATE_DIM)), np.zeros((0, 0)))
+    H = np.zeros((2 * m, STATE_DIM))
+    H[:, :3] = rows
+    y = np.array(resid)
+    R = np.diag(var)
+    H3 = H[:, :3]
+    S = H3 @ P[:3, :3] @ H3.T + R
+    nis = float(y @ np.linalg.solve(S, y))
+    return CornerGate(used_arr, np.array(corner_nis), rejected, nis, 2 * m,
+                      nis <= gates[2 * m], y, H, R)
 
 
 # -------------------------------------------------------------------------------- pose model

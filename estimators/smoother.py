@@ -53,6 +53,10 @@ FloatArray = NDArray[np.float64]
 
 logger = logging.getLogger(__name__)
 
+#: Symbol character of the state variables.
+KEY_CHAR = "s"
+#: Default iSAM2 relinearisation thresholds per state component (x, y, yaw, v, omega, a_v, a_w).
+RELINEARIZE_THRESHOLD = (0.1, 0.1, 0.1, 1.0, 1.0, 1.0, 1.0)
 #: Measurements closer than this in time (s) share a state.
 SAME_STATE_S = 1e-4
 
@@ -112,7 +116,10 @@ class FixedLagSmootherTracker(Tracker):
         robust: "huber", "cauchy" or "none": the kernel on corner and pose factors.
         robust_k: the kernel's threshold on the whitened error (2.5: corners that pass the
             chi-square gate keep nearly full weight; 1.345 costs ~1 % of accuracy here).
-        relinearize_threshold: iSAM2 relinearisation threshold on state deltas.
+        relinearize_threshold: iSAM2 relinearisation threshold on state deltas: one number, or
+            one per state component (default: 0.1 m / rad on the pose, 1.0 on v, omega and the
+            slip factors, which enter the factors almost linearly; relinearising on their noise
+            cost CPU spikes of several ms without changing the accuracy).
         relinearize_skip: iSAM2 checks for relinearisation every this many updates.
     """
 
@@ -121,7 +128,8 @@ class FixedLagSmootherTracker(Tracker):
                  max_measurement_age_s: float = 0.3, init_speed_sigma: float = 0.5,
                  init_turn_sigma: float = 1.0, init_slip_sigma: float = 0.1,
                  robust: str = "huber", robust_k: float = 2.5,
-                 relinearize_threshold: float = 0.1, relinearize_skip: int = 10) -> None:
+                 relinearize_threshold: float | tuple[float, ...] = RELINEARIZE_THRESHOLD,
+                 relinearize_skip: int = 1) -> None:
         super().__init__(camera, motion, gate_probability, max_measurement_age_s,
                          init_speed_sigma, init_turn_sigma, init_slip_sigma)
         if not math.isfinite(lag_s) or lag_s <= 0:
@@ -130,13 +138,15 @@ class FixedLagSmootherTracker(Tracker):
             raise ValueError(f"robust: expected 'huber', 'cauchy' or 'none', got {robust!r}")
         if not math.isfinite(robust_k) or robust_k <= 0:
             raise ValueError(f"robust_k: must be finite and > 0, got {robust_k!r}")
-        if not math.isfinite(relinearize_threshold) or relinearize_threshold <= 0:
-            raise ValueError("relinearize_threshold: must be finite and > 0, "
-                             f"got {relinearize_threshold!r}")
+        thr = np.asarray(relinearize_threshold, dtype=float)
+        if thr.shape not in ((), (STATE_DIM,)) or not np.all(np.isfinite(thr)) \
+                or np.any(thr <= 0):
+            raise ValueError(f"relinearize_threshold: must be one or {STATE_DIM} finite numbers "
+                             f"> 0, got {relinearize_threshold!r}")
         self.lag_s = float(lag_s)
         self.robust = robust
         self.robust_k = float(robust_k)
-        self.relinearize_threshold = float(relinearize_threshold)
+        self.relinearize_threshold = np.broadcast_to(thr, (STATE_DIM,)).copy()
         if int(relinearize_skip) < 1:
             raise ValueError(f"relinearize_skip: must be >= 1, got {relinearize_skip!r}")
         self.relinearize_skip = int(relinearize_skip)
@@ -151,7 +161,9 @@ class FixedLagSmootherTracker(Tracker):
         params = gtsam.ISAM2Params()
         params.findUnusedFactorSlots = True
         params.relinearizeSkip = self.relinearize_skip
-        params.setRelinearizeThreshold(self.relinearize_threshold)
+        thresholds = gtsam.ISAM2ThresholdMap()
+        thresholds.insert((KEY_CHAR, self.relinearize_threshold))
+        params.setRelinearizeThreshold(thresholds)
         self._smoother = gtsam.IncrementalFixedLagSmoother(self.lag_s, params)
         self._times: list[float] = []     # state times, increasing
         self._keys: list[int] = []        # their keys
@@ -184,7 +196,7 @@ class FixedLagSmootherTracker(Tracker):
         self._initialised = True
 
     def _new_key(self) -> int:
-        key = gtsam.symbol("s", self._next)
+        key = gtsam.symbol(KEY_CHAR, self._next)
         self._next += 1
         return key
 

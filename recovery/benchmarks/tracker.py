@@ -20,7 +20,7 @@ Figures per method: position RMSE (cm) and yaw RMSE (deg) over the frames it gav
 mean 3-DoF NEES with its own covariance, the RMS per-frame Cramer-Rao bound of the ground
 constrained pose on the same frames (sqrt of the trace of the (x, y) block of
 sigma^2 (J^T J)^-1 at the true pose, cm), the median wall time per update and the median CPU
-time of this process per update (us, this machine; for ekf_pose the filter update only, PnP is
+time of this process per update and its 99th percentile (us, this machine; for ekf_pose the filter update only, PnP is
 pnp6's; the speed targets are checked on CPU time, which a busy shared machine inflates less than
 wall time), and the trackers' rejected corners and measurements beside the planted outliers.
 """
@@ -135,6 +135,8 @@ class _Scores:
                else float("nan"),
                "cpu_us_per_update_median": float(np.median(self.cpu_us)) * 1e6 if self.cpu_us
                else float("nan"),
+               "cpu_us_per_update_p99": float(np.percentile(self.cpu_us, 99)) * 1e6
+               if self.cpu_us else float("nan"),
                "frames": len(self.pos2)}
         return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
                 for k, v in out.items()}
@@ -247,7 +249,7 @@ def run(args: argparse.Namespace) -> dict:
           f"sigma {args.sigma} px, {100 * args.outliers:.0f} % outlier corners, "
           f"{100 * args.drop:.0f} % dropped frames, seed {args.seed}")
     head = (f"{'method':<17}{'frames':>7}{'pos cm':>9}{'med cm':>8}{'CRB cm':>9}{'yaw deg':>9}"
-            f"{'NEES':>8}{'us/upd':>9}{'cpu us':>8}{'rej c/m':>10}")
+            f"{'NEES':>8}{'us/upd':>9}{'cpu us':>8}{'cpu p99':>8}{'rej c/m':>10}")
     print(head)
     print("-" * len(head))
     def num(v, width, digits):
@@ -260,7 +262,7 @@ def run(args: argparse.Namespace) -> dict:
               f"{num(f['pos_median_cm'], 8, 2)}{num(f['crb_cm'], 9, 2)}"
               f"{num(f['yaw_rmse_deg'], 9, 2)}{num(f['nees_mean'], 8, 2)}"
               f"{num(f['us_per_update_median'], 9, 0)}{num(f['cpu_us_per_update_median'], 8, 0)}"
-              f"{rej:>10}")
+              f"{num(f['cpu_us_per_update_p99'], 8, 0)}{rej:>10}")
     print(f"planted outlier corners: {planted}; rejected of them / inliers rejected: "
           + ", ".join(f"{m} {caught[m][0]} / {caught[m][1]}" for m in caught if m in methods))
     if "smoother_lagged" in methods:
