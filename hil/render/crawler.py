@@ -174,25 +174,67 @@ def livery(index: int, W: float = 0.48, L: float = 0.72, deck_h: float = 0.085) 
     return Livery(index=int(index), body=colour, textures=tex)
 
 
+@dataclass(frozen=True)
+class CrawlerShape:
+    """Per-livery geometry variation (m): deck thickness, track width, sensor head, hatch,
+    mast and antenna. The semantics stay fixed: sensor head and headlights at the front (+Y),
+    hatch, mast and antenna at the rear."""
+
+    deck_h: float
+    track_w: float
+    head_half_w: float
+    head_depth: float
+    head_h: float
+    head_dx: float
+    hatch_half_w: float
+    hatch_len: float
+    handle: bool
+    mast_side: int
+    mast_h: float
+    beacon: bool
+    antenna_side: int
+    antenna_len: float
+
+
+@lru_cache(maxsize=64)
+def crawler_shape(livery_index: int) -> CrawlerShape:
+    """Deterministic shape variant of livery ``livery_index``; index 0 is the nominal shape."""
+    if livery_index == 0:
+        return CrawlerShape(0.085, 0.074, 0.09, 0.08, 0.065, 0.0, 0.13, 0.2, True, 1, 0.2, True,
+                            -1, 0.42)
+    rng = np.random.default_rng([int(livery_index), 0x5A9E])
+    side = 1 if rng.random() < 0.5 else -1
+    return CrawlerShape(
+        deck_h=float(rng.uniform(0.07, 0.1)), track_w=float(rng.uniform(0.06, 0.085)),
+        head_half_w=float(rng.uniform(0.07, 0.11)), head_depth=float(rng.uniform(0.06, 0.1)),
+        head_h=float(rng.uniform(0.045, 0.08)), head_dx=float(rng.uniform(-0.04, 0.04)),
+        hatch_half_w=float(rng.uniform(0.1, 0.15)), hatch_len=float(rng.uniform(0.15, 0.22)),
+        handle=bool(rng.random() < 0.8), mast_side=side, mast_h=float(rng.uniform(0.14, 0.26)),
+        beacon=bool(rng.random() < 0.8), antenna_side=-side if rng.random() < 0.7 else side,
+        antenna_len=float(rng.uniform(0.3, 0.5)))
+
+
 @lru_cache(maxsize=64)
 def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bool
                   ) -> tuple[Part, ...]:
     """The crawler's parts in F^R, in draw order classes (``Part.layer``)."""
     lv = livery(livery_index, W, L)
+    sh = crawler_shape(livery_index)
     h2 = H / 2
-    deck_h = 0.085
+    deck_h = sh.deck_h
     deck_bottom = h2 - deck_h
     white = (255.0, 255.0, 255.0)
     parts: list[Part] = []
+    tw = sh.track_w
     # Lower hull between the tracks (only its ends show).
-    hull = box(-W / 2 + 0.08, W / 2 - 0.08, -L / 2 + 0.04, L / 2 - 0.04, -h2 + 0.045, deck_bottom,
-               (40, 42, 44), skip=("top", "left", "right"), tag="hull")
+    hull = box(-W / 2 + tw + 0.006, W / 2 - tw - 0.006, -L / 2 + 0.04, L / 2 - 0.04,
+               -h2 + 0.045, deck_bottom, (40, 42, 44), skip=("top", "left", "right"), tag="hull")
     parts.append(Part(tuple(hull), "hull", layer=0))
     # Tracks.
     prof = track_profile(L, H, deck_bottom)
     ttex = _track_texture(prof)
     for sign in (-1, 1):
-        x_in, x_out = W / 2 - 0.078, W / 2 - 0.004
+        x_in, x_out = W / 2 - 0.004 - tw, W / 2 - 0.004
         x0, x1 = (x_in, x_out) if sign > 0 else (-x_out, -x_in)
         faces = extrude_x(prof, x0, x1, (36, 36, 38), side_color=white, side_texture=ttex,
                           texture_side="+x" if sign > 0 else "-x", tag=f"track{sign:+d}")
@@ -207,7 +249,7 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     eps = 0.002
     head = (235, 250, 255) if lights_on else (150, 165, 170)
     tail = (40, 40, 235) if lights_on else (40, 40, 130)
-    zl0, zl1 = deck_bottom + 0.03, deck_bottom + 0.062
+    zl0, zl1 = deck_bottom + 0.025, deck_bottom + 0.057
     for xc in (-W / 2 + 0.07, W / 2 - 0.07):
         a, b = xc - 0.035, xc + 0.035
         deck.append(quad([b, L / 2 + eps, zl0], [a, L / 2 + eps, zl0], [a, L / 2 + eps, zl1],
@@ -218,7 +260,8 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     dark = (48, 50, 52)
     body = lv.body
     # Rear hatch (flat, lies on the deck: drawn before the tall details).
-    hatch = box(-0.13, 0.13, -L / 2 + 0.05, -L / 2 + 0.25, h2, h2 + 0.012,
+    hw, hl = sh.hatch_half_w, sh.hatch_len
+    hatch = box(-hw, hw, -L / 2 + 0.05, -L / 2 + 0.05 + hl, h2, h2 + 0.012,
                 tuple(float(c) * 0.85 for c in body), skip=("bottom",), tag="hatch")
     parts.append(Part(tuple(hatch), "hatch", layer=3))
     # Details on top, sorted by distance at draw time.
@@ -227,29 +270,33 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     cv2.circle(lens_tex, (45, 20), 14, (120, 120, 120), 2, cv2.LINE_AA)
     cv2.circle(lens_tex, (40, 15), 3, (210, 210, 210), -1, cv2.LINE_AA)
     cv2.circle(lens_tex, (75, 20), 4, (40, 200, 40) if lights_on else (30, 60, 30), -1)
-    sensor = box(-0.09, 0.09, L / 2 - 0.11, L / 2 - 0.03, h2, h2 + 0.065, dark,
-                 textures={"front": lens_tex}, colors={"front": white}, skip=("bottom",),
-                 tag="sensor")
+    dx = sh.head_dx
+    sensor = box(dx - sh.head_half_w, dx + sh.head_half_w, L / 2 - 0.03 - sh.head_depth,
+                 L / 2 - 0.03, h2, h2 + sh.head_h, dark, textures={"front": lens_tex},
+                 colors={"front": white}, skip=("bottom",), tag="sensor")
     parts.append(Part(tuple(sensor), "sensor", layer=4))
-    yh = -L / 2 + 0.15
-    for xp in (-0.065, 0.065):
-        post = box(xp - 0.01, xp + 0.01, yh - 0.01, yh + 0.01, h2 + 0.012, h2 + 0.05, (30, 30, 30),
-                   skip=("bottom",), tag="handle_post")
-        parts.append(Part(tuple(post), "handle_post", layer=4))
-    bar = box(-0.075, 0.075, yh - 0.011, yh + 0.011, h2 + 0.05, h2 + 0.066, (30, 30, 30),
-              skip=("bottom",), tag="handle")
-    parts.append(Part(tuple(bar), "handle", layer=4))
-    mx, my = W / 2 - 0.07, -L / 2 + 0.06
-    mast = box(mx - 0.018, mx + 0.018, my - 0.018, my + 0.018, h2, h2 + 0.2, dark,
+    if sh.handle:
+        yh = -L / 2 + 0.05 + hl * 0.5
+        for xp in (-0.065, 0.065):
+            post = box(xp - 0.01, xp + 0.01, yh - 0.01, yh + 0.01, h2 + 0.012, h2 + 0.05,
+                       (30, 30, 30), skip=("bottom",), tag="handle_post")
+            parts.append(Part(tuple(post), "handle_post", layer=4))
+        bar = box(-0.075, 0.075, yh - 0.011, yh + 0.011, h2 + 0.05, h2 + 0.066, (30, 30, 30),
+                  skip=("bottom",), tag="handle")
+        parts.append(Part(tuple(bar), "handle", layer=4))
+    mx, my = sh.mast_side * (W / 2 - 0.07), -L / 2 + 0.06
+    mast = box(mx - 0.018, mx + 0.018, my - 0.018, my + 0.018, h2, h2 + sh.mast_h, dark,
                skip=("bottom",), tag="mast")
-    beacon = box(mx - 0.022, mx + 0.022, my - 0.022, my + 0.022, h2 + 0.2, h2 + 0.235,
-                 (20, 140, 240), skip=("bottom",), tag="beacon")
     parts.append(Part(tuple(mast), "mast", layer=4))
-    parts.append(Part(tuple(beacon), "beacon", layer=5))
+    if sh.beacon:
+        beacon = box(mx - 0.022, mx + 0.022, my - 0.022, my + 0.022, h2 + sh.mast_h,
+                     h2 + sh.mast_h + 0.035, (20, 140, 240), skip=("bottom",), tag="beacon")
+        parts.append(Part(tuple(beacon), "beacon", layer=5))
     return tuple(parts)
 
 
-def antenna_segment(W: float, L: float, H: float) -> np.ndarray:
-    """The whip antenna at the rear port corner as a (2, 3) segment in F^R (m)."""
-    x, y = -W / 2 + 0.05, -L / 2 + 0.04
-    return np.array([[x, y, H / 2], [x, y, H / 2 + 0.42]])
+def antenna_segment(W: float, L: float, H: float, livery_index: int = 0) -> np.ndarray:
+    """The whip antenna at a rear corner as a (2, 3) segment in F^R (m)."""
+    sh = crawler_shape(livery_index)
+    x, y = sh.antenna_side * (W / 2 - 0.05), -L / 2 + 0.04
+    return np.array([[x, y, H / 2], [x, y, H / 2 + sh.antenna_len]])

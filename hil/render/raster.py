@@ -112,58 +112,6 @@ class DrawnFace:
     tag: str
 
 
-def draw_part(img: np.ndarray, canvas: IdealCanvas, cp: CompiledPart, T_cam_obj: np.ndarray,
-              R_world_obj: np.ndarray, sun: np.ndarray, ambient: float, diffuse: float,
-              norm: float, light_colour: np.ndarray, tint: np.ndarray,
-              drawn: list[DrawnFace] | None = None) -> None:
-    """Cull, shade and fill one part's faces (painter's order inside the part = face order).
-
-    Face gain = (ambient + diffuse * max(0, n . sun)) / norm (``norm`` makes lit ground 1).
-    """
-    R, t = T_cam_obj[:3, :3], T_cam_obj[:3, 3]
-    vc = cp.verts @ R.T + t
-    starts = cp.starts
-    first = vc[starts[:-1]]
-    nc = cp.normals @ R.T
-    facing = np.einsum("ij,ij->i", nc, first) < -1e-9
-    if not facing.any():
-        return
-    nw = cp.normals @ R_world_obj.T
-    lam = np.clip(nw @ sun, 0.0, None)
-    gains = np.minimum((ambient + diffuse * lam) / norm, 1.6)
-    colours = cp.colours * (gains[:, None] * (light_colour * tint))
-    colours[cp.emissive] = cp.colours[cp.emissive] * tint
-    all_front = bool(np.all(vc[:, 2] >= NEAR))
-    if all_front:
-        px_all = canvas.project(vc)
-        fx_all = to_fixed(px_all)
-    faces = cp.part.faces
-    for fi in np.nonzero(facing)[0]:
-        face = faces[fi]
-        a, b = starts[fi], starts[fi + 1]
-        if all_front:
-            px = px_all[a:b]
-            fixed = fx_all[a:b]
-        else:
-            poly_c = clip_near(vc[a:b])
-            if len(poly_c) < 3:
-                continue
-            px = canvas.project(poly_c)
-            fixed = to_fixed(px)
-        colour = colours[fi]
-        done = False
-        if face.texture is not None and face.tex_quad is not None:
-            tq = face.tex_quad @ R.T + t
-            if np.all(tq[:, 2] > NEAR):
-                done = draw_textured(img, px, canvas.project(tq), face.texture, colour / 255.0)
-        if not done:
-            cv2.fillConvexPoly(img, fixed, (min(float(colour[0]), 255.0),
-                                            min(float(colour[1]), 255.0),
-                                            min(float(colour[2]), 255.0)), cv2.LINE_AA, SHIFT)
-        if drawn is not None:
-            drawn.append(DrawnFace(px, cp.part.name, face.tag))
-
-
 @dataclass(frozen=True)
 class CompiledObject:
     """All faces of an object's parts stacked, for one transform per object and frame."""

@@ -80,6 +80,7 @@ class _Object:
     tint: np.ndarray
     is_ugv: bool = False
     ugv_index: int = -1
+    antenna: np.ndarray | None = None
     drawn: list[DrawnFace] = field(default_factory=list)
 
 
@@ -128,8 +129,6 @@ class Renderer:
         self.photometric = PhotometricChain(scene.camera.width, scene.camera.height)
         self._compiled: dict[int, tuple[tuple[Part, ...], CompiledObject]] = {}
         self._far_cache: dict[bytes, _FarMaps] = {}
-        u = scene.ugv
-        self._antenna = antenna_segment(u.width, u.length, u.height)
         f = scene.frame
         self._frame = compile_object(hanging_frame_parts(f.length, f.width, f.height))
 
@@ -276,7 +275,8 @@ class Renderer:
             lv = spec.liveries[k % len(spec.liveries)] if spec.liveries else 0
             parts = crawler_parts(u.width, u.length, u.height, int(lv), bool(spec.lights_on))
             objs.append(_Object(f"ugv{k}", self._compile(parts), T, tint, is_ugv=True,
-                                ugv_index=k))
+                                ugv_index=k,
+                                antenna=antenna_segment(u.width, u.length, u.height, int(lv))))
         for i, d in enumerate(spec.distractors):
             T = planar_pose(d.x, d.y, d.yaw, self.ground_z)
             objs.append(_Object(f"distractor{i}:{d.kind}",
@@ -324,8 +324,8 @@ class Renderer:
         self._fill_ground_polys(mask, T_cam_world, polys, [sun_val] * len(polys))
         if sun[2] > 0.05:
             for ob in objs:
-                if ob.is_ugv:
-                    a = transform_points(ob.T_world_obj, self._antenna)
+                if ob.antenna is not None:
+                    a = transform_points(ob.T_world_obj, ob.antenna)
                     sh = a[:, :2] - sun[None, :2] * ((a[:, 2] - gz) / sun[2])[:, None]
                     pc = transform_points(T_cam_world, np.column_stack([sh, [gz, gz]]))
                     if np.all(pc[:, 2] > NEAR):
@@ -353,8 +353,8 @@ class Renderer:
         draw_object(img, self.canvas, ob.compiled, T_cam_obj, ob.T_world_obj[:3, :3], sun,
                     spec.light.ambient, spec.light.diffuse, norm,
                     np.asarray(spec.light.colour, float), ob.tint, ob.drawn)
-        if ob.is_ugv:
-            pc = transform_points(T_cam_obj, self._antenna)
+        if ob.antenna is not None:
+            pc = transform_points(T_cam_obj, ob.antenna)
             if np.all(pc[:, 2] > NEAR):
                 p = self.canvas.project(pc)
                 thick = 2 if pc[0, 2] < 2.5 else 1

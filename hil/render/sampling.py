@@ -16,7 +16,7 @@ from hil.render.objects import DISTRACTOR_KINDS, Distractor
 from hil.render.spec import Light, Marking, Photometric, SceneSpec
 from hil.render.textures import SCENE_KINDS
 
-TEXTURE_VARIANTS = 4
+TEXTURE_VARIANTS = 6
 LIVERIES = 24
 INDOOR = ("concrete", "sports_hall")
 
