@@ -19,10 +19,11 @@ Methods, all on the same frames:
 Figures per method: position RMSE (cm) and yaw RMSE (deg) over the frames it gave a pose for,
 mean 3-DoF NEES with its own covariance, the RMS per-frame Cramer-Rao bound of the ground
 constrained pose on the same frames (sqrt of the trace of the (x, y) block of
-sigma^2 (J^T J)^-1 at the true pose, cm), the median wall time per update and the median CPU
-time of this process per update and its 99th percentile (us, this machine; for ekf_pose the filter update only, PnP is
-pnp6's; the speed targets are checked on CPU time, which a busy shared machine inflates less than
-wall time), and the trackers' rejected corners and measurements beside the planted outliers.
+sigma^2 (J^T J)^-1 at the true pose, cm), the median wall time per update, the median and 99th
+percentile CPU time of this process per update (us, this machine; for ekf_pose the filter update
+only, PnP is pnp6's; the speed targets are checked on the CPU-time median, which a busy shared
+machine inflates less than wall time), the trackers' rejected corners and measurements beside
+the planted outliers, and how many planted outliers and inliers the single-corner gate rejected.
 """
 
 from __future__ import annotations
