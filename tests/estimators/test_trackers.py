@@ -277,3 +277,26 @@ def test_ekf_late_measurement_after_a_dropout_with_commands_equals_in_order():
         if n == late + 2:
             assert b.update_corners(times[110], *meas[110], 2.2).late
     np.testing.assert_allclose(b.estimate().state5, a.estimate().state5, atol=1e-10)
+
+
+@pytest.mark.parametrize("robust", ["cauchy", "none"])
+def test_smoother_robust_kernels(robust):
+    times, states = straight_drive(n=60)
+    tr = _started("smoother", times, states, robust=robust)
+    _run(tr, times, states, np.random.default_rng(12))
+    e = tr.estimate()
+    assert math.hypot(e.x - states[-1, 0], e.y - states[-1, 1]) < 3 * e.position_std
+
+
+def test_smoother_arguments_are_checked():
+    cam = default_camera()
+    with pytest.raises(ValueError, match="lag_s"):
+        FixedLagSmootherTracker(cam, lag_s=0.0)
+    with pytest.raises(ValueError, match="robust"):
+        FixedLagSmootherTracker(cam, robust="tukey")
+    with pytest.raises(ValueError, match="relinearize_threshold"):
+        FixedLagSmootherTracker(cam, relinearize_threshold=(0.1, 0.1))
+    with pytest.raises(ValueError, match="gate_probability"):
+        EkfTracker(cam, gate_probability=1.0)
+    with pytest.raises(TypeError, match="CornerCamera"):
+        EkfTracker("camera")  # type: ignore[arg-type]
