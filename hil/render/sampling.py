@@ -180,7 +180,7 @@ def _distractor(rng: np.random.Generator, kind: str, x: float, y: float,
 def _photometric(rng: np.random.Generator) -> Photometric:
     u = rng.random()
     if u < 0.1:
-        exposure = rng.uniform(0.3, 0.5)      # dim
+        exposure = rng.uniform(0.35, 0.55)    # dim
     elif u < 0.2:
         exposure = rng.uniform(1.5, 2.2)      # intense
     else:

@@ -51,11 +51,11 @@ def _grass(rng: np.random.Generator) -> tuple[np.ndarray, float]:
     dark = np.array([25, 70 + 15 * hue, 35 + 20 * max(hue, 0)], np.float32)
     light = np.array([45, 140 + 20 * hue, 95 + 45 * max(hue, 0)], np.float32)
     dry = np.array([70, 150, 170], np.float32)
-    low = periodic_noise(rng, n, 2.6)
-    img = _mix(dark, light, 0.5 + 0.25 * low)
-    dryness = rng.uniform(0.0, 0.6)
-    img = img * (1 - dryness * _sig(periodic_noise(rng, n, 3.0) * 2 - 1)[..., None]) + \
-        dry * dryness * _sig(periodic_noise(rng, n, 3.0) * 2 - 1)[..., None]
+    low = periodic_noise(rng, n, 1.6)
+    img = _mix(dark, light, 0.5 + 0.14 * low)
+    dryness = rng.uniform(0.0, 0.4)
+    dry_map = _sig(periodic_noise(rng, n, 1.8) * 2 - 1)[..., None]
+    img = img * (1 - dryness * dry_map) + dry * dryness * dry_map
     img += 18 * periodic_noise(rng, n, 0.6)[..., None]
     img = np.clip(img, 0, 255).astype(np.uint8)
     # Blades: short strokes of varied green, drawn seamlessly.
@@ -84,8 +84,8 @@ def _mud(rng: np.random.Generator) -> tuple[np.ndarray, float]:
     n = TILE
     dry = np.array([70, 105, 135], np.float32) * rng.uniform(0.8, 1.2)
     wet = np.array([30, 45, 60], np.float32) * rng.uniform(0.8, 1.2)
-    wetness = periodic_noise(rng, n, 3.0)
-    img = _mix(dry, wet, 0.5 + 0.45 * wetness)
+    wetness = periodic_noise(rng, n, 2.0)
+    img = _mix(dry, wet, 0.5 + 0.3 * wetness)
     img += 22 * periodic_noise(rng, n, 1.2)[..., None]
     img += 10 * periodic_noise(rng, n, 0.3)[..., None]
     # Puddles: smooth grey-blue reflections where the wetness peaks.
@@ -109,7 +109,7 @@ def _asphalt(rng: np.random.Generator) -> tuple[np.ndarray, float]:
     n = TILE
     g = rng.uniform(55, 95)
     base = np.array([g * 1.02, g, g * 0.97], np.float32)
-    img = np.repeat((base[None, None, :] + 14 * periodic_noise(rng, n, 2.5)[..., None]), 1, 0)
+    img = base[None, None, :] + 9 * periodic_noise(rng, n, 2.0)[..., None]
     img = img + 10 * periodic_noise(rng, n, 1.0)[..., None]
     speck = rng.standard_normal((n, n)).astype(np.float32)
     img += (np.clip(np.abs(speck) - 1.6, 0, None) * np.sign(speck) * 45)[..., None]
@@ -198,7 +198,7 @@ def _concrete(rng: np.random.Generator) -> tuple[np.ndarray, float]:
     else:
         g = rng.uniform(120, 185)
         base = np.array([g * 0.98, g, g * 1.01], np.float32)
-    img = base + 14 * periodic_noise(rng, n, 2.8)[..., None] + \
+    img = base + 8 * periodic_noise(rng, n, 2.0)[..., None] + \
         5 * periodic_noise(rng, n, 1.0)[..., None]
     img += 3.5 * rng.standard_normal((n, n, 1)).astype(np.float32)
     # Trowel marks / tyre scuffs: faint arcs.
@@ -214,7 +214,7 @@ def _concrete(rng: np.random.Generator) -> tuple[np.ndarray, float]:
                             cv2.LINE_AA)
         img -= (layer * rng.uniform(8, 25))[..., None]
     # Stains.
-    stain = np.clip(periodic_noise(rng, n, 3.2) - rng.uniform(0.8, 1.5), 0, None)
+    stain = np.clip(periodic_noise(rng, n, 2.2) - rng.uniform(1.2, 2.0), 0, None)
     img *= (1 - 0.25 * stain)[..., None]
     # Pits.
     for _ in range(int(rng.integers(50, 300))):
@@ -279,7 +279,7 @@ def ground_texture(kind: str, variant: int = 0) -> GroundTexture:
     detail, metres = _GENERATORS[kind](rng)
     detail = np.ascontiguousarray(detail)
     macro_n = 128
-    amp = {"grass": 0.22, "mud": 0.25, "asphalt": 0.12, "stone": 0.12, "concrete": 0.12,
+    amp = {"grass": 0.25, "mud": 0.28, "asphalt": 0.14, "stone": 0.13, "concrete": 0.15,
            "sports_hall": 0.07}[kind]
     lum = periodic_noise(rng, macro_n, 2.4)
     chroma = periodic_noise(rng, (macro_n, macro_n), 3.0)
