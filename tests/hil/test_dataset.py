@@ -55,7 +55,7 @@ def test_layout_and_pycocotools(dataset: Path) -> None:
 
 
 def test_reader_round_trip(dataset: Path) -> None:
-    n_ann = n_neg = 0
+    n_ann = n_neg = n_out = 0
     for split in ("train", "val"):
         raw = json.loads((dataset / f"{split}.json").read_text())
         ds = load_coco_keypoints(dataset / f"{split}.json")
@@ -77,6 +77,10 @@ def test_reader_round_trip(dataset: Path) -> None:
                 lab = u.visibility > 0
                 np.testing.assert_allclose(u.keypoints[lab], u.true_corners[lab], atol=1e-3)
                 assert np.all(u.keypoints[~lab] == 0)
+                for c in np.nonzero(~lab)[0]:           # v = 0: truly outside (or behind)
+                    n_out += 1
+                    x, y = u.true_corners[c]
+                    assert not (0 <= x <= 639 and 0 <= y <= 359)
                 x, y, w, h = u.bbox
                 assert 0 <= x <= 640 and 0 <= y <= 360
                 assert x + w <= 640 + 1e-6 and y + h <= 360 + 1e-6
@@ -88,7 +92,7 @@ def test_reader_round_trip(dataset: Path) -> None:
                     (np.asarray(rec["T_cam_ugv"]) @ np.column_stack(
                         [scene.corners_ugv, np.ones(4)]).T).T[:, :3])
                 np.testing.assert_allclose(px, u.true_corners, atol=1e-3)
-    assert n_ann > 0 and n_neg > 0
+    assert n_ann > 0 and n_neg > 0 and n_out > 0
 
 
 def test_same_seed_same_bytes_any_workers(dataset: Path, tmp_path: Path) -> None:

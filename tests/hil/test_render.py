@@ -195,3 +195,17 @@ def test_bad_inputs_raise(renderer: Renderer) -> None:
         ground_texture("lava")
     with pytest.raises(ValueError, match="distractor kind"):
         Distractor("tree", 0, 0, 0, (1, 1, 1), (0, 0, 0))
+
+
+def test_simulated_camera(scene: Scene) -> None:
+    from hil.render import SimulatedCamera
+    cam = SimulatedCamera(scene, seed=2, kind="grass")
+    T = scene.ugv_pose(0.0, 2.0, 0.0)
+    a = cam.capture(T, velocity=(0.0, -0.5, 0.0))
+    b = cam.capture(T)
+    assert a.spec.kind == "grass" and not a.spec.distractors
+    assert len(a.ugvs) == 1 and a.ugvs[0].visibility.tolist() == [2, 2, 2, 2]
+    assert a.image.tobytes() != b.image.tobytes()          # fresh noise per frame
+    again = SimulatedCamera(scene, seed=2, kind="grass").capture(T, velocity=(0.0, -0.5, 0.0))
+    assert again.image.tobytes() == a.image.tobytes()
+    assert cam.capture(None).ugvs == ()
