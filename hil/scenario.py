@@ -1,0 +1,359 @@
+"""Closed-loop recovery runs in the simulated world, with nothing of the library mocked.
+
+    rendered camera frame -> RecoverySystem (ONNX detector -> tracker -> supervisor + guidance)
+    -> CommandLink on a python-can virtual bus -> simulated UGV ECU -> crawler plant -> world
+
+The world owns the clock: physics, ECU and link are stepped every ``physics_dt`` seconds of
+simulated time, the camera fires at ``camera_rate_hz`` and the system steps on each frame, so a
+run is deterministic for its seed and runs faster or slower than real time as the CPU allows.
+
+A run starts with the UGV on the frame (the CALIBRATE frames: the camera-to-world calibration is
+computed from them, as the paper does), then places the UGV at its start pose, "coming back", and
+ends when the UGV is docked and at rest, the supervisor aborts, or time runs out.
+
+``perception="synthetic"`` replaces render + detector by the true corner pixels plus Gaussian
+noise, outliers and dropouts (for fast Monte-Carlo sweeps); everything else is the same.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from recovery.config import Config
+from recovery.geometry import Scene, invert_transform
+from recovery.supervisor import State
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ScenarioParams:
+    """One closed-loop run.
+
+    Attributes:
+        seed: drives the start pose, scene, camera mount error, noise and faults.
+        start: (x m, y m, yaw rad) in F^W where the UGV comes back from; None: random (seeded).
+        kind: ground kind of the rendered scene; None: random.
+        perception: "rendered" (renderer + ONNX detector) or "synthetic" (noisy true corners).
+        tracker, controller: back ends of the system.
+        camera_rate_hz: camera frames per simulated second (the system steps on each).
+        physics_dt: world step (s); ECU and CAN link are serviced at this rate.
+        max_time_s: give up after this much simulated time after calibration.
+        calibration_s: time the UGV stands on the frame at the start (CALIBRATE).
+        corner_noise_px, outlier_rate, dropout_rate: synthetic perception only.
+        slip: the plant's nominal longitudinal slip; terrain_slip_sigma its terrain noise.
+        mount_error: perturb the true camera pose from the configured mount (calibration fixes
+            it).
+        can_faults: a ``hil.ecu_faults.FaultPlan`` on the ECU's receive path, or None.
+    """
+
+    seed: int = 0
+    start: tuple[float, float, float] | None = None
+    kind: str | None = None
+    perception: str = "rendered"
+    tracker: str = "ekf"
+    controller: str = "mpc"
+    camera_rate_hz: float = 10.0
+    physics_dt: float = 0.01
+    max_time_s: float = 60.0
+    calibration_s: float = 1.0
+    corner_noise_px: float = 1.5
+    outlier_rate: float = 0.02
+    dropout_rate: float = 0.05
+    slip: float = 0.03
+    terrain_slip_sigma: float = 0.0
+    mount_error: bool = True
+    can_faults: Any = None
+
+    def __post_init__(self) -> None:
+        if self.perception not in ("rendered", "synthetic"):
+            raise ValueError(f"perception must be 'rendered' or 'synthetic', got "
+                             f"{self.perception!r}")
+        for name in ("camera_rate_hz", "physics_dt", "max_time_s", "calibration_s"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
+
+
+@dataclass
+class FrameLog:
+    """What happened at one camera frame (s, m, rad, m/s)."""
+
+    t: float
+    state: str
+    true_pose: tuple[float, float, float]
+    estimate: tuple[float, float, float] | None
+    cov_xy: list[list[float]] | None
+    command: tuple[float, float, str]
+    detected: bool
+    measurement: str
+    latency_ms: dict[str, float]
+
+
+@dataclass
+class ScenarioResult:
+    """Outcome and per-frame log of one run."""
+
+    params: ScenarioParams
+    docked: bool
+    reason: str
+    lateral_err_cm: float
+    yaw_err_deg: float
+    time_s: float
+    detection_rate: float
+    frames: list[FrameLog] = field(default_factory=list)
+    transitions: list[tuple[float, str, str, str]] = field(default_factory=list)
+    reference_path: np.ndarray | None = None
+    calibration_error_cm: float = float("nan")
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-friendly figures (the demo's summary.json)."""
+        steps = [f.latency_ms.get("step") for f in self.frames if "step" in f.latency_ms]
+        stages: dict[str, list[float]] = {}
+        for f in self.frames:
+            for k, v in f.latency_ms.items():
+                stages.setdefault(k, []).append(v)
+        return {
+            "docked": self.docked, "reason": self.reason,
+            "lateral_err_cm": round(self.lateral_err_cm, 2),
+            "yaw_err_deg": round(self.yaw_err_deg, 2), "time_s": round(self.time_s, 2),
+            "detection_rate": round(self.detection_rate, 3),
+            "step_ms_median": round(float(np.median(steps)), 2) if steps else None,
+            "stage_ms_median": {k: round(float(np.median(v)), 2) for k, v in stages.items()},
+            "frames": len(self.frames), "seed": self.params.seed,
+            "tracker": self.params.tracker, "controller": self.params.controller,
+            "perception": self.params.perception,
+            "calibration_error_cm": round(self.calibration_error_cm, 2),
+            "transitions": [{"t": round(t, 2), "from": a, "to": b, "reason": r}
+                            for t, a, b, r in self.transitions],
+        }
+
+
+def random_start(rng: np.random.Generator, scene: Scene) -> tuple[float, float, float]:
+    """A start pose 2.5-7 m in front of the frame, in view, any heading."""
+    for _ in range(1000):
+        y = rng.uniform(2.5, 7.0)
+        x = rng.uniform(-1, 1) * min(0.35 * (y + 2.0), 2.5)
+        yaw = rng.uniform(-math.pi, math.pi)
+        px, front = scene.project_corners(scene.ugv_pose(x, y, yaw))
+        if front.all() and scene.camera.in_image(px, margin=10).all():
+            return float(x), float(y), float(yaw)
+    raise RuntimeError("no start pose in view")
+
+
+def _synthetic_detection(rng: np.random.Generator, truth_px: np.ndarray, in_view: np.ndarray,
+                         p: ScenarioParams):
+    from recovery.keypoints.types import UgvDetection
+
+    if rng.random() < p.dropout_rate or in_view.sum() < 2:
+        return None
+    px = truth_px + rng.normal(0.0, p.corner_noise_px, truth_px.shape)
+    outlier = rng.random(4) < p.outlier_rate
+    px[outlier] += rng.uniform(-25, 25, (int(outlier.sum()), 2))
+    px[~in_view] = np.nan
+    return UgvDetection(corners=px, present=in_view.copy(), inferred=np.zeros(4, bool),
+                        scores=np.where(in_view, 0.9, 0.0), score=0.9)
+
+
+class Scenario:
+    """One closed-loop run; :meth:`run` returns a :class:`ScenarioResult`.
+
+    Args:
+        config: the library configuration (the same file the carrier would use).
+        params: the run.
+        recording: optional ``hil.recording.RecordingWriter``.
+        can_log: optional path of a CAN log of all traffic (.log / .asc / .blf).
+        on_frame: called with (frame log, image or None, StepResult) after every camera frame.
+        detector: a shared KeypointDetector (rendered perception); None builds the shipped one.
+    """
+
+    def __init__(self, config: Config, params: ScenarioParams, *, recording: Any = None,
+                 can_log: str | Path | None = None,
+                 on_frame: Callable[[FrameLog, np.ndarray | None, Any], None] | None = None,
+                 detector: Any = None) -> None:
+        self.config, self.params = config, params
+        self.recording, self.can_log, self.on_frame = recording, can_log, on_frame
+        self.detector = detector
+
+    def run(self) -> ScenarioResult:
+        from hil.bus import open_bus
+        from hil.canlog import CanRecorder
+        from hil.ecu import EcuParams, UgvEcu
+        from hil.ecu_faults import FaultInjector
+        from hil.plant import CrawlerPlant, PlantParams
+        from hil.render import SimulatedCamera, jitter_camera
+        from recovery.can.link import CommandLink
+        from recovery.can.protocol import Protocol, TrackMode
+        from recovery.system import MODE_STOP, RecoverySystem
+
+        c, p = self.config, self.params
+        rng = np.random.default_rng([p.seed, 0x5CE])
+        mount_scene = Scene.from_config(c)
+        T_world_cam = invert_transform(mount_scene.T_cam_world)
+        if p.mount_error:
+            T_world_cam = jitter_camera(T_world_cam, rng, 1.0, 0.5, 0.5, 0.02)
+        true_scene = Scene.from_config(c, T_world_cam=T_world_cam)
+        start = p.start or random_start(rng, true_scene)
+
+        channel = f"scenario-{uuid.uuid4().hex[:10]}"
+        carrier_bus, ugv_bus = open_bus("virtual", channel), open_bus("virtual", channel)
+        recorder = None
+        if self.can_log is not None:
+            recorder = CanRecorder(open_bus("virtual", channel), self.can_log).start()
+        protocol = Protocol.from_config(c.can)
+        plant = CrawlerPlant(PlantParams.from_config(c, slip=p.slip,
+                                                     terrain_slip_sigma=p.terrain_slip_sigma),
+                             x=0.0, y=0.0, yaw=0.0, seed=p.seed)
+        faults = None if p.can_faults is None else FaultInjector(p.can_faults)
+        ecu = UgvEcu(ugv_bus, plant, EcuParams.from_config(c), protocol, step_plant=False,
+                     faults=faults)
+        link = CommandLink.from_config(carrier_bus, c.can, c.limits)
+        camera = None
+        if p.perception == "rendered":
+            camera = SimulatedCamera(true_scene, seed=p.seed, kind=p.kind)
+        system = RecoverySystem(c, tracker=p.tracker, controller=p.controller,
+                                detector=self.detector, control_period=1.0 / p.camera_rate_hz,
+                                actuation_delay=0.05)
+        try:
+            result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng,
+                                MODE_STOP, TrackMode)
+            if system.calibration is not None:
+                result.calibration_error_cm = 100 * float(np.linalg.norm(
+                    system.calibration.T_world_cam[:3, 3] - T_world_cam[:3, 3]))
+            return result
+        finally:
+            link.close()
+            ecu.step(plant.t)
+            if recorder is not None:
+                recorder.stop()
+            for bus in (carrier_bus, ugv_bus):
+                bus.shutdown()
+
+    def _loop(self, system, plant, ecu, link, camera, scene: Scene, start, rng, mode_stop,
+              track_mode) -> ScenarioResult:
+        p = self.params
+        frame_dt = 1.0 / p.camera_rate_hz
+        steps_per_frame = max(1, int(round(frame_dt / p.physics_dt)))
+        dt = frame_dt / steps_per_frame
+        t, frames, detected_frames, placed = 0.0, [], 0, False
+        approach_t0 = None
+        rest_since = None
+        reason = "timeout"
+        docked_state = False
+        if self.recording is not None:
+            self.recording.write("/calibration", 0.0, {
+                "T_world_cam_true": invert_transform(scene.T_cam_world)})
+        while True:
+            if not placed and system.calibration is not None and t >= p.calibration_s:
+                plant.set_pose(*start)
+                placed, approach_t0 = True, t
+                log.info("%.2f s calibrated; the UGV comes back from (%.2f, %.2f) m, yaw %.0f deg",
+                         t, start[0], start[1], math.degrees(start[2]))
+            x, y, yaw = plant.pose
+            T_true = scene.ugv_pose(x, y, yaw)
+            image = None
+            if camera is not None:
+                v = plant.state().v_forward
+                rendered = camera.capture(T_true, velocity=(-v * math.sin(yaw), v * math.cos(yaw),
+                                                            0.0))
+                image = rendered.image
+            health = link.health(t)
+            status = health.ugv_status
+            if status is not None and system.tracker is not None:
+                system.observe_tracks(t, status.left, status.right)
+            link_ok = health.ok or (health.state.value == "STARTING")
+            ugv_fault = bool(status is not None and status.stopped_by_fault and t > 0.5)
+            if image is not None:
+                step = system.step(image, t, link_ok=link_ok, ugv_fault=ugv_fault)
+            else:
+                truth_px, front = scene.project_corners(T_true)
+                in_view = front & scene.camera.in_image(np.nan_to_num(truth_px, nan=-1e6))
+                det = _synthetic_detection(rng, truth_px, in_view, p)
+                step = system.step_detection(det, t, link_ok=link_ok, ugv_fault=ugv_fault)
+            cmd = step.command
+            mode = track_mode.STOP if cmd.mode == mode_stop else track_mode.DRIVE
+            link.set_command(cmd.v_left, cmd.v_right, mode, stamp=t)
+            detected = step.measurement == "corners"
+            detected_frames += detected
+            est = step.estimate
+            frame = FrameLog(
+                t=t, state=step.state.value, true_pose=(x, y, yaw),
+                estimate=None if est is None else (est.x, est.y, est.yaw),
+                cov_xy=None if est is None else np.asarray(est.cov)[:2, :2].tolist(),
+                command=(cmd.v_left, cmd.v_right, cmd.mode), detected=detected,
+                measurement=step.measurement, latency_ms=step.latency_ms)
+            frames.append(frame)
+            self._record(t, image, step, (x, y, yaw))
+            if self.on_frame is not None:
+                self.on_frame(frame, image, step)
+            if step.state is State.DOCKED:
+                moving = max(abs(s) for s in plant.track_speeds) > 0.01
+                rest_since = None if moving else (rest_since if rest_since is not None else t)
+                if rest_since is not None and t - rest_since > 0.3:
+                    reason, docked_state = "docked", True
+                    break
+            if step.state is State.ABORT:
+                reason = "abort"
+                break
+            if approach_t0 is not None and t - approach_t0 > p.max_time_s:
+                reason = f"timeout in {step.state.value}"
+                break
+            if approach_t0 is None and t > p.calibration_s + 10.0:
+                reason = "calibration failed"
+                break
+            for _ in range(steps_per_frame):
+                link.service(t)
+                ecu.step(t)
+                plant.step(dt)
+                t += dt
+        x, y, yaw = plant.pose
+        frame_geom = system.controller.frame
+        lateral, _, yaw_err = frame_geom.dock_errors(x, y, yaw)
+        tol = self.config.supervisor
+        docked = bool(docked_state and abs(lateral) <= tol.docked_lateral_tol
+                      and abs(math.degrees(yaw_err)) <= tol.docked_yaw_tol_deg
+                      and abs(y) <= 0.05)
+        if docked_state and not docked:
+            reason = "docked off tolerance"
+        moving_frames = [f for f in frames if f.t >= (approach_t0 or 0.0)]
+        rate = (sum(f.detected for f in moving_frames) / len(moving_frames)) if moving_frames \
+            else 0.0
+        ref = system.controller.reference_path
+        return ScenarioResult(
+            params=p, docked=docked, reason=reason, lateral_err_cm=100 * lateral,
+            yaw_err_deg=math.degrees(yaw_err),
+            time_s=t - (approach_t0 if approach_t0 is not None else t), detection_rate=rate,
+            frames=frames,
+            transitions=[(tr.t, tr.source.value, tr.target.value, tr.reason)
+                         for tr in system.supervisor.transitions],
+            reference_path=None if ref is None else np.column_stack([ref.x, ref.y]))
+
+    def _record(self, t: float, image, step, true_pose) -> None:
+        rec = self.recording
+        if rec is None:
+            return
+        if image is not None:
+            rec.write_image(t, image)
+        det = step.detection
+        if det is not None:
+            rec.write("/detection", t, {"corners": det.corners, "present": det.present,
+                                        "inferred": det.inferred, "scores": det.scores,
+                                        "score": det.score})
+        else:
+            rec.write("/detection", t, {"corners": None})
+        if step.estimate is not None:
+            e = step.estimate
+            rec.write("/estimate", t, {"x": e.x, "y": e.y, "yaw": e.yaw, "v": e.v,
+                                       "omega": e.omega, "cov": np.asarray(e.cov)})
+        rec.write("/command", t, {"v_left": step.command.v_left, "v_right": step.command.v_right,
+                                  "mode": step.command.mode, "status": step.command.status,
+                                  "state": step.state.value})
+        rec.write("/ground_truth", t, {"x": true_pose[0], "y": true_pose[1],
+                                       "yaw": true_pose[2]})

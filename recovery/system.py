@@ -1,0 +1,314 @@
+"""RecoverySystem: the embedding API that the carrier's autonomy loop calls once per camera frame.
+
+    system = RecoverySystem(load_config())
+    result = system.step(image_bgr, t)              # t: seconds on the caller's clock
+    link.set_command(result.command.v_left, result.command.v_right, result.command.mode)
+
+One step is two halves, usable apart (the threaded runner and replay do):
+
+- :meth:`RecoverySystem.perceive`: ONNX keypoint detection (in the ROI predicted by the tracker
+  when there is a track, full frame otherwise) and the tracker's corner update (tightly coupled:
+  the corner pixels themselves, 2-4 of them).
+- :meth:`RecoverySystem.control`: the estimate at ``t``, the supervisor's state, and the track
+  command: the guidance controller's while the state lets the vehicle move, a STOP otherwise.
+
+Before the first UGV track the system calibrates (state CALIBRATE): the UGV stands on the frame,
+and ``calibration_frames`` complete detections give the camera-to-world transform (the paper's
+definition, :mod:`recovery.calibration`); a saved calibration skips that.
+
+Frames: the estimate and all poses are in F^W (m, rad); pixels are those of the image given.
+Nothing here reads the wall clock except to time its own stages (``latency_ms``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from recovery.calibration import Calibration, calibrate
+from recovery.config import Config
+from recovery.geometry import Scene
+from recovery.supervisor import State, Supervisor, SupervisorInput
+
+if TYPE_CHECKING:
+    from estimators.types import Estimate
+    from recovery.keypoints.types import DetectionResult, UgvDetection
+
+log = logging.getLogger(__name__)
+
+#: Track-speed command modes (values of the CAN protocol's TrackMode).
+MODE_DRIVE = "drive"
+MODE_STOP = "stop"
+
+
+@dataclass(frozen=True)
+class Command:
+    """Left/right track speeds (m/s) and mode ("drive" or "stop") decided at ``t`` (s)."""
+
+    t: float
+    v_left: float
+    v_right: float
+    mode: str
+    status: str = "ok"
+
+    @classmethod
+    def stop(cls, t: float, status: str = "stop") -> Command:
+        return cls(t, 0.0, 0.0, MODE_STOP, status)
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Everything one step decided (times in s, poses in F^W, latencies in ms)."""
+
+    t: float
+    state: State
+    detection: UgvDetection | None
+    measurement: str
+    estimate: Estimate | None
+    command: Command
+    reference_path: np.ndarray | None
+    predicted: np.ndarray | None
+    latency_ms: dict[str, float] = field(default_factory=dict)
+
+
+class RecoverySystem:
+    """The whole per-frame pipeline, built from one :class:`~recovery.config.Config`.
+
+    Args:
+        config: the configuration.
+        calibration: a saved camera-to-world calibration; None starts in CALIBRATE.
+        tracker: "ekf" or "smoother" (default: ``config.tracker.kind``).
+        controller: "mpc" or "baseline".
+        detector: a :class:`~recovery.keypoints.detector.KeypointDetector`; None builds one
+            from ``config.detector`` lazily on the first image (replay needs none).
+        calibration_frames: complete detections averaged for the calibration.
+        use_roi: run the detector on the region the tracker predicts.
+        control_period: the rate :meth:`control` is called at (s), for the controller's rate
+            limits.
+        actuation_delay: command-to-motion delay to compensate (s).
+    """
+
+    def __init__(self, config: Config, calibration: Calibration | None = None, *,
+                 tracker: str | None = None, controller: str = "mpc", detector: Any = None,
+                 calibration_frames: int = 10, use_roi: bool = True,
+                 control_period: float = 0.1, actuation_delay: float = 0.0) -> None:
+        from guidance.factory import make_controller
+
+        self.config = config
+        self.tracker_kind = tracker or config.tracker.kind
+        if self.tracker_kind not in ("ekf", "smoother"):
+            raise ValueError(f"tracker must be 'ekf' or 'smoother', got {self.tracker_kind!r}")
+        if controller not in ("mpc", "baseline"):
+            raise ValueError(f"controller must be 'mpc' or 'baseline', got {controller!r}")
+        if calibration_frames < 1:
+            raise ValueError(f"calibration_frames must be >= 1, got {calibration_frames}")
+        self.controller_kind = controller
+        self.calibration_frames = calibration_frames
+        self.use_roi = use_roi
+        self._detector = detector
+        g, lim, s = config.guidance, config.limits, config.supervisor
+        self.controller = make_controller(
+            controller, frame_length=config.frame.length, frame_width=config.frame.width,
+            ugv_length=config.ugv.length, ugv_width=config.ugv.width,
+            track_speed_max=lim.track_speed_max, track_accel_max=lim.track_accel_max,
+            approach_speed=lim.approach_speed, track_gauge=lim.track_gauge, entry=g.entry,
+            staging_distance=g.staging_distance, horizon_steps=g.horizon_steps, dt=g.dt,
+            max_solver_failures=g.max_solver_failures, period=control_period,
+            delay=actuation_delay, lateral_tol=s.docked_lateral_tol,
+            yaw_tol=math.radians(s.docked_yaw_tol_deg), max_retries=s.max_retries)
+        self.supervisor = Supervisor(config.supervisor)
+        self._lock = threading.RLock()
+        self._calibration_px: list[np.ndarray] = []
+        self._last_detected = False
+        self._last_command: Command | None = None
+        self.calibration: Calibration | None = None
+        self.scene = Scene.from_config(config)
+        self.tracker: Any = None
+        if calibration is not None:
+            self.set_calibration(calibration)
+
+    # ------------------------------------------------------------------ set-up
+    @property
+    def detector(self) -> Any:
+        if self._detector is None:
+            from recovery.keypoints.detector import KeypointDetector
+            self._detector = KeypointDetector.from_config(self.config.detector)
+        return self._detector
+
+    def set_calibration(self, calibration: Calibration) -> None:
+        """Use a camera-to-world calibration: builds the tracker and leaves CALIBRATE."""
+        from estimators import CornerCamera, MotionModel, make_tracker
+
+        with self._lock:
+            self.calibration = calibration
+            self.scene = Scene.from_config(self.config, T_world_cam=calibration.T_world_cam)
+            c, n, sc = self.config, self.config.noise, self.scene
+            camera = CornerCamera(sc.camera.K, sc.camera.distortion, sc.T_cam_world,
+                                  sc.corners_ugv, c.frame.width / 2, c.frame.length / 2,
+                                  c.frame.height, width=sc.camera.width, height=sc.camera.height)
+            motion = MotionModel(accel_sigma=n.accel_sigma, yaw_accel_sigma=n.yaw_accel_sigma,
+                                 slip_sigma=n.slip_sigma, track_gauge=c.limits.track_gauge,
+                                 command_timeout_s=c.tracker.command_timeout_s)
+            self.tracker = make_tracker(self.tracker_kind, camera, motion=motion,
+                                        gate_probability=n.gate_probability,
+                                        max_measurement_age_s=n.max_measurement_age_s,
+                                        lag_s=c.tracker.lag_s)
+            if self.supervisor.state is State.CALIBRATE:
+                self.supervisor.reset(calibrated=True)
+            log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames)",
+                     np.round(calibration.T_world_cam[:3, 3], 3), calibration.reproj_px,
+                     calibration.n_frames)
+
+    # ------------------------------------------------------------------ perception
+    def predicted_corners(self, t: float) -> np.ndarray | None:
+        """Pixels (4, 2) where the tracker expects k1..k4 at ``t``, or None without a track."""
+        with self._lock:
+            if self.tracker is None or not self.tracker.initialised:
+                return None
+            est = self.tracker.estimate()
+            T = self.scene.ugv_pose(est.x + est.v * -math.sin(est.yaw) * max(t - est.t, 0.0),
+                                    est.y + est.v * math.cos(est.yaw) * max(t - est.t, 0.0),
+                                    est.yaw + est.omega * max(t - est.t, 0.0))
+        px, front = self.scene.project_corners(T)
+        return px if front.all() else None
+
+    def perceive(self, image: np.ndarray, t: float) -> tuple[DetectionResult, str, dict]:
+        """Detect in ``image`` (BGR uint8, any size of the camera's aspect ratio) and update the
+        tracker. Returns the detection result, what the tracker did, and stage latencies (ms)."""
+        roi = None
+        if self.use_roi and self.supervisor.state not in (State.CALIBRATE, State.DOCKED):
+            predicted = self.predicted_corners(t)
+            if predicted is not None:
+                h, w = image.shape[:2]
+                scale = np.array([w / self.scene.camera.width, h / self.scene.camera.height])
+                roi = (predicted + 0.5) * scale - 0.5
+        start = time.perf_counter()
+        result = self.detector.detect(image, roi=roi)
+        detect_ms = (time.perf_counter() - start) * 1e3
+        measurement, latency = self.observe(result.best, t, result.image_size)
+        latency = {"detect": detect_ms, **{f"detect_{k}": v for k, v in
+                                           result.timings_ms.items()}, **latency}
+        return result, measurement, latency
+
+    def observe(self, detection: UgvDetection | None, t: float,
+                image_size: tuple[int, int] | None = None) -> tuple[str, dict]:
+        """Feed one detection (or None: nothing seen) taken at ``t`` to calibration or tracker.
+
+        ``image_size`` (width, height) of the image the corners are in; default: the camera's.
+        Returns what happened ("calibrating", "corners", a tracker rejection reason, "none")
+        and the tracker latency (ms).
+        """
+        from recovery.keypoints.posing import to_camera_pixels
+
+        self._last_detected = False
+        if detection is None:
+            return "none", {}
+        size = image_size or (self.scene.camera.width, self.scene.camera.height)
+        px = to_camera_pixels(detection.corners, size, self.scene)
+        visible = detection.visible_mask()
+        with self._lock:
+            if self.calibration is None:
+                if visible.all():
+                    self._calibration_px.append(px)
+                if len(self._calibration_px) >= self.calibration_frames:
+                    self.set_calibration(calibrate(np.stack(self._calibration_px), self.scene))
+                return "calibrating", {}
+            if visible.sum() < 2:
+                return "too few corners", {}
+            start = time.perf_counter()
+            outcome = self.tracker.update_corners(t, np.where(visible[:, None], px, np.nan),
+                                                  visible, self.config.noise.corner_sigma_px)
+            tracker_ms = (time.perf_counter() - start) * 1e3
+        self._last_detected = bool(outcome.accepted)
+        return ("corners" if outcome.accepted else outcome.reason), {"tracker": tracker_ms}
+
+    def observe_tracks(self, t: float, v_left: float, v_right: float) -> None:
+        """Measured track speeds (m/s, e.g. from UGV_STATUS) at ``t``: they drive the motion
+        model between frames."""
+        with self._lock:
+            if self.tracker is not None and self.tracker.initialised:
+                self.tracker.update_control(t, v_left, v_right)
+
+    # ------------------------------------------------------------------ control
+    def control(self, t: float, link_ok: bool = True, ugv_fault: bool = False
+                ) -> tuple[State, Command, Estimate | None, dict]:
+        """Supervisor and guidance at ``t``: the state, the command, the estimate, latencies."""
+        start = time.perf_counter()
+        estimate = None
+        with self._lock:
+            if self.tracker is not None and self.tracker.initialised:
+                if t > self.tracker.time:
+                    self.tracker.predict(t)
+                estimate = self.tracker.estimate()
+        frame = self.controller.frame
+        at_staging = docked = entry_fault = False
+        position_std = None
+        if estimate is not None:
+            position_std = float(estimate.position_std)
+            x, y, yaw = estimate.x, estimate.y, estimate.yaw
+            lateral, along, yaw_err = frame.dock_errors(x, y, yaw)
+            docked = bool(self.controller.docked)
+            at_staging = bool(abs(x) < 0.10 and abs(yaw_err) < math.radians(10.0)
+                              and frame.in_corridor_span(y))
+            entry_fault = bool(self.supervisor.state is State.ENTER
+                               and frame.in_corridor_span(y)
+                               and frame.rail_violation(x, y, yaw))
+        previous = self.supervisor.state
+        state = self.supervisor.update(SupervisorInput(
+            t=t, calibrated=self.calibration is not None, detected=self._last_detected,
+            position_std=position_std, link_ok=link_ok, ugv_fault=ugv_fault,
+            at_staging=at_staging, docked=docked, entry_fault=entry_fault))
+        if state is State.RETRY and previous is not State.RETRY:
+            self.controller.reset()  # re-plan from here: back to staging, then in again
+        if state.moving and estimate is not None:
+            cmd = self.controller.step(t, estimate.state5)
+            if cmd.docked and state is not State.DOCKED:
+                state = self.supervisor.update(SupervisorInput(
+                    t=t, calibrated=True, detected=self._last_detected,
+                    position_std=position_std, link_ok=link_ok, ugv_fault=ugv_fault,
+                    docked=True))
+            mode = MODE_STOP if cmd.status == "stop" else MODE_DRIVE
+            command = Command(t, float(cmd.v_left), float(cmd.v_right), mode, cmd.status)
+            if state is State.DOCKED:
+                command = Command.stop(t, "docked")
+        else:
+            if previous.moving and not state.moving:
+                self.controller.reset()
+            command = Command.stop(t, state.value.lower())
+        self._last_command = command
+        return state, command, estimate, {"control": (time.perf_counter() - start) * 1e3}
+
+    # ------------------------------------------------------------------ one step
+    def step(self, image: np.ndarray, t: float, link_ok: bool = True,
+             ugv_fault: bool = False) -> StepResult:
+        """Perceive then control: one camera frame taken at ``t`` (s)."""
+        start = time.perf_counter()
+        result, measurement, latency = self.perceive(image, t)
+        state, command, estimate, control_latency = self.control(t, link_ok, ugv_fault)
+        latency.update(control_latency)
+        latency["step"] = (time.perf_counter() - start) * 1e3
+        return self._result(t, state, result.best, measurement, estimate, command, latency)
+
+    def step_detection(self, detection: UgvDetection | None, t: float,
+                       image_size: tuple[int, int] | None = None, link_ok: bool = True,
+                       ugv_fault: bool = False) -> StepResult:
+        """:meth:`step` without an image: a detection from a recording (replay)."""
+        start = time.perf_counter()
+        measurement, latency = self.observe(detection, t, image_size)
+        state, command, estimate, control_latency = self.control(t, link_ok, ugv_fault)
+        latency.update(control_latency)
+        latency["step"] = (time.perf_counter() - start) * 1e3
+        return self._result(t, state, detection, measurement, estimate, command, latency)
+
+    def _result(self, t, state, detection, measurement, estimate, command, latency) -> StepResult:
+        path = self.controller.reference_path
+        ref = None if path is None else np.column_stack([path.x, path.y])
+        predicted = self.controller.predicted_trajectory() if state.moving else None
+        return StepResult(t, state, detection, measurement, estimate, command, ref, predicted,
+                          latency)
