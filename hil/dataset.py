@@ -33,6 +33,8 @@ CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle", "keypoints": lis
             "skeleton": [[a + 1, b + 1] for a, b in EDGES]}
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
+#: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
+RENDERER_VERSION = 7
 
 
 class DatasetError(ValueError):
@@ -206,7 +208,8 @@ class WriteOptions:
     camera_jitter: bool = True
 
     def manifest(self) -> dict:
-        return {"format_version": FORMAT_VERSION, "n": self.n, "seed": self.seed,
+        return {"format_version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION,
+                "n": self.n, "seed": self.seed,
                 "splits": self.splits, "image_format": self.image_format,
                 "jpeg_quality": self.jpeg_quality, "camera_jitter": self.camera_jitter}
 
