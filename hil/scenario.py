@@ -204,9 +204,10 @@ class Scenario:
 
         channel = f"scenario-{uuid.uuid4().hex[:10]}"
         carrier_bus, ugv_bus = open_bus("virtual", channel), open_bus("virtual", channel)
-        recorder = None
+        recorder, buses = None, [carrier_bus, ugv_bus]
         if self.can_log is not None:
-            recorder = CanRecorder(open_bus("virtual", channel), self.can_log).start()
+            buses.append(open_bus("virtual", channel))
+            recorder = CanRecorder(buses[-1], self.can_log).start()
         protocol = Protocol.from_config(c.can)
         plant = CrawlerPlant(PlantParams.from_config(c, slip=p.slip,
                                                      terrain_slip_sigma=p.terrain_slip_sigma),
@@ -221,6 +222,7 @@ class Scenario:
         system = RecoverySystem(c, tracker=p.tracker, controller=p.controller,
                                 detector=self.detector, control_period=1.0 / p.camera_rate_hz,
                                 actuation_delay=0.05)
+        self.system = system
         try:
             result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng,
                                 MODE_STOP, TrackMode)
@@ -233,7 +235,7 @@ class Scenario:
             ecu.step(plant.t)
             if recorder is not None:
                 recorder.stop()
-            for bus in (carrier_bus, ugv_bus):
+            for bus in buses:
                 bus.shutdown()
 
     def _loop(self, system, plant, ecu, link, camera, scene: Scene, start, rng, mode_stop,

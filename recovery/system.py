@@ -159,8 +159,6 @@ class RecoverySystem:
                                         gate_probability=n.gate_probability,
                                         max_measurement_age_s=n.max_measurement_age_s,
                                         lag_s=c.tracker.lag_s)
-            if self.supervisor.state is State.CALIBRATE:
-                self.supervisor.reset(calibrated=True)
             log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames)",
                      np.round(calibration.T_world_cam[:3, 3], 3), calibration.reproj_px,
                      calibration.n_frames)
