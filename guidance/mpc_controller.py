@@ -86,7 +86,9 @@ class MpcController(ControllerBase):
         if sol.success and not late:
             self._failures = 0
             self._plan, self._plan_t = sol, float(t)
-            return self._emit(t, sol.controls[0, :2], "ok", solve_ms)
+            # the OCP limits the rate per dt; the command also respects it per control period
+            u = self.limits.rate_limit(sol.controls[0, :2], u_prev, self.params.period)
+            return self._emit(t, u, "ok", solve_ms)
         self._failures += 1
         self.n_failures += 1
         if self._failures >= self.max_failures or self._plan is None:
@@ -126,11 +128,12 @@ class MpcController(ControllerBase):
         shift_k = int(round((t - self._plan_t) / self.mpc.dt)) if self._plan is not None else 0
         usable = (self._plan is not None and np.all(np.isfinite(self._plan.states))
                   and np.all(np.isfinite(self._plan.controls)))
-        if usable and not replanned and 1 <= shift_k < n:
+        if usable and not replanned and 0 <= shift_k < n:
             states = np.vstack([self._plan.states[shift_k:]]
                                + [self._plan.states[-1:]] * shift_k)
             controls = np.vstack([self._plan.controls[shift_k:]]
                                  + [self._plan.controls[-1:]] * shift_k)
+            # (shift_k = 0 when stepped faster than dt: the same plan, re-anchored)
             states[0] = x_init
             shift = 2 * math.pi * round((x_init[2] - states[1, 2]) / (2 * math.pi))
             states[1:, 2] += shift

@@ -54,7 +54,7 @@ def plot_top_down(result: ScenarioResult, frame_geometry, path: str | Path,
                  fontsize=9)
     ax.set_xlabel("x (m, starboard)")
     ax.set_ylabel("y (m, away from the carrier)")
-    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_aspect("equal", adjustable="box")
     xs = [-1.2, 1.2] + ([] if not len(true_xy) else [true_xy[:, 0].min(), true_xy[:, 0].max()])
     ax.set_xlim(min(xs) - 0.2, max(xs) + 0.2)
     ax.grid(alpha=0.3)

@@ -129,22 +129,25 @@ class CompiledObject:
 
 
 def compile_object(parts: tuple[Part, ...]) -> CompiledObject:
-    cps = [compile_part(p) for p in parts]
     faces = tuple(f for p in parts for f in p.faces)
-    verts = np.concatenate([c.verts for c in cps])
-    starts = np.cumsum([0] + [len(f.verts) for f in faces])
+    verts = np.concatenate([f.verts for f in faces])
+    sizes = [len(f.verts) for f in faces]
+    starts = np.cumsum([0] + sizes)
+    v0, v1, v2 = verts[starts[:-1]], verts[starts[:-1] + 1], verts[starts[:-1] + 2]
+    normals = np.cross(v1 - v0, v2 - v0)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
     ranges = []
+    centroids = []
     k = 0
     for p in parts:
         ranges.append((k, k + len(p.faces)))
+        centroids.append(verts[starts[k]:starts[k + len(p.faces)]].mean(axis=0))
         k += len(p.faces)
     return CompiledObject(
-        parts=parts, faces=faces, verts=verts, starts=starts,
-        normals=np.concatenate([c.normals for c in cps]),
-        colours=np.concatenate([c.colours for c in cps]),
-        emissive=np.concatenate([c.emissive for c in cps]), part_faces=tuple(ranges),
-        part_centroids=np.array([c.verts.mean(axis=0) for c in cps]),
-        layers=np.array([p.layer for p in parts]))
+        parts=parts, faces=faces, verts=verts, starts=starts, normals=normals,
+        colours=np.array([f.color for f in faces], dtype=np.float64),
+        emissive=np.array([f.emissive for f in faces], dtype=bool), part_faces=tuple(ranges),
+        part_centroids=np.array(centroids), layers=np.array([p.layer for p in parts]))
 
 
 def draw_object(img: np.ndarray, canvas: IdealCanvas, co: CompiledObject, T_cam_obj: np.ndarray,

@@ -97,6 +97,7 @@ class _FarMaps:
     blur: tuple[int, int, np.ndarray] | None
     haze: tuple[int, int, np.ndarray] | None
     nearest_rows: int = 0
+    blur_full_rows: int = 0
 
 
 def _band(coarse: np.ndarray, step: int, wc: int, hc: int) -> tuple[int, int, np.ndarray] | None:
@@ -198,8 +199,14 @@ class Renderer:
             run = np.nonzero(np.diff(far_rows) != 1)[0]
             last = far_rows[run[0]] if len(run) else far_rows[-1]
             split = int(min(max(last - 1, 0) * step, hc))
-        maps = _FarMaps(blur=_band(blur_c, step, wc, hc), haze=_band(haze_c, step, wc, hc),
-                        nearest_rows=split)
+        blur = _band(blur_c, step, wc, hc)
+        full = 0
+        if blur is not None:
+            r0, r1, w = blur
+            done = np.nonzero(w.min(axis=1) < 0.999)[0]
+            full = int(done[0]) if len(done) else r1 - r0
+        maps = _FarMaps(blur=blur, haze=_band(haze_c, step, wc, hc), nearest_rows=split,
+                        blur_full_rows=full)
         if len(self._far_cache) > 8:
             self._far_cache.clear()
         self._far_cache[key] = maps
@@ -235,7 +242,10 @@ class Renderer:
         if far.blur is not None:
             r0, r1, w = far.blur
             band = ground[r0:r1]
-            band[...] = cv2.blendLinear(band, cv2.blur(band, (3, 3)), 1.0 - w, w)
+            blurred = cv2.blur(band, (3, 3))
+            full = far.blur_full_rows        # rows r0 .. r0 + full have weight 1: no blend
+            band[:full] = blurred[:full]
+            band[full:] = cv2.blendLinear(band[full:], blurred[full:], 1.0 - w[full:], w[full:])
         # Coarse colour map (with tint and light colour) at quarter resolution, as a uint8 gain.
         q = 4
         S = np.array([[q, 0, (q - 1) / 2], [0, q, (q - 1) / 2], [0, 0, 1.0]])

@@ -10,7 +10,9 @@ the frame (within ``--near`` m of its centre) half of the frames showing only 2-
 Methods, all on the same frames:
 - ``pnp6``: raw 6-DoF LM PnP per frame (4 corners only), :func:`recovery.pose.solve_lm`;
 - ``ground``: raw ground-plane solve per frame (2-4 corners), :func:`recovery.pose.solve_ground`;
-- ``ekf_pose``: the EKF fed the pnp6 poses with their full (x, y, yaw) covariance;
+- ``ekf_pose``: the EKF fed LM PnP poses with their full (x, y, yaw) covariance; once the EKF
+  runs, the PnP solve gets its estimate as the prior that picks the IPPE solution (as the system
+  would do); before that it is pnp6's solve;
 - ``ekf_corners``: the EKF on the corner pixels (tightly coupled);
 - ``smoother_corners``: the GTSAM fixed-lag smoother on the corner pixels (its newest state);
 - ``smoother_lagged``: the same smoother's smoothed estimate ``--lagged`` s in the past (what the
@@ -205,11 +207,19 @@ def run(args: argparse.Namespace) -> dict:
                                                 and "smoother_lagged" in methods):
                     continue
                 tr.predict(t)
+                meas = lm
+                if name == "ekf_pose" and lm is not None and tr.initialised:
+                    e = tr.estimate(t)
+                    try:
+                        prior = scene.ugv_pose(e.x, e.y, e.yaw)
+                        meas = solve_lm(px, scene, prior_T_world_ugv=prior, sigma_px=args.sigma)
+                    except PoseError:
+                        meas = None
                 t0, c0 = time.perf_counter(), time.process_time()
                 if name == "ekf_pose":
-                    if lm is None or not lm.ok:
+                    if meas is None or not meas.ok:
                         continue
-                    out = tr.update_pose(t, lm.pose_xy_yaw, lm.cov_xy_yaw)
+                    out = tr.update_pose(t, meas.pose_xy_yaw, meas.cov_xy_yaw)
                 else:
                     out = tr.update_corners(t, px, vis, args.sigma)
                     if out.corners_used is not None:

@@ -109,3 +109,11 @@ def test_bad_controller_params() -> None:
         ControllerParams(measurement_blend=0.0)
     with pytest.raises(ValueError, match="period"):
         ControllerParams(period=0.0)
+
+
+def test_mpc_faster_control_rate() -> None:
+    ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(period=0.05),
+                         MpcParams(horizon_steps=15))
+    ep = run_episode(ctrl, F, LIM, EXACT, (0.5, 2.5, 0.3), np.random.default_rng(3), period=0.05)
+    _assert_docked(ep)
+    assert ep.statuses.get("fallback", 0) == 0
