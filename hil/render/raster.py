@@ -16,32 +16,6 @@ SHIFT = 4            # fixed-point bits of polygon vertices (1/16 px)
 _SCALE = float(1 << SHIFT)
 
 
-@dataclass(frozen=True)
-class CompiledPart:
-    """A part's faces stacked for vectorised transforms."""
-
-    part: Part
-    verts: np.ndarray        # (N, 3)
-    starts: np.ndarray       # (F + 1,) face vertex ranges
-    normals: np.ndarray      # (F, 3)
-    colours: np.ndarray      # (F, 3) BGR albedo
-    emissive: np.ndarray     # (F,) bool
-
-
-def compile_part(part: Part) -> CompiledPart:
-    verts = np.concatenate([f.verts for f in part.faces])
-    starts = np.cumsum([0] + [len(f.verts) for f in part.faces])
-    v0 = np.array([f.verts[0] for f in part.faces])
-    v1 = np.array([f.verts[1] for f in part.faces])
-    v2 = np.array([f.verts[2] for f in part.faces])
-    normals = np.cross(v1 - v0, v2 - v0)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-300)
-    colours = np.array([f.color for f in part.faces], dtype=np.float64)
-    emissive = np.array([f.emissive for f in part.faces], dtype=bool)
-    return CompiledPart(part=part, verts=verts, starts=starts, normals=normals, colours=colours,
-                        emissive=emissive)
-
-
 def clip_near(poly: np.ndarray, near: float = NEAR) -> np.ndarray:
     """Sutherland-Hodgman clip of a convex polygon (n, 3) in F^C to z >= near."""
     z = poly[:, 2]
