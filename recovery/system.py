@@ -143,22 +143,12 @@ class RecoverySystem:
 
     def set_calibration(self, calibration: Calibration) -> None:
         """Use a camera-to-world calibration: builds the tracker and leaves CALIBRATE."""
-        from estimators import CornerCamera, MotionModel, make_tracker
+        from recovery.tracking import make_tracker
 
         with self._lock:
             self.calibration = calibration
             self.scene = Scene.from_config(self.config, T_world_cam=calibration.T_world_cam)
-            c, n, sc = self.config, self.config.noise, self.scene
-            camera = CornerCamera(sc.camera.K, sc.camera.distortion, sc.T_cam_world,
-                                  sc.corners_ugv, c.frame.width / 2, c.frame.length / 2,
-                                  c.frame.height, width=sc.camera.width, height=sc.camera.height)
-            motion = MotionModel(accel_sigma=n.accel_sigma, yaw_accel_sigma=n.yaw_accel_sigma,
-                                 slip_sigma=n.slip_sigma, track_gauge=c.limits.track_gauge,
-                                 command_timeout_s=c.tracker.command_timeout_s)
-            self.tracker = make_tracker(self.tracker_kind, camera, motion=motion,
-                                        gate_probability=n.gate_probability,
-                                        max_measurement_age_s=n.max_measurement_age_s,
-                                        lag_s=c.tracker.lag_s)
+            self.tracker = make_tracker(self.tracker_kind, self.scene, self.config)
             log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames)",
                      np.round(calibration.T_world_cam[:3, 3], 3), calibration.reproj_px,
                      calibration.n_frames)

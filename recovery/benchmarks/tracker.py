@@ -36,6 +36,8 @@ import time
 
 import numpy as np
 
+from recovery.tracking import corner_camera_from_scene, tracker_kwargs
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--drives", type=int, default=8,
@@ -54,28 +56,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="smoother_lagged: the smoothed state this many s back")
     parser.add_argument("--methods", default="pnp6,ground,ekf_pose,ekf_corners,smoother_corners,"
                         "smoother_lagged", help="comma list of methods")
-
-
-def corner_camera_from_scene(scene):
-    """The estimators' :class:`estimators.camera.CornerCamera` for a recovery ``Scene``."""
-    from estimators.camera import CornerCamera
-    return CornerCamera(K=scene.camera.K, dist=scene.camera.distortion,
-                        T_cam_world=scene.T_cam_world, corners_ugv=scene.corners_ugv,
-                        frame_half_width=scene.frame.width / 2,
-                        frame_half_length=scene.frame.length / 2,
-                        frame_height=scene.frame.height,
-                        width=scene.camera.width, height=scene.camera.height)
-
-
-def tracker_kwargs(config) -> dict:
-    """Tracker constructor arguments from a recovery ``Config`` (noise, tracker, limits)."""
-    from estimators.motion import MotionModel
-    n = config.noise
-    motion = MotionModel(accel_sigma=n.accel_sigma, yaw_accel_sigma=n.yaw_accel_sigma,
-                         slip_sigma=n.slip_sigma, track_gauge=config.limits.track_gauge,
-                         command_timeout_s=config.tracker.command_timeout_s)
-    return dict(motion=motion, gate_probability=n.gate_probability,
-                max_measurement_age_s=n.max_measurement_age_s)
 
 
 def _frames(scene, camera, rng, args):

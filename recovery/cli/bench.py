@@ -27,7 +27,8 @@ TARGETS: dict[str, tuple[str, str, str]] = {
 }
 
 
-def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction, name: str,
+               help_text: str) -> argparse.ArgumentParser:
     parser = sub.add_parser(name, help=help_text, description=__doc__,
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     targets = parser.add_subparsers(dest="target", metavar="TARGET", required=True)
