@@ -11,7 +11,13 @@ Topics:
     /estimate           {"t", "x", "y", "yaw", "v", "omega", "cov" (5x5)}
     /command            {"t", "v_left", "v_right", "status", "state"}
     /ground_truth       {"t", "x", "y", "yaw"}
-    /calibration        {"T_world_cam" 4x4}
+    /calibration        {"T_world_cam_true" 4x4} at t = 0 (the simulated world's camera), then
+                        {"T_world_cam" 4x4, "reproj_px", "n_frames"} at the frame the live system
+                        calibrated (what it used)
+    /tracks             {"t", "left", "right"}: measured track speeds (m/s, UGV_STATUS) the live
+                        system was given at ``t`` (before that frame's detection)
+
+A /detection record also carries "image_size" [width, height] of the image its corners are in.
 """
 
 from __future__ import annotations
@@ -43,7 +49,7 @@ _IMAGE_SCHEMA = {
 _RECORD_SCHEMA = {"type": "object"}
 
 TOPICS = ("/camera/image", "/detection", "/estimate", "/command", "/ground_truth",
-          "/calibration")
+          "/calibration", "/tracks")
 
 
 def _ns(t: float) -> int:

@@ -268,6 +268,8 @@ class Scenario:
                 image = rendered.image
             health = link.health(t)
             status = health.ugv_status
+            if status is not None and self.recording is not None:
+                self.recording.write("/tracks", t, {"left": status.left, "right": status.right})
             if status is not None and system.tracker is not None:
                 system.observe_tracks(t, status.left, status.right)
             link_ok = health.ok or (health.state.value == "STARTING")
@@ -341,15 +343,24 @@ class Scenario:
         rec = self.recording
         if rec is None:
             return
+        calibration = self.system.calibration
+        if calibration is not None and not getattr(self, "_calibration_recorded", False):
+            self._calibration_recorded = True
+            rec.write("/calibration", t, {"T_world_cam": calibration.T_world_cam,
+                                          "reproj_px": calibration.reproj_px,
+                                          "n_frames": calibration.n_frames})
         if image is not None:
             rec.write_image(t, image)
+            size = [int(image.shape[1]), int(image.shape[0])]
+        else:
+            size = [int(self.system.scene.camera.width), int(self.system.scene.camera.height)]
         det = step.detection
         if det is not None:
             rec.write("/detection", t, {"corners": det.corners, "present": det.present,
                                         "inferred": det.inferred, "scores": det.scores,
-                                        "score": det.score})
+                                        "score": det.score, "image_size": size})
         else:
-            rec.write("/detection", t, {"corners": None})
+            rec.write("/detection", t, {"corners": None, "image_size": size})
         if step.estimate is not None:
             e = step.estimate
             rec.write("/estimate", t, {"x": e.x, "y": e.y, "yaw": e.yaw, "v": e.v,
