@@ -112,6 +112,7 @@ def _summary(episodes, starts, frame, wall_s: float) -> dict:
         "lateral_mm_p95": q(lat, 95),
         "yaw_deg_p95": q(np.degrees(yaw), 95),
         "fallback_steps": fallback,
+        "failed_episodes": [i for i, e in enumerate(episodes) if not e.success][:20],
         "wall_s": round(wall_s, 1),
     }
     if len(solve):
