@@ -1,0 +1,351 @@
+"""Offline replay: re-run a tracker on the detections of an MCAP recording and score it.
+
+A recording made by :class:`hil.scenario.Scenario` holds, per camera frame at time ``t`` (s):
+the measured track speeds the live system was given (``/tracks``), the detection it saw
+(``/detection``, with the size of the image its corners are in), its estimate (``/estimate``) and
+the true pose (``/ground_truth``); ``/calibration`` holds the camera-to-world calibration the live
+system computed, at the frame it did so. Replay feeds the same inputs in the same order through
+the same code (:meth:`recovery.system.RecoverySystem.observe` / ``observe_tracks`` and the
+tracker's ``predict``/``estimate`` as ``control`` calls them), so with the live tracker and
+configuration it reproduces the live estimates exactly; with another tracker or other noise
+parameters it shows what they would have estimated from the same data.
+
+Scores (:class:`ReplayMetrics`): position and yaw RMSE against ground truth, NEES of the pose
+(x, y, yaw; 3 degrees of freedom) and NIS of the corner updates, each with its chi-square 95 %
+interval, and outlier counts (gated measurements, corners rejected by the single-corner gate).
+Frames: poses in F^W (m, rad), pixels of the recorded images.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from recovery.config import Config
+
+#: Config keys a replay may override ("section.key"), with the sections they live in.
+OVERRIDABLE_SECTIONS = ("noise", "tracker")
+
+
+class RecordingError(ValueError):
+    """A recording lacks what replay needs, or is not a recovery run."""
+
+
+@dataclass(frozen=True)
+class RecordedFrame:
+    """One camera frame of a recording (t in s on the run's clock).
+
+    Attributes:
+        t: frame time, s (the exact float the live system used).
+        detection: the UgvDetection the live system was given, or None (nothing seen).
+        image_size: (width, height) px of the image the corners are in; None: the camera's.
+        tracks: measured (left, right) track speeds, m/s, given before the detection; or None.
+        truth: true (x, y, yaw) in F^W (m, rad), or None.
+        live: the live estimate (x, y, yaw, v, omega) and its 5x5 covariance, or None.
+    """
+
+    t: float
+    detection: Any = None
+    image_size: tuple[int, int] | None = None
+    tracks: tuple[float, float] | None = None
+    truth: tuple[float, float, float] | None = None
+    live: tuple[np.ndarray, np.ndarray] | None = None
+
+
+@dataclass(frozen=True)
+class Recording:
+    """The frames of one recording and the calibration the live system used (None: unrecorded,
+    replay recomputes it from the calibration frames as the live system did)."""
+
+    path: str
+    frames: tuple[RecordedFrame, ...]
+    calibration: Any = None
+    calibration_t: float | None = None
+
+
+def _nan(values: Any) -> np.ndarray:
+    """JSON list (null for missing) -> float array with NaN."""
+    return np.array([[math.nan if v is None else v for v in row] for row in values], dtype=float)
+
+
+def _detection(record: Mapping[str, Any]) -> Any:
+    from recovery.keypoints.types import UgvDetection
+
+    if record.get("corners") is None:
+        return None
+    return UgvDetection(corners=_nan(record["corners"]), present=np.asarray(record["present"], bool),
+                        inferred=np.asarray(record["inferred"], bool),
+                        scores=np.asarray(record["scores"], float), score=float(record["score"]))
+
+
+def load_recording(path: str | Path) -> Recording:
+    """Read a Scenario recording into frames (grouped by their exact time).
+
+    Raises :class:`RecordingError` if the file has no detections or is not readable as MCAP.
+    """
+    from recovery.calibration import Calibration
+    from hil.recording import read_recording
+
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such recording")
+    topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration")
+    by_t: dict[float, dict[str, Any]] = {}
+    calibration, calibration_t = None, None
+    try:
+        for msg in read_recording(path, topics=topics):
+            rec = msg.record
+            t = float(rec.get("t", msg.t))
+            if msg.topic == "/calibration":
+                if "T_world_cam" in rec and calibration is None:
+                    calibration = Calibration(np.asarray(rec["T_world_cam"], float),
+                                              float(rec.get("reproj_px", math.nan)),
+                                              int(rec.get("n_frames", 0)))
+                    calibration_t = t
+                continue
+            by_t.setdefault(t, {})[msg.topic] = rec
+    except RecordingError:
+        raise
+    except Exception as exc:  # the mcap reader raises several types for a bad file
+        raise RecordingError(f"{path}: not a readable MCAP recording: {exc}") from exc
+    frames = []
+    for t in sorted(by_t):
+        g = by_t[t]
+        if "/detection" not in g:
+            continue
+        d = g["/detection"]
+        size = d.get("image_size")
+        tr, gt, est = g.get("/tracks"), g.get("/ground_truth"), g.get("/estimate")
+        live = None
+        if est is not None:
+            live = (np.array([est["x"], est["y"], est["yaw"], est["v"], est["omega"]], float),
+                    np.asarray(est["cov"], float))
+        frames.append(RecordedFrame(
+            t=t, detection=_detection(d), image_size=None if size is None else tuple(size),
+            tracks=None if tr is None else (float(tr["left"]), float(tr["right"])),
+            truth=None if gt is None else (float(gt["x"]), float(gt["y"]), float(gt["yaw"])),
+            live=live))
+    if not frames:
+        raise RecordingError(f"{path}: no /detection messages: not a recovery run recording")
+    return Recording(str(path), tuple(frames), calibration, calibration_t)
+
+
+def override_config(config: Config, overrides: Mapping[str, float] | None) -> Config:
+    """``config`` with "section.key" values replaced (sections: noise, tracker).
+
+    Raises ValueError naming an unknown or non-numeric key, or a non-finite value.
+    """
+    if not overrides:
+        return config
+    sections: dict[str, dict[str, Any]] = {}
+    for name, value in overrides.items():
+        section, _, key = name.partition(".")
+        if section not in OVERRIDABLE_SECTIONS or not key:
+            raise ValueError(f"override {name!r}: must be 'section.key' with section in "
+                             f"{OVERRIDABLE_SECTIONS}")
+        current = getattr(config, section)
+        if key not in {f.name for f in dataclasses.fields(current)}:
+            raise ValueError(f"override {name!r}: {section} has no key {key!r}")
+        if not isinstance(getattr(current, key), (int, float)) or isinstance(value, bool) \
+                or not math.isfinite(float(value)):
+            raise ValueError(f"override {name!r}: needs a finite number, got {value!r}")
+        sections.setdefault(section, {})[key] = float(value)
+    return dataclasses.replace(config, **{s: dataclasses.replace(getattr(config, s), **kv)
+                                          for s, kv in sections.items()})
+
+
+class _OutcomeTap:
+    """Wraps a tracker and keeps the outcome of its last corner update (for NIS and gating)."""
+
+    def __init__(self, tracker: Any) -> None:
+        self._tracker = tracker
+        self.last: Any = None
+
+    def update_corners(self, *args: Any, **kwargs: Any) -> Any:
+        self.last = self._tracker.update_corners(*args, **kwargs)
+        return self.last
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._tracker, name)
+
+
+@dataclass
+class ReplayResult:
+    """Per-frame output of one replay (times s, poses F^W m/rad).
+
+    ``t``, ``est`` (N, 5: x, y, yaw, v, omega), ``cov`` (N, 5, 5) for the frames with an
+    estimate; ``truth`` (N, 3) NaN where unrecorded; ``live`` (N, 5) the recorded live estimate,
+    NaN where none; ``updates``: (t, accepted, reason, nis, dof, rejected_corners) per corner
+    update; ``skipped``: frames without an update by cause ("none", "too few corners").
+    """
+
+    tracker: str
+    t: np.ndarray
+    est: np.ndarray
+    cov: np.ndarray
+    truth: np.ndarray
+    live: np.ndarray
+    live_cov: np.ndarray
+    updates: list[tuple[float, bool, str, float, int, int]] = field(default_factory=list)
+    skipped: dict[str, int] = field(default_factory=dict)
+    calibration_t: float | None = None
+
+    def metrics(self) -> ReplayMetrics:
+        return ReplayMetrics.of(self)
+
+
+@dataclass(frozen=True)
+class ReplayMetrics:
+    """Scores of a replay.
+
+    Attributes:
+        frames: frames with an estimate and ground truth (the ones scored).
+        position_rmse_m, yaw_rmse_deg: RMSE of (x, y) and of the wrapped yaw against ground truth.
+        nees_mean: mean NEES of (x, y, yaw) with the estimate's 3x3 covariance (3 if consistent);
+            nees_interval: its chi-square 95 % interval for that many independent frames
+            (frames are correlated, so the interval is nominal).
+        nis_per_dof: sum of NIS / sum of degrees of freedom over applied corner updates (1 if
+            consistent), nis_interval its 95 % interval; nis_updates: updates counted.
+        updates, gated: corner updates tried, and rejected whole by the gate.
+        rejected_corners: single corners rejected by the per-corner gate.
+        no_detection, too_few_corners: frames that gave the tracker nothing.
+        live_max_abs_diff: max |replay - live| over the recorded estimates and covariances
+            (0 when replaying the live tracker and configuration); NaN if none recorded.
+    """
+
+    frames: int
+    position_rmse_m: float
+    yaw_rmse_deg: float
+    nees_mean: float
+    nees_interval: tuple[float, float]
+    nis_per_dof: float
+    nis_interval: tuple[float, float]
+    nis_updates: int
+    updates: int
+    gated: int
+    rejected_corners: int
+    no_detection: int
+    too_few_corners: int
+    live_max_abs_diff: float
+
+    @classmethod
+    def of(cls, r: ReplayResult) -> ReplayMetrics:
+        from estimators.consistency import chi2_interval, nees, state_error
+
+        ok = np.all(np.isfinite(r.truth), axis=1) if len(r.t) else np.zeros(0, bool)
+        n = int(ok.sum())
+        nan2 = (math.nan, math.nan)
+        if n:
+            err = state_error(r.truth[ok], r.est[ok, :3])
+            pos = float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1))))
+            yaw = math.degrees(float(np.sqrt(np.mean(err[:, 2] ** 2))))
+            nees_vals = [nees(e, P[:3, :3]) for e, P in zip(err, r.cov[ok])]
+            nees_mean, nees_int = float(np.mean(nees_vals)), chi2_interval(3, n)
+        else:
+            pos = yaw = nees_mean = math.nan
+            nees_int = nan2
+        applied = [(u[3], u[4]) for u in r.updates if u[1] and u[4] > 0 and math.isfinite(u[3])]
+        dof = sum(d for _, d in applied)
+        nis_per_dof = sum(v for v, _ in applied) / dof if dof else math.nan
+        live_ok = np.all(np.isfinite(r.live), axis=1) if len(r.t) else np.zeros(0, bool)
+        if live_ok.any():
+            diff = max(float(np.max(np.abs(r.est[live_ok] - r.live[live_ok]))),
+                       float(np.max(np.abs(r.cov[live_ok] - r.live_cov[live_ok]))))
+        else:
+            diff = math.nan
+        return cls(frames=n, position_rmse_m=pos, yaw_rmse_deg=yaw, nees_mean=nees_mean,
+                   nees_interval=nees_int, nis_per_dof=nis_per_dof,
+                   nis_interval=chi2_interval(1, dof) if dof else nan2, nis_updates=len(applied),
+                   updates=len(r.updates), gated=sum(u[2] == "gated" for u in r.updates),
+                   rejected_corners=sum(u[5] for u in r.updates),
+                   no_detection=r.skipped.get("none", 0),
+                   too_few_corners=r.skipped.get("too few corners", 0),
+                   live_max_abs_diff=diff)
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-friendly (NaN -> None, rounded for reading; the diff stays exact)."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                v = [None if not math.isfinite(x) else round(x, 4) for x in v]
+            elif isinstance(v, float):
+                v = None if not math.isfinite(v) else (v if f.name == "live_max_abs_diff"
+                                                       else round(v, 5))
+            out[f.name] = v
+        return out
+
+
+def replay(recording: Recording, config: Config, tracker: str = "ekf",
+           overrides: Mapping[str, float] | None = None) -> ReplayResult:
+    """Re-run ``tracker`` ("ekf" or "smoother") on ``recording`` with ``config`` (and
+    "section.key" ``overrides`` of its noise/tracker values).
+
+    The calibration is the recorded one (from the frame after it was made on); without one it is
+    recomputed from the recorded calibration frames exactly as the live system did.
+    """
+    from recovery.system import RecoverySystem
+
+    cfg = override_config(config, overrides)
+    system = RecoverySystem(cfg, calibration=recording.calibration, tracker=tracker,
+                            controller="baseline")
+    tap = _OutcomeTap(system.tracker) if system.tracker is not None else None
+    if tap is not None:
+        system.tracker = tap
+    calibration_t = recording.calibration_t
+    ts, est, cov, truth, live, live_cov = [], [], [], [], [], []
+    updates: list[tuple[float, bool, str, float, int, int]] = []
+    skipped: dict[str, int] = {}
+    nan5, nan55 = np.full(5, math.nan), np.full((5, 5), math.nan)
+    for f in recording.frames:
+        if calibration_t is not None and f.t <= calibration_t:
+            continue  # the live system spent this frame on calibration
+        if f.tracks is not None and system.tracker is not None:
+            system.observe_tracks(f.t, *f.tracks)
+        if tap is not None:
+            tap.last = None
+        measurement, _ = system.observe(f.detection, f.t, f.image_size)
+        if tap is None and system.tracker is not None:  # calibrated on this frame
+            tap = _OutcomeTap(system.tracker)
+            system.tracker = tap
+            calibration_t = f.t
+            continue
+        if tap is None:
+            continue
+        if tap.last is not None:
+            o = tap.last
+            updates.append((f.t, bool(o.accepted), str(o.reason), float(o.nis), int(o.dof),
+                            int(o.rejected_corners)))
+        elif measurement in ("none", "too few corners"):
+            skipped[measurement] = skipped.get(measurement, 0) + 1
+        if not tap.initialised:
+            continue
+        if f.t > tap.time:
+            tap.predict(f.t)
+        e = tap.estimate()
+        ts.append(f.t)
+        est.append(e.state5)
+        cov.append(np.asarray(e.cov))
+        truth.append(np.asarray(f.truth, float) if f.truth is not None else np.full(3, math.nan))
+        live.append(f.live[0] if f.live is not None else nan5)
+        live_cov.append(f.live[1] if f.live is not None else nan55)
+
+    def stack(rows: list, shape: tuple[int, ...]) -> np.ndarray:
+        return np.array(rows, dtype=float) if rows else np.zeros((0, *shape))
+
+    return ReplayResult(tracker=tracker, t=np.array(ts, float), est=stack(est, (5,)),
+                        cov=stack(cov, (5, 5)), truth=stack(truth, (3,)), live=stack(live, (5,)),
+                        live_cov=stack(live_cov, (5, 5)), updates=updates, skipped=skipped,
+                        calibration_t=calibration_t)
+
+
+def replay_many(recordings: Iterable[Recording], config: Config, tracker: str = "ekf",
+                overrides: Mapping[str, float] | None = None) -> list[ReplayMetrics]:
+    """:func:`replay` each recording and score it."""
+    return [replay(r, config, tracker, overrides).metrics() for r in recordings]
