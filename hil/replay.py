@@ -156,8 +156,10 @@ def override_config(config: Config, overrides: Mapping[str, float] | None) -> Co
                 or not math.isfinite(float(value)):
             raise ValueError(f"override {name!r}: needs a finite number, got {value!r}")
         sections.setdefault(section, {})[key] = float(value)
-    return dataclasses.replace(config, **{s: dataclasses.replace(getattr(config, s), **kv)
-                                          for s, kv in sections.items()})
+    from recovery.config import replace
+
+    return replace(config, **{s: dataclasses.replace(getattr(config, s), **kv)
+                              for s, kv in sections.items()})
 
 
 class _OutcomeTap:
