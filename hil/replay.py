@@ -79,7 +79,8 @@ def _detection(record: Mapping[str, Any]) -> Any:
 
     if record.get("corners") is None:
         return None
-    return UgvDetection(corners=_nan(record["corners"]), present=np.asarray(record["present"], bool),
+    return UgvDetection(corners=_nan(record["corners"]),
+                        present=np.asarray(record["present"], bool),
                         inferred=np.asarray(record["inferred"], bool),
                         scores=np.asarray(record["scores"], float), score=float(record["score"]))
 
@@ -89,8 +90,8 @@ def load_recording(path: str | Path) -> Recording:
 
     Raises :class:`RecordingError` if the file has no detections or is not readable as MCAP.
     """
-    from recovery.calibration import Calibration
     from hil.recording import read_recording
+    from recovery.calibration import Calibration
 
     path = Path(path)
     if not path.is_file():
@@ -247,7 +248,7 @@ class ReplayMetrics:
             err = state_error(r.truth[ok], r.est[ok, :3])
             pos = float(np.sqrt(np.mean(np.sum(err[:, :2] ** 2, axis=1))))
             yaw = math.degrees(float(np.sqrt(np.mean(err[:, 2] ** 2))))
-            nees_vals = [nees(e, P[:3, :3]) for e, P in zip(err, r.cov[ok])]
+            nees_vals = [nees(e, P[:3, :3]) for e, P in zip(err, r.cov[ok], strict=True)]
             nees_mean, nees_int = float(np.mean(nees_vals)), chi2_interval(3, n)
         else:
             pos = yaw = nees_mean = math.nan

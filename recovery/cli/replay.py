@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 
-def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction, name: str,
+               help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("recording", type=Path, help="MCAP recording of a run (e.g. demo_out/run.mcap)")

@@ -9,8 +9,15 @@ import tomllib
 import pytest
 
 from hil.replay import load_recording, override_config
-from hil.tuning import (SEARCH_SPACE, evaluate, objective, overrides_of, space_for, toml_snippet,
-                        tune)
+from hil.tuning import (
+    SEARCH_SPACE,
+    evaluate,
+    objective,
+    overrides_of,
+    space_for,
+    toml_snippet,
+    tune,
+)
 from recovery.cli import main
 from recovery.config import load_config
 from tests.hil.test_replay import record_run
