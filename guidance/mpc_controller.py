@@ -7,9 +7,10 @@ re-plan), solve, and send the first control. A warm-started solve that fails is 
 the cold roll-out (a bad warm start must not cost the step).
 
 Failures: a solve that fails, returns non-finite numbers or exceeds ``deadline_s`` sends the
-previous plan's control for this time instead (status "fallback"); after ``max_failures``
-consecutive failures, or when the previous plan runs out, the controller ramps the tracks to zero
-at the acceleration limit (status "stop") and stays stopped until :meth:`reset`.
+previous plan's control for this time instead (status "fallback"; a late but converged solve is
+used when there is no earlier plan, and with no usable plan at all the tracks brake towards rest);
+after ``max_failures`` consecutive failures the controller ramps the tracks to zero at the
+acceleration limit (status "stop") and stays stopped until :meth:`reset`.
 """
 
 from __future__ import annotations
@@ -91,14 +92,19 @@ class MpcController(ControllerBase):
             return self._emit(t, u, "ok", solve_ms)
         self._failures += 1
         self.n_failures += 1
-        if self._failures >= self.max_failures or self._plan is None:
+        if self._failures >= self.max_failures:
             self._stopped = True
             return self._emit(t, self._stop_command(t, u_prev), "stop", solve_ms)
-        k = int(round((t - self._plan_t) / self.mpc.dt))
-        if k >= len(self._plan.controls):
-            self._stopped = True
-            return self._emit(t, self._stop_command(t, u_prev), "stop", solve_ms)
-        u = self.limits.rate_limit(self._plan.controls[k, :2], u_prev, self.params.period)
+        if sol.success and self._plan is None:
+            # late but valid, and nothing older to fall back on: better than no plan at all
+            self._plan, self._plan_t = sol, float(t)
+            u = self.limits.rate_limit(sol.controls[0, :2], u_prev, self.params.period)
+            return self._emit(t, u, "fallback", solve_ms)
+        k = int(round((t - self._plan_t) / self.mpc.dt)) if self._plan is not None else -1
+        if 0 <= k < len(self._plan.controls if self._plan is not None else ()):
+            u = self.limits.rate_limit(self._plan.controls[k, :2], u_prev, self.params.period)
+        else:  # no usable plan: brake towards rest, not latched
+            u = self._stop_command(t, u_prev)
         return self._emit(t, u, "fallback", solve_ms)
 
     # -------------------------------------------------------------- helpers

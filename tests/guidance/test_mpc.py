@@ -219,10 +219,33 @@ def test_failures_fall_back_then_stop(controller: MpcController, monkeypatch) ->
 
 def test_late_solve_counts_as_failure() -> None:
     ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS,
-                         max_failures=2, deadline_s=1e-9)
-    cmd = ctrl.step(0.0, (1.0, 3.0, 0.5, 0.0, 0.0))
-    assert cmd.status == "stop"  # no earlier plan to fall back on
-    assert cmd.v_left == 0.0 and cmd.v_right == 0.0
+                         max_failures=3, deadline_s=1e-9)
+    state = (1.0, 3.0, 0.5, 0.0, 0.0)
+    first = ctrl.step(0.0, state)
+    # late but converged, nothing older: used, flagged as fallback
+    assert first.status == "fallback"
+    assert ctrl.predicted_trajectory().shape == (N + 1, 3)
+    second = ctrl.step(0.1, state)
+    assert second.status == "fallback"
+    third = ctrl.step(0.2, state)
+    assert third.status == "stop"
+    assert abs(third.v_left) < abs(second.v_left) or second.v_left == 0.0
+
+
+def test_failure_without_plan_brakes_not_nan(monkeypatch) -> None:
+    ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS, max_failures=3)
+
+    def failing(x_init, refs, guess):
+        return MpcSolution(False, np.full((N + 1, 5), np.nan), np.full((N, 3), np.nan),
+                           "forced failure", 0, 1e-3)
+
+    monkeypatch.setattr(ctrl.ocp, "solve", failing)
+    c1 = ctrl.step(0.0, (1.0, 3.0, 0.5, 0.3, 0.0))
+    assert c1.status == "fallback"
+    assert np.isfinite([c1.v_left, c1.v_right]).all()
+    assert abs(c1.v_left) < 0.3  # braking from the measured 0.3 m/s
+    assert ctrl.step(0.1, (1.0, 3.0, 0.5, 0.2, 0.0)).status == "fallback"
+    assert ctrl.step(0.2, (1.0, 3.0, 0.5, 0.1, 0.0)).status == "stop"
 
 
 def test_bad_params() -> None:
