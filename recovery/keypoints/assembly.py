@@ -240,9 +240,8 @@ class QuadAssembler:
                     total = wts.sum()
                     if total <= 0:
                         break
-                    gy, gx = np.mgrid[y0:y1, x0:x1]
-                    cx = float((wts * gx).sum() / total)
-                    cy = float((wts * gy).sum() / total)
+                    cx = float(wts.sum(axis=0) @ np.arange(x0, x1) / total)
+                    cy = float(wts.sum(axis=1) @ np.arange(y0, y1) / total)
                 refined[n, 0], refined[n, 1] = cx, cy
             out.append(refined)
         return out

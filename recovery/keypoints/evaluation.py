@@ -152,6 +152,9 @@ TUNE_GRID: dict[str, list] = {
     "complete_threshold": [None, 0.2, 0.3, 0.5, 0.7],
     "min_quad_score": [0.0, 0.1, 0.2, 0.3, 0.4],
     "nms_radius": [1.5, 2.0, 3.0],
+    "refine_floor": [0.0, 0.1, 0.25, 0.5],
+    "min_corners": [2, 3],
+    "samples_per_edge": [None, 6, 10, 16],
 }
 
 
