@@ -29,7 +29,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--data", type=Path, required=True, metavar="COCO_JSON")
     p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
-    p.add_argument("--limit", type=int, default=None, help="first N images only")
+    p.add_argument("--limit", type=int, default=None, help="N images only")
+    p.add_argument("--skip", type=int, default=0, help="skip the first N images")
     p.add_argument("--roi-jitter", type=float, default=None, metavar="PX",
                    help="ROI mode, region = ground truth shifted by up to PX px")
     p.add_argument("--oks-sigma", type=float, default=0.05, help="OKS sigma per corner")
@@ -80,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     det.assembler = QuadAssembler(stride=det.info.stride, **asm_params)
     res = evaluate(det, dataset, roi_jitter_px=args.roi_jitter, keep_maps=args.tune,
-                   limit=args.limit, gt_json=gt_json, oks_sigma=args.oks_sigma)
+                   limit=args.limit, skip=args.skip, gt_json=gt_json, oks_sigma=args.oks_sigma)
     stats = {"params_m": None, "gflops": None}
     try:
         from recovery.keypoints.graph_stats import graph_stats

@@ -15,7 +15,7 @@ k3->k4, k4->k1 (PAF channels 2e, 2e+1 for edge e).
 Thresholds (constructor arguments). Public reference values: OpenPose NMS 0.05, samples
 clamp(round(sqrt(5 len)), 5, 25), > 95 % of samples above 0.05; UGV-KPNet authors' code: peak
 threshold 0.3, 10 samples, > 80 % above 0.05, an edge-length prior. Our defaults were tuned on a
-rendered validation set with the interim model (see ``DEFAULTS_NOTE``).
+rendered validation set with an interim model (see ``DEFAULTS_NOTE``).
 """
 
 from __future__ import annotations
@@ -28,10 +28,20 @@ from recovery.geometry import EDGES
 from recovery.keypoints.types import UgvDetection
 
 #: How the defaults below were chosen (kept next to the code; repeated in the issue report).
-DEFAULTS_NOTE = (
-    "peak_threshold / paf settings start from the UGV-KPNet authors' values "
-    "(0.3, 10 samples, 80 % above 0.05) and were checked on a rendered validation set."
-)
+DEFAULTS_NOTE = """
+Start: the UGV-KPNet authors' values (peak 0.3, 10 samples, > 80 % of samples above 0.05).
+min_edge_length 0.25 grid px: with the kpnet training targets as "perfect" network outputs
+(150 rendered frames) 1.0 split far, end-on UGVs (short edges of 3-5 px) into two halves; 0.25
+gave P = R = 98 % (the rest: 2-corner UGVs at the image border, which have no quad) and 0.19 px
+Dist with refine_floor 0.
+Tuned by coordinate descent (recovery.keypoints.evaluation.tune_assembler, objective F1 then
+Dist) on the first 150 frames of a rendered validation set (ugv-recovery render --n 300
+--seed 4242 --split val:1.0) with an interim UGV-KPNet* (epoch 13 of the issue-5 run):
+peak_threshold 0.4, min_sample_fraction 0.5, min_quad_score 0.3, refine_floor 0.5; the others
+kept (paf_threshold 0.05, 10 samples, nms_radius 2, complete_threshold 0.5). P 38 -> 68 %,
+R 44 -> 52 %, Dist 1.5 -> 1.7 px on those frames. Re-tune with the final model
+(``ugv-recovery eval --data VAL.json --tune``).
+"""
 
 N_CORNERS = 4
 
@@ -115,13 +125,13 @@ class QuadAssembler:
         stride: input pixels per grid pixel (for the OpenPose sample-count rule only).
     """
 
-    def __init__(self, peak_threshold: float = 0.3, smooth_sigma: float = 1.0,
+    def __init__(self, peak_threshold: float = 0.4, smooth_sigma: float = 1.0,
                  nms_radius: float = 2.0,
-                 refine_radius: int = 2, refine_floor: float = 0.1, max_peaks: int = 20,
+                 refine_radius: int = 2, refine_floor: float = 0.5, max_peaks: int = 20,
                  paf_threshold: float = 0.05, samples_per_edge: int | None = 10,
-                 min_sample_fraction: float = 0.8, min_edge_length: float = 0.25,
+                 min_sample_fraction: float = 0.5, min_edge_length: float = 0.25,
                  length_prior: float = 0.5, min_corners: int = 2,
-                 complete_threshold: float | None = 0.5, min_quad_score: float = 0.0,
+                 complete_threshold: float | None = 0.5, min_quad_score: float = 0.3,
                  stride: int = 8) -> None:
         if not 0.0 < peak_threshold < 1.0:
             raise ValueError(f"peak_threshold must be in (0, 1), got {peak_threshold}")

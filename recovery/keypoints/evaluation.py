@@ -77,13 +77,15 @@ class EvalResult:
 
 
 def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 0,
-             keep_maps: bool = False, limit: int | None = None, gt_json: dict | None = None,
+             keep_maps: bool = False, limit: int | None = None, skip: int = 0,
+             gt_json: dict | None = None,
              oks_sigma: float = 0.05, progress: bool = True) -> EvalResult:
     """Run ``detector`` on every image of a ``CocoKeypointDataset``.
 
     roi_jitter_px: when set, ROI mode with the region from the ground truth shifted by up to this
     many pixels (a tracker's prediction), with full-frame fallback. keep_maps: keep the
     full-frame network outputs for :func:`tune_assembler` (full-frame mode only).
+    skip / limit: evaluate images[skip:skip + limit] only.
     Latency is the detector call (preprocess + network + assembly), image decoding excluded.
     """
     import cv2
@@ -97,7 +99,7 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
     sums: dict[str, float] = {}
     cache = [] if keep_maps else None
     roi_used = 0
-    images = dataset.images[:limit] if limit else dataset.images
+    images = dataset.images[skip:skip + limit] if limit else dataset.images[skip:]
     it = images
     if progress:
         try:

@@ -24,7 +24,9 @@ def _poses(n, seed=7):
 def test_training_targets_assemble_to_the_true_corners(kind):
     scene = Scene.from_config(load_config())
     spec = targets.TargetSpec(kind=kind)
-    asm = QuadAssembler()
+    # refine_floor 0: a plain weighted centroid recovers the sub-cell position these targets
+    # keep (the tuned default 0.5 suits the blurrier outputs of the trained network).
+    asm = QuadAssembler(refine_floor=0.0)
     errors = []
     for x, y, yaw in _poses(12):
         px, front = scene.project_corners(scene.ugv_pose(x, y, yaw))
