@@ -77,8 +77,12 @@ def run(args: argparse.Namespace) -> int:
                       consistency_weight=args.consistency_weight)
     except ImportError as exc:
         return fail(f"--storage {args.storage!r} needs a database driver: {exc}")
-    except ValueError as exc:
+    except (ValueError, RuntimeError) as exc:
         return fail(str(exc))
+    except Exception as exc:  # the RDB layer (SQLAlchemy) has its own error types
+        if args.storage is None or "sqlalchemy" not in type(exc).__module__:
+            raise
+        return fail(f"--storage {args.storage!r}: {type(exc).__name__}: {exc}")
     scored_on = held if held else train
     label = "held-out" if held else "training (no held-out recordings)"
     default = evaluate(scored_on, config, tracker, None, args.consistency_weight)

@@ -98,3 +98,5 @@ def test_cli_writes_snippet_and_reports_held_out_gain(paths, tmp_path, capsys):
                                                          rel=1e-3)
     assert main(["tune", str(paths[0]), "--trials", "0"]) == 2
     assert main(["tune", str(paths[0]), "--holdout", "1", "--out", str(out)]) == 2
+    assert main(["tune", str(paths[0]), "--trials", "1", "--storage", "nosuchdb://x/y",
+                 "--out", str(out)]) == 2
