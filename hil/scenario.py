@@ -221,7 +221,7 @@ class Scenario:
             camera = SimulatedCamera(true_scene, seed=p.seed, kind=p.kind)
         system = RecoverySystem(c, tracker=p.tracker, controller=p.controller,
                                 detector=self.detector, control_period=1.0 / p.camera_rate_hz,
-                                actuation_delay=0.05)
+                                actuation_delay=0.05, solver_deadline_s=None)
         self.system = system
         try:
             result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng,

@@ -55,6 +55,8 @@ class SupervisorInput:
         at_staging: the estimate is at the staging pose, aligned with the frame.
         docked: the estimate is on the frame within the docking tolerances, stopped.
         entry_fault: during entry the UGV left the corridor's tolerance (would hit a rail).
+        guidance_ok: the guidance controller produced a plan (False: it stopped after repeated
+            solver failures).
     """
 
     t: float
@@ -66,6 +68,7 @@ class SupervisorInput:
     at_staging: bool = False
     docked: bool = False
     entry_fault: bool = False
+    guidance_ok: bool = True
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,8 @@ class Supervisor:
             return "CAN link fault"
         if u.ugv_fault:
             return "UGV reports a fault"
+        if not u.guidance_ok:
+            return "guidance stopped (repeated solver failures)"
         if self._last_detection_t is not None and (
                 u.t - self._last_detection_t > self.config.lost_timeout_s):
             return f"track lost for {u.t - self._last_detection_t:.2f} s"

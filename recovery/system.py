@@ -92,12 +92,15 @@ class RecoverySystem:
         control_period: the rate :meth:`control` is called at (s), for the controller's rate
             limits.
         actuation_delay: command-to-motion delay to compensate (s).
+        solver_deadline_s: an MPC solve slower than this (wall clock) counts as failed; None
+            for none (simulations in simulated time, where wall-clock time means nothing).
     """
 
     def __init__(self, config: Config, calibration: Calibration | None = None, *,
                  tracker: str | None = None, controller: str = "mpc", detector: Any = None,
                  calibration_frames: int = 10, use_roi: bool = True,
-                 control_period: float = 0.1, actuation_delay: float = 0.0) -> None:
+                 control_period: float = 0.1, actuation_delay: float = 0.0,
+                 solver_deadline_s: float | None = 0.05) -> None:
         from guidance.factory import make_controller
 
         self.config = config
@@ -120,12 +123,14 @@ class RecoverySystem:
             approach_speed=lim.approach_speed, track_gauge=lim.track_gauge, entry=g.entry,
             staging_distance=g.staging_distance, horizon_steps=g.horizon_steps, dt=g.dt,
             max_solver_failures=g.max_solver_failures, period=control_period,
-            delay=actuation_delay, lateral_tol=s.docked_lateral_tol,
+            delay=actuation_delay, deadline_s=solver_deadline_s,
+            lateral_tol=s.docked_lateral_tol,
             yaw_tol=math.radians(s.docked_yaw_tol_deg), max_retries=s.max_retries)
         self.supervisor = Supervisor(config.supervisor)
         self._lock = threading.RLock()
         self._calibration_px: list[np.ndarray] = []
         self._last_detected = False
+        self._guidance_ok = True
         self._last_command: Command | None = None
         self.calibration: Calibration | None = None
         self.scene = Scene.from_config(config)
@@ -251,7 +256,9 @@ class RecoverySystem:
         state = self.supervisor.update(SupervisorInput(
             t=t, calibrated=self.calibration is not None, detected=self._last_detected,
             position_std=position_std, link_ok=link_ok, ugv_fault=ugv_fault,
-            at_staging=at_staging, docked=docked, entry_fault=entry_fault))
+            at_staging=at_staging, docked=docked, entry_fault=entry_fault,
+            guidance_ok=self._guidance_ok))
+        self._guidance_ok = True
         if state is State.RETRY and previous is not State.RETRY:
             self.controller.reset()  # re-plan from here: back to staging, then in again
         if state.moving and estimate is not None:
@@ -262,6 +269,7 @@ class RecoverySystem:
                     position_std=position_std, link_ok=link_ok, ugv_fault=ugv_fault,
                     docked=True))
             mode = MODE_STOP if cmd.status == "stop" else MODE_DRIVE
+            self._guidance_ok = cmd.status != "stop" or cmd.docked
             command = Command(t, float(cmd.v_left), float(cmd.v_right), mode, cmd.status)
             if state is State.DOCKED:
                 command = Command.stop(t, "docked")

@@ -112,3 +112,11 @@ def test_input_is_immutable():
     with pytest.raises(AttributeError):
         u.t = 1.0  # type: ignore[misc]
     assert replace(u, t=1.0).t == 1.0
+
+
+def test_guidance_failure_holds(sup):
+    sup.reset(calibrated=True)
+    t = drive_to_approach(sup)
+    assert sup.update(tick(t + 0.1, guidance_ok=False)) is State.HOLD
+    assert "guidance stopped" in sup.transitions[-1].reason
+    assert sup.update(tick(t + 0.2)) is State.APPROACH
