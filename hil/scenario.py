@@ -53,6 +53,9 @@ class ScenarioParams:
         mount_error: perturb the true camera pose from the configured mount (calibration fixes
             it).
         can_faults: a ``hil.ecu_faults.FaultPlan`` on the ECU's receive path, or None.
+        calibration: "detect" (the paper's CALIBRATE from detections of the UGV on the frame) or
+            "mount" (the configured mount as a saved calibration: the true camera then differs
+            from it by the mount error, if any).
     """
 
     seed: int = 0
@@ -72,8 +75,11 @@ class ScenarioParams:
     terrain_slip_sigma: float = 0.0
     mount_error: bool = True
     can_faults: Any = None
+    calibration: str = "detect"
 
     def __post_init__(self) -> None:
+        if self.calibration not in ("detect", "mount"):
+            raise ValueError(f"calibration must be 'detect' or 'mount', got {self.calibration!r}")
         if self.perception not in ("rendered", "synthetic"):
             raise ValueError(f"perception must be 'rendered' or 'synthetic', got "
                              f"{self.perception!r}")
@@ -190,6 +196,7 @@ class Scenario:
         from hil.plant import CrawlerPlant, PlantParams
         from hil.render import SimulatedCamera, jitter_camera
         from recovery.can.link import CommandLink
+        from recovery.calibration import Calibration
         from recovery.can.protocol import Protocol, TrackMode
         from recovery.system import MODE_STOP, RecoverySystem
 
@@ -222,6 +229,8 @@ class Scenario:
         system = RecoverySystem(c, tracker=p.tracker, controller=p.controller,
                                 detector=self.detector, control_period=1.0 / p.camera_rate_hz,
                                 actuation_delay=0.05, solver_deadline_s=None)
+        if p.calibration == "mount":
+            system.set_calibration(Calibration(invert_transform(mount_scene.T_cam_world), 0.0, 0))
         self.system = system
         try:
             result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng,

@@ -9,6 +9,7 @@ median of each stage: ``detect`` (with ``detect_preprocess``, ``detect_network``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 import numpy as np
 
@@ -29,10 +30,8 @@ def run(args: argparse.Namespace) -> dict:
     from recovery.keypoints.detector import KeypointDetector
 
     config = load_config(args.config)
-    d = config.detector
-    detector = KeypointDetector(model_path=d.model or None, threads=args.threads,
-                                input_size=(d.input_height, d.input_width),
-                                roi_input_size=(d.roi_input_height, d.roi_input_width))
+    detector = KeypointDetector.from_config(
+        dataclasses.replace(config.detector, threads=args.threads))
     stages: dict[str, list[float]] = {}
     for seed in args.seeds:
         params = ScenarioParams(seed=seed, tracker=args.tracker, max_time_s=args.max_time)

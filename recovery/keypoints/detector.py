@@ -21,6 +21,7 @@ from recovery.keypoints.model import (
     PAFS,
     ModelError,
     check_outputs,
+    default_model_path,
     open_session,
 )
 from recovery.keypoints.preprocess import Letterbox, check_image, grid_to_input, letterbox, roi_box
@@ -95,9 +96,11 @@ class KeypointDetector:
 
     @classmethod
     def from_config(cls, detector_config, **kwargs) -> KeypointDetector:
-        """From ``load_config().detector`` (model "" = shipped, threads, input sizes)."""
+        """From ``load_config().detector``: model "full" / "star" (shipped) / "" (the shipped
+        full model) / a path; threads, input sizes."""
         c = detector_config
-        return cls(model_path=c.model or None, threads=c.threads,
+        model = default_model_path(c.model) if c.model in ("full", "star") else c.model or None
+        return cls(model_path=model, threads=c.threads,
                    input_size=(c.input_height, c.input_width),
                    roi_input_size=(c.roi_input_height, c.roi_input_width), **kwargs)
 
