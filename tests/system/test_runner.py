@@ -1,0 +1,56 @@
+"""The threaded runner: camera, perception and control at their own rates."""
+
+import threading
+import time
+
+import numpy as np
+
+from hil.render import SimulatedCamera
+from recovery.config import load_config
+from recovery.geometry import Scene
+from recovery.runner import ThreadedRunner
+from recovery.system import RecoverySystem
+
+
+def test_control_runs_at_its_own_rate_and_stops_the_vehicle():
+    config = load_config()
+    scene = Scene.from_config(config)
+    camera = SimulatedCamera(scene, seed=1)
+    frame = camera.capture(scene.ugv_pose(0.3, 2.0, 0.4)).image
+    system = RecoverySystem(config)
+    sent, lock = [], threading.Lock()
+    start = time.monotonic()
+
+    def grab():
+        return frame, time.monotonic() - start
+
+    def send(cmd):
+        with lock:
+            sent.append(cmd)
+
+    runner = ThreadedRunner(system, grab, send, control_period=0.02,
+                            clock=lambda: time.monotonic() - start)
+    with runner:
+        time.sleep(1.5)
+    assert runner.error is None
+    assert runner.frames_processed >= 1
+    # Frames come faster than the network runs: most are dropped, never queued.
+    assert runner.frames_seen > runner.frames_processed
+    # Control kept its own rate while perception was busy.
+    assert runner.commands_sent > runner.frames_processed
+    assert sent[-1].mode == "stop" and sent[-1].v_left == 0.0 == sent[-1].v_right
+    assert all(np.isfinite([c.v_left, c.v_right]).all() for c in sent)
+
+
+def test_a_failing_camera_stops_the_runner():
+    system = RecoverySystem(load_config())
+    sent = []
+
+    def grab():
+        raise OSError("camera unplugged")
+
+    runner = ThreadedRunner(system, grab, sent.append, control_period=0.01).start()
+    time.sleep(0.3)
+    runner.stop()
+    assert isinstance(runner.error, OSError)
+    assert sent[-1].mode == "stop"
