@@ -106,4 +106,7 @@ def run(args: argparse.Namespace) -> int:
         f"{k} {v:.2f}" for k, v in summary["stage_ms_median"].items()))
     print(f"wrote {out}/: summary.json topdown.png "
           f"{'' if args.no_video else 'camera.mp4 '}can.log run.mcap")
+    if not summary["docked"] and args.perception == "rendered":
+        print("the shipped network is not yet accurate enough for the rendered loop (README, "
+              "'Closed loop'); `--perception synthetic` runs the rest of the loop")
     return 0 if summary["docked"] else 1
