@@ -1,7 +1,8 @@
 """``ugv-recovery bench pipeline``: per-stage and end-to-end latency of ``RecoverySystem.step``.
 
 Runs closed-loop scenarios with rendered camera frames and the shipped ONNX detector (the demo's
-loop; the renderer itself is not timed) and reports the median and p95 of ``step`` and the
+loop, calibrated from the configured mount so that tracking and ROI mode can start at once; the
+renderer itself is not timed) and reports the median and p95 of ``step`` and the
 median of each stage: ``detect`` (with ``detect_preprocess``, ``detect_network``,
 ``detect_assembly``), ``tracker`` and ``control`` (supervisor + MPC), in milliseconds.
 """
@@ -34,14 +35,15 @@ def run(args: argparse.Namespace) -> dict:
         dataclasses.replace(config.detector, threads=args.threads))
     stages: dict[str, list[float]] = {}
     for seed in args.seeds:
-        params = ScenarioParams(seed=seed, tracker=args.tracker, max_time_s=args.max_time)
+        params = ScenarioParams(seed=seed, tracker=args.tracker, max_time_s=args.max_time,
+                                calibration="mount", mount_error=False)
         result = Scenario(config, params, detector=detector).run()
         for frame in result.frames:
-            if frame.state in ("CALIBRATE",):
-                continue
             for key, value in frame.latency_ms.items():
                 stages.setdefault(key, []).append(value)
-    step = np.asarray(stages.get("step", [np.nan]))
+    if not stages.get("step"):
+        raise RuntimeError("no step was timed: the scenarios ran no frame")
+    step = np.asarray(stages["step"])
     figures = {"step_ms_median": round(float(np.median(step)), 2),
                "step_ms_p95": round(float(np.percentile(step, 95)), 2), "frames": len(step)}
     for key, values in sorted(stages.items()):
