@@ -62,14 +62,45 @@ class Tracker(ABC):
     def predict(self, t: float) -> None:
         """Advance the tracker's time to ``t`` (s) without a measurement (t must not go back)."""
 
-    @abstractmethod
     def update_corners(self, t: float, pixels: ArrayLike, visible: ArrayLike,
                        sigma_px: ArrayLike = 2.2) -> UpdateOutcome:
-        """Fuse corner pixels k1..k4 (4, 2) seen at ``t``; ``visible`` (4,) bool; sigma per axis."""
+        """Fuse corner pixels k1..k4 (4, 2) seen at ``t``; ``visible`` (4,) bool; sigma per axis.
+
+        An uninitialised tracker starts itself from the corners (>= 3, ground-plane solve)."""
+        from estimators.measurement import check_corners, check_time
+        t = check_time(t)
+        px, vis, sigma = check_corners(pixels, visible, sigma_px)
+        if not self.initialised:
+            start = self._start_from_corners(px, vis, sigma)
+            if start is None:
+                return UpdateOutcome(False, "not initialised")
+            x, P = self._initial_state(start[0], start[1], 0.0, 0.0, (1.0, 1.0))
+            self._start(t, x, P)
+            self._counts["updates"] += 1
+            return UpdateOutcome(True, "initialised", used_corners=int(vis.sum()))
+        return self._process(t, "corners", (px, vis, sigma))
+
+    def update_pose(self, t: float, pose_xy_yaw: ArrayLike, cov: ArrayLike) -> UpdateOutcome:
+        """Fuse a pose measurement (x m, y m, yaw rad in F^W) with its 3x3 covariance.
+
+        An uninitialised tracker starts itself from the pose."""
+        from estimators.measurement import check_pose, check_time
+        t = check_time(t)
+        z, R = check_pose(pose_xy_yaw, cov)
+        if not self.initialised:
+            x, P = self._initial_state(z, R, 0.0, 0.0, (1.0, 1.0))
+            self._start(t, x, P)
+            self._counts["updates"] += 1
+            return UpdateOutcome(True, "initialised", dof=3)
+        return self._process(t, "pose", (z, R))
 
     @abstractmethod
-    def update_pose(self, t: float, pose_xy_yaw: ArrayLike, cov: ArrayLike) -> UpdateOutcome:
-        """Fuse a pose measurement (x m, y m, yaw rad in F^W) with its 3x3 covariance."""
+    def _start(self, t: float, x: FloatArray, P: FloatArray) -> None:
+        """Begin tracking at ``t`` from state ``x`` with covariance ``P``."""
+
+    @abstractmethod
+    def _process(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
+        """Fuse a checked measurement of ``kind`` "corners" or "pose" taken at ``t``."""
 
     @abstractmethod
     def update_control(self, t: float, v_left: float, v_right: float) -> None:

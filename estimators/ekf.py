@@ -26,8 +26,6 @@ from estimators.base import Tracker
 from estimators.camera import CornerCamera
 from estimators.measurement import (
     POSE_H,
-    check_corners,
-    check_pose,
     check_time,
     check_track_speeds,
     chi2_gates,
@@ -134,30 +132,6 @@ class EkfTracker(Tracker):
             self._t = t
 
     # ------------------------------------------------------------------------------ inputs
-    def update_corners(self, t: float, pixels: ArrayLike, visible: ArrayLike,
-                       sigma_px: ArrayLike = 2.2) -> UpdateOutcome:
-        t = check_time(t)
-        px, vis, sigma = check_corners(pixels, visible, sigma_px)
-        if not self._initialised:
-            start = self._start_from_corners(px, vis, sigma)
-            if start is None:
-                return UpdateOutcome(False, "not initialised")
-            x, P = self._initial_state(start[0], start[1], 0.0, 0.0, (1.0, 1.0))
-            self._start(t, x, P)
-            self._counts["updates"] += 1
-            return UpdateOutcome(True, "initialised", used_corners=int(vis.sum()))
-        return self._ingest(t, "corners", (px, vis, sigma))
-
-    def update_pose(self, t: float, pose_xy_yaw: ArrayLike, cov: ArrayLike) -> UpdateOutcome:
-        t = check_time(t)
-        z, R = check_pose(pose_xy_yaw, cov)
-        if not self._initialised:
-            x, P = self._initial_state(z, R, 0.0, 0.0, (1.0, 1.0))
-            self._start(t, x, P)
-            self._counts["updates"] += 1
-            return UpdateOutcome(True, "initialised", dof=3)
-        return self._ingest(t, "pose", (z, R))
-
     def update_control(self, t: float, v_left: float, v_right: float) -> None:
         t = check_time(t)
         vl, vr = check_track_speeds(v_left, v_right)
@@ -171,7 +145,7 @@ class EkfTracker(Tracker):
             self._refilter(self._restore_index(t, strict=False))
 
     # ------------------------------------------------------------------------ processing
-    def _ingest(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
+    def _process(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
         if t < self._t - self.max_measurement_age_s or t < self._anchor[0]:
             self._counts["too_old"] += 1
             logger.debug("EKF: %s at t=%.3f s dropped, older than %.3f s before t=%.3f s",

@@ -38,8 +38,6 @@ from estimators.base import Tracker
 from estimators.camera import CornerCamera
 from estimators.measurement import (
     POSE_H,
-    check_corners,
-    check_pose,
     check_time,
     check_track_speeds,
     chi2_gates,
@@ -230,31 +228,6 @@ class FixedLagSmootherTracker(Tracker):
         self._commands.add(TrackCommand(t, vl, vr))
         self._commands.prune(self._times[0] if self._initialised else t)
 
-    def update_corners(self, t: float, pixels: ArrayLike, visible: ArrayLike,
-                       sigma_px: ArrayLike = 2.2) -> UpdateOutcome:
-        t = check_time(t)
-        px, vis, sigma = check_corners(pixels, visible, sigma_px)
-        if not self._initialised:
-            start = self._start_from_corners(px, vis, sigma)
-            if start is None:
-                return UpdateOutcome(False, "not initialised")
-            x, P = self._initial_state(start[0], start[1], 0.0, 0.0, (1.0, 1.0))
-            self._start(t, x, P)
-            self._counts["updates"] += 1
-            return UpdateOutcome(True, "initialised", used_corners=int(vis.sum()))
-        return self._measure(t, "corners", (px, vis, sigma))
-
-    def update_pose(self, t: float, pose_xy_yaw: ArrayLike, cov: ArrayLike) -> UpdateOutcome:
-        t = check_time(t)
-        z, R = check_pose(pose_xy_yaw, cov)
-        if not self._initialised:
-            x, P = self._initial_state(z, R, 0.0, 0.0, (1.0, 1.0))
-            self._start(t, x, P)
-            self._counts["updates"] += 1
-            return UpdateOutcome(True, "initialised", dof=3)
-        return self._measure(t, "pose", (z, R))
-
-    # ------------------------------------------------------------------------ processing
     def _robust(self, base: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
         if self.robust == "none":
             return base
@@ -277,7 +250,7 @@ class FixedLagSmootherTracker(Tracker):
         return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(Q), [ka, kb],
                                   _motion_error(self.motion, ta, tb, cmds))
 
-    def _measure(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
+    def _process(self, t: float, kind: str, data: tuple) -> UpdateOutcome:
         newest_t = self._times[-1]
         late = t < newest_t - SAME_STATE_S
         if t < self._t - self.max_measurement_age_s or (late and t < self._times[0] - SAME_STATE_S):
