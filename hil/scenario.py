@@ -195,8 +195,8 @@ class Scenario:
         from hil.ecu_faults import FaultInjector
         from hil.plant import CrawlerPlant, PlantParams
         from hil.render import SimulatedCamera, jitter_camera
-        from recovery.can.link import CommandLink
         from recovery.calibration import Calibration
+        from recovery.can.link import CommandLink
         from recovery.can.protocol import Protocol, TrackMode
         from recovery.system import MODE_STOP, RecoverySystem
 
@@ -282,6 +282,8 @@ class Scenario:
             if status is not None and system.tracker is not None:
                 system.observe_tracks(t, status.left, status.right)
             link_ok = health.ok or (health.state.value == "STARTING")
+            # The ECU reports HEARTBEAT until the link's first heartbeats reach it (start-up,
+            # not a fault of the run); after that every blocking fault holds the supervisor.
             ugv_fault = bool(status is not None and status.stopped_by_fault and t > 0.5)
             if image is not None:
                 step = system.step(image, t, link_ok=link_ok, ugv_fault=ugv_fault)

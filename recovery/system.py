@@ -164,10 +164,8 @@ class RecoverySystem:
         with self._lock:
             if self.tracker is None or not self.tracker.initialised:
                 return None
-            est = self.tracker.estimate()
-            T = self.scene.ugv_pose(est.x + est.v * -math.sin(est.yaw) * max(t - est.t, 0.0),
-                                    est.y + est.v * math.cos(est.yaw) * max(t - est.t, 0.0),
-                                    est.yaw + est.omega * max(t - est.t, 0.0))
+            est = self.tracker.estimate(max(t, self.tracker.time))  # the motion model's
+            T = self.scene.ugv_pose(est.x, est.y, est.yaw)
         px, front = self.scene.project_corners(T)
         return px if front.all() else None
 
