@@ -18,8 +18,15 @@ import torch
 from torch.utils.data import Dataset
 
 from recovery.kpnet import MEAN_RGB, STD_RGB
-from recovery.kpnet.augment import (AugmentSpec, apply_affine, letterbox_affine, photometric,
-                                    sample_affine, valid_cells, warp_image)
+from recovery.kpnet.augment import (
+    AugmentSpec,
+    apply_affine,
+    letterbox_affine,
+    photometric,
+    sample_affine,
+    valid_cells,
+    warp_image,
+)
 from recovery.kpnet.targets import TargetSpec, make_targets, output_size
 
 #: Padding colour (BGR) of the letterbox and of warped-in borders: the ImageNet mean.
