@@ -54,3 +54,22 @@ def test_a_failing_camera_stops_the_runner():
     runner.stop()
     assert isinstance(runner.error, OSError)
     assert sent[-1].mode == "stop"
+
+
+def test_roi_prediction_follows_the_track():
+    from recovery.calibration import Calibration
+    from recovery.geometry import invert_transform
+    from recovery.keypoints.types import UgvDetection
+
+    config = load_config()
+    scene = Scene.from_config(config)
+    system = RecoverySystem(config, calibration=Calibration(invert_transform(scene.T_cam_world),
+                                                            0.0, 0))
+    assert system.predicted_corners(0.0) is None  # no track yet
+    for i in range(5):
+        px, _ = scene.project_corners(scene.ugv_pose(0.5, 3.0, 0.3))
+        det = UgvDetection(corners=px, present=np.ones(4, bool), inferred=np.zeros(4, bool),
+                           scores=np.ones(4), score=1.0)
+        system.observe(det, 0.1 * i)
+    predicted = system.predicted_corners(0.5)
+    np.testing.assert_allclose(predicted, px, atol=3.0)
