@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hil.poses import FrameSample, sample_frames
+from hil.poses import MIX_KINDS, FrameSample, sample_frames
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
@@ -41,8 +41,8 @@ class DatasetError(ValueError):
     """Bad output directory or arguments for the dataset writer."""
 
 
-def parse_splits(text: str) -> dict[str, float]:
-    """``"train:0.75,val:0.25"`` -> {"train": 0.75, "val": 0.25} (shares normalised to 1)."""
+def _parse_shares(text: str, option: str, example: str, allow_zero: bool) -> dict[str, float]:
+    """``"a:0.75,b:0.25"`` -> {"a": 0.75, "b": 0.25}; errors name ``option`` and the item."""
     out: dict[str, float] = {}
     for item in text.split(","):
         item = item.strip()
@@ -51,20 +51,42 @@ def parse_splits(text: str) -> dict[str, float]:
         name, sep, share = item.partition(":")
         name = name.strip()
         if not sep or not name or not name.replace("_", "").replace("-", "").isalnum():
-            raise DatasetError(f"--split item {item!r}: expected NAME:SHARE, e.g. train:0.75")
+            raise DatasetError(f"{option} item {item!r}: expected NAME:SHARE, e.g. {example}")
         try:
             value = float(share)
         except ValueError:
-            raise DatasetError(f"--split item {item!r}: share {share!r} is not a number") from None
-        if not math.isfinite(value) or value <= 0:
-            raise DatasetError(f"--split item {item!r}: share must be > 0")
+            raise DatasetError(f"{option} item {item!r}: share {share!r} is not a number") \
+                from None
+        if not math.isfinite(value) or value < 0 or (value == 0 and not allow_zero):
+            raise DatasetError(f"{option} item {item!r}: share must be "
+                               f"{'>= 0' if allow_zero else '> 0'}")
         if name in out:
-            raise DatasetError(f"--split: split {name!r} given twice")
+            raise DatasetError(f"{option}: {name!r} given twice")
         out[name] = value
     if not out:
-        raise DatasetError("--split: no splits given")
+        raise DatasetError(f"{option}: nothing given")
+    return out
+
+
+def parse_splits(text: str) -> dict[str, float]:
+    """``"train:0.75,val:0.25"`` -> {"train": 0.75, "val": 0.25} (shares normalised to 1)."""
+    out = _parse_shares(text, "--split", "train:0.75", allow_zero=False)
     total = sum(out.values())
     return {k: v / total for k, v in out.items()}
+
+
+def parse_mix(text: str) -> dict[str, float]:
+    """``"random:0.3,dock:0.15"`` -> the frame-kind shares of :func:`hil.poses.sample_frames`
+    (kinds in ``hil.poses.MIX_KINDS``; shares of frames, summing to <= 1; drives fill the rest;
+    a kind left out gets no frames)."""
+    out = _parse_shares(text, "--mix", "dock:0.15", allow_zero=True)
+    unknown = sorted(set(out) - set(MIX_KINDS))
+    if unknown:
+        raise DatasetError(f"--mix: unknown frame kinds {unknown} (known: {', '.join(MIX_KINDS)})")
+    if sum(out.values()) > 1.0 + 1e-9:
+        raise DatasetError(f"--mix: shares sum to {sum(out.values()):.3f} > 1 (drives fill the "
+                           "rest)")
+    return out
 
 
 def assign_splits(samples: Sequence[FrameSample], splits: dict[str, float], seed: int
@@ -206,12 +228,16 @@ class WriteOptions:
     image_format: str = "jpg"
     jpeg_quality: int = 95
     camera_jitter: bool = True
+    mix: dict[str, float] | None = None
 
     def manifest(self) -> dict:
-        return {"format_version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION,
-                "n": self.n, "seed": self.seed,
-                "splits": self.splits, "image_format": self.image_format,
-                "jpeg_quality": self.jpeg_quality, "camera_jitter": self.camera_jitter}
+        out = {"format_version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION,
+               "n": self.n, "seed": self.seed,
+               "splits": self.splits, "image_format": self.image_format,
+               "jpeg_quality": self.jpeg_quality, "camera_jitter": self.camera_jitter}
+        if self.mix is not None:  # absent for the default mix (older renders stay resumable)
+            out["mix"] = self.mix
+        return out
 
 
 def _prepare_out(out: Path, opts: WriteOptions, force: bool) -> bool:
@@ -295,12 +321,13 @@ def _camera_record(scene: Scene) -> dict:
 def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, float] | None = None,
                   force: bool = False, workers: int = 2, config_path: str | None = None,
                   image_format: str = "jpg", jpeg_quality: int = 95, camera_jitter: bool = True,
-                  progress: bool = True) -> dict[str, Path]:
+                  progress: bool = True, mix: dict[str, float] | None = None) -> dict[str, Path]:
     """Render ``n`` frames into ``out`` as COCO keypoint files; returns {split: json path}.
 
     Resumes a previous run with the same arguments; a non-empty ``out`` that is not such a run
     is a :class:`DatasetError` unless ``force``. ``workers`` processes render in parallel
-    (1 = in this process).
+    (1 = in this process). ``mix``: frame-kind shares for :func:`hil.poses.sample_frames`
+    (None: its default mix).
     """
     if n <= 0:
         raise DatasetError(f"--n must be > 0, got {n}")
@@ -310,12 +337,16 @@ def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, floa
         raise DatasetError(f"JPEG quality must be in 1..100, got {jpeg_quality}")
     splits = splits or {"train": 0.75, "val": 0.25}
     opts = WriteOptions(n=n, seed=seed, splits=dict(splits), image_format=image_format,
-                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter)
+                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter,
+                        mix=None if mix is None else dict(mix))
     out = Path(out)
     resuming = _prepare_out(out, opts, force)
     from recovery.config import load_config
     scene = Scene.from_config(load_config(config_path) if config_path else load_config())
-    samples = sample_frames(n, seed, scene)
+    try:
+        samples = sample_frames(n, seed, scene, mix=opts.mix)
+    except ValueError as exc:
+        raise DatasetError(str(exc)) from None
     split_of = assign_splits(samples, opts.splits, seed)
     for name in opts.splits:
         (out / "images" / name).mkdir(parents=True, exist_ok=True)

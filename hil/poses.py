@@ -3,8 +3,9 @@
 A dataset is a list of :class:`FrameSample`: continuous drives from far to near towards the camera
 (and some departures), from various directions, forwards and in reverse; random placements with
 random yaw over the whole view (about 0.5 to 8 m in front of the frame with the defaults); frames
-with the UGV partly out of view; frames flagged for an occluder; two-UGV frames; and negatives
-with no UGV. World frame F^W, metres, radians (yaw = 0 faces world +Y).
+with the UGV partly out of view; frames flagged for an occluder; two-UGV frames; negatives
+with no UGV; and (kind "dock", off by default) the UGV on or just in front of the hanging
+frame, lined up with it as in the last metres of a recovery. World frame F^W, metres, radians (yaw = 0 faces world +Y).
 
 Deterministic: ``sample_frames(n, seed, scene)`` returns the same list for the same arguments.
 """
@@ -26,6 +27,12 @@ OCCLUDED_SHARE = 0.14
 DRIVE_FRAMES = (6, 21)
 #: Nearest and farthest UGV centre, metres along world Y in front of the camera mount.
 Y_RANGE = (-0.2, 8.8)
+#: Kinds a mix may name (drives fill the rest).
+MIX_KINDS = ("random", "edge", "negative", "multi", "dock")
+#: "dock" frames: centre along world Y (m), lateral and heading spread (m, rad), and the share
+#: facing the camera (yaw = pi; the rest back onto the frame, yaw about 0, as the entry does).
+DOCK_Y = (-0.1, 1.8)
+DOCK_X_SIGMA, DOCK_YAW_SIGMA, DOCK_FACING_SHARE = 0.10, 0.15, 0.2
 
 
 @dataclass(frozen=True)
@@ -88,6 +95,19 @@ def _random_xy(rng: np.random.Generator, view: ViewChecker, yaw: float, need: in
     return None
 
 
+def _dock_placement(rng: np.random.Generator, view: ViewChecker, tries: int = 50
+                    ) -> UgvPlacement | None:
+    """The UGV on or just in front of the frame, roughly lined up with it, >= 2 corners seen."""
+    for _ in range(tries):
+        y = DOCK_Y[0] + (DOCK_Y[1] - DOCK_Y[0]) * rng.random() ** 1.5
+        x = rng.normal(0.0, DOCK_X_SIGMA)
+        yaw = rng.normal(0.0, DOCK_YAW_SIGMA) + (math.pi if rng.random() < DOCK_FACING_SHARE
+                                                 else 0.0)
+        if view.corners_in_view(x, y, yaw) >= 2:
+            return UgvPlacement(float(x), float(y), _wrap(yaw))
+    return None
+
+
 def _drive(rng: np.random.Generator, view: ViewChecker, start_index: int, group: int,
            n_frames: int) -> list[FrameSample]:
     """Frames along one continuous drive (Bezier path) from far to near, or near to far."""
@@ -135,6 +155,9 @@ def sample_frames(n: int, seed: int, scene: Scene, mix: dict[str, float] | None 
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
     mix = dict(DEFAULT_MIX if mix is None else mix)
+    unknown = set(mix) - set(MIX_KINDS)
+    if unknown:
+        raise ValueError(f"unknown frame kinds {sorted(unknown)} in mix (known: {MIX_KINDS})")
     if sum(mix.values()) > 1.0 + 1e-9 or min(mix.values(), default=0) < 0:
         raise ValueError(f"mix shares must be >= 0 and sum to <= 1, got {mix}")
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9053])
@@ -154,6 +177,12 @@ def sample_frames(n: int, seed: int, scene: Scene, mix: dict[str, float] | None 
             frames.extend(_drive(rng, view, i, group, m))
         elif kind == "negative":
             frames.append(FrameSample(i, "negative", group, ()))
+        elif kind == "dock":
+            placement = _dock_placement(rng, view)
+            if placement is None:
+                continue
+            frames.append(FrameSample(i, "dock", group, (placement,),
+                                      bool(rng.random() < OCCLUDED_SHARE)))
         elif kind == "edge":
             yaw = float(rng.uniform(-math.pi, math.pi))
             xy = _random_xy(rng, view, yaw, need=1, max_in=3)

@@ -30,6 +30,10 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     parser.add_argument("--jpeg-quality", type=int, default=95, help="JPEG quality (default 95)")
     parser.add_argument("--no-camera-jitter", action="store_true",
                         help="use the configured camera pose exactly (default: +-1.5 deg, 3 cm)")
+    parser.add_argument("--mix", metavar="KIND:SHARE,...",
+                        help="frame-kind shares (kinds random, edge, negative, multi, dock; "
+                             "drives fill the rest; default random:0.3,edge:0.09,negative:0.08,"
+                             "multi:0.03)")
     parser.add_argument("--config", help="configuration TOML (default: shipped defaults)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -39,6 +43,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
 def run(args: argparse.Namespace) -> int:
     from hil.dataset import (
         DatasetError,
+        parse_mix,
         parse_splits,
         preview_from_dataset,
         preview_rendered,
@@ -58,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
                               force=args.force, workers=args.workers, config_path=args.config,
                               image_format=args.format, jpeg_quality=args.jpeg_quality,
                               camera_jitter=not args.no_camera_jitter,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress,
+                              mix=None if args.mix is None else parse_mix(args.mix))
         for split, p in paths.items():
             print(f"{split}: {p}")
         if args.preview:

@@ -28,7 +28,8 @@ def _hw(text: str) -> tuple[int, int] | None:
 def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", required=True, help="training COCO keypoint JSON")
+    p.add_argument("--data", required=True, nargs="+",
+                   help="training COCO keypoint JSON file(s); several are concatenated")
     p.add_argument("--val", help="validation COCO keypoint JSON (whole frames)")
     p.add_argument("--model", choices=("full", "star"), default="full")
     p.add_argument("--out", required=True, help="output folder (checkpoints, log.csv, log.json)")
@@ -64,6 +65,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> ar
                    help="cosine over the planned steps, or over --time-limit-min (wall clock)")
     p.add_argument("--no-augment", action="store_true")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
+    p.add_argument("--init", metavar="CKPT",
+                   help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
+                        "and schedule (the architecture options must match it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     return p
@@ -86,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
         bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
         val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
-        augment=not args.no_augment)
+        augment=not args.no_augment, init=args.init)
     trainer = Trainer(cfg, resume=args.resume)
     last = trainer.run(progress=not args.no_progress)
     print(json.dumps(last, sort_keys=True))

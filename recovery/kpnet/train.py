@@ -40,7 +40,7 @@ LOG_FIELDS = ("epoch", "steps", "samples_seen", "lr", "bg_fraction", "train_loss
 class TrainConfig:
     """Everything a run needs; saved in every checkpoint. Lengths in input pixels."""
 
-    data: str
+    data: str | tuple[str, ...]
     out: str
     val: str | None = None
     model: str = "full"
@@ -75,8 +75,13 @@ class TrainConfig:
     time_limit_min: float | None = None
     schedule: str = "steps"
     augment: bool = True
+    init: str | None = None
 
     def __post_init__(self) -> None:
+        if isinstance(self.data, (list, tuple)):
+            if not self.data:
+                raise ValueError("data needs at least one COCO keypoint file")
+            self.data = tuple(str(d) for d in self.data)
         if self.optimizer not in ("adamw", "sgd"):
             raise ValueError(f"optimizer must be 'adamw' or 'sgd', got {self.optimizer!r}")
         if self.schedule not in ("steps", "time"):
@@ -205,7 +210,9 @@ class Trainer:
         np.random.seed(cfg.seed)
         self.out = Path(cfg.out)
         self.out.mkdir(parents=True, exist_ok=True)
-        train_samples = train_samples if train_samples is not None else samples_from_coco(cfg.data)
+        if train_samples is None:
+            files = cfg.data if isinstance(cfg.data, tuple) else (cfg.data,)
+            train_samples = [s for f in files for s in samples_from_coco(f)]
         if val_samples is None and cfg.val:
             val_samples = samples_from_coco(cfg.val)
         self.train_ds = KeypointDataset(train_samples, cfg.augment_spec(True), cfg.target_spec(),
@@ -235,8 +242,12 @@ class Trainer:
         self.best = math.inf
         self.epoch_loss: list[float] = []
         self.epoch_parts: list[tuple[float, float]] = []
+        if resume and cfg.init:
+            raise ValueError("give either resume (continue a run) or init (start from weights)")
         if resume:
             self._load(resume)
+        elif cfg.init:
+            self._init_weights(cfg.init)
 
     # ------------------------------------------------------------------ schedule / data
     def lr_at(self, step: int) -> float:
@@ -300,6 +311,16 @@ class Trainer:
         torch.set_rng_state(ck["torch_rng"])
         log.info("resumed %s at epoch %d batch %d (%.1f min trained)", path, self.epoch,
                  self.next_batch, self.elapsed / 60)
+
+    def _init_weights(self, path: str) -> None:
+        """Start from the model weights of checkpoint ``path`` (a fine-tune): the optimizer,
+        the schedule, the epoch count and the log start afresh."""
+        ck = torch.load(path, map_location="cpu", weights_only=False)
+        if KPNetSpec.from_dict(ck["spec"]) != self.spec:
+            raise ValueError(f"checkpoint {path} has another architecture than this config")
+        self.model.load_state_dict(ck["model"])
+        log.info("initialised from the weights of %s (%.1f min trained there)", path,
+                 ck.get("elapsed_s", 0.0) / 60)
 
     def _write_log(self) -> None:
         with open(self.out / "log.csv", "w", newline="") as f:

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from hil.dataset import DatasetError, assign_splits, parse_splits, write_dataset
+from hil.dataset import DatasetError, assign_splits, parse_mix, parse_splits, write_dataset
 from hil.poses import sample_frames
 from recovery.cli import main
 from recovery.coco import load_coco_keypoints
@@ -147,7 +147,7 @@ def test_splits() -> None:
     assert parse_splits("train:0.75,val:0.25") == {"train": 0.75, "val": 0.25}
     assert parse_splits("a:3,b:1") == {"a": 0.75, "b": 0.25}
     for bad, msg in (("train", "NAME:SHARE"), ("train:x", "not a number"), ("a:1,a:2", "twice"),
-                     ("a:-1", "> 0"), ("", "no splits")):
+                     ("a:-1", "> 0"), ("", "nothing given")):
         with pytest.raises(DatasetError, match=msg):
             parse_splits(bad)
     scene = Scene.from_config(load_config())
@@ -159,6 +159,26 @@ def test_splits() -> None:
     assert all(len(v) == 1 for v in by_group.values())          # a drive is never cut
     share = split.count("train") / len(split)
     assert 0.68 < share < 0.82
+
+
+def test_mix() -> None:
+    assert parse_mix("random:0.3, dock:0.2,edge:0") == {"random": 0.3, "dock": 0.2, "edge": 0.0}
+    for bad, msg in (("dock", "NAME:SHARE"), ("dock:-0.1", ">= 0"), ("docking:0.1", "unknown"),
+                     ("random:0.7,dock:0.5", "sum to 1.200"), ("", "nothing given")):
+        with pytest.raises(DatasetError, match=msg):
+            parse_mix(bad)
+
+
+def test_mix_is_part_of_the_render(tmp_path: Path) -> None:
+    out = tmp_path / "dock"
+    write_dataset(out, 6, seed=2, splits={"train": 1.0}, workers=1, progress=False,
+                  mix={"dock": 1.0})
+    manifest = json.loads((out / ".render" / "manifest.json").read_text())
+    assert manifest["mix"] == {"dock": 1.0}
+    coco = json.loads((out / "train.json").read_text())
+    assert len(coco["images"]) == 6 and len(coco["annotations"]) == 6  # one UGV per dock frame
+    with pytest.raises(DatasetError, match="other arguments"):     # another mix: not a resume
+        write_dataset(out, 6, seed=2, splits={"train": 1.0}, workers=1, progress=False)
 
 
 def test_cli(tmp_path: Path, capsys) -> None:

@@ -76,3 +76,23 @@ def test_bad_arguments(scene: Scene) -> None:
         sample_frames(-1, 0, scene)
     with pytest.raises(ValueError, match="mix"):
         sample_frames(5, 0, scene, mix={"random": 0.9, "edge": 0.5})
+
+
+def test_dock_frames_line_up_with_the_frame(scene: Scene) -> None:
+    frames = sample_frames(300, 4, scene, mix={"dock": 0.5, "negative": 0.1})
+    dock = [f for f in frames if f.kind == "dock"]
+    assert 0.35 < len(dock) / len(frames) < 0.65
+    assert not any(f.kind in ("random", "edge", "multi") for f in frames)  # left out: none
+    view = ViewChecker(scene)
+    for f in dock:
+        (u,) = f.ugvs
+        assert -0.1 <= u.y <= 1.8 and abs(u.x) < 0.6
+        facing = min(abs(u.yaw), abs(abs(u.yaw) - np.pi))     # lined up: yaw near 0 or pi
+        assert facing < 0.8
+        assert view.corners_in_view(u.x, u.y, u.yaw) >= 2
+    assert sum(abs(f.ugvs[0].y) < 0.3 for f in dock) > 10       # docked poses are among them
+
+
+def test_unknown_kind_in_mix(scene: Scene) -> None:
+    with pytest.raises(ValueError, match="unknown frame kinds"):
+        sample_frames(5, 0, scene, mix={"docking": 0.2})

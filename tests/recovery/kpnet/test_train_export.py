@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
-pytest.importorskip("recovery.coco", reason="recovery.coco (the COCO reader) is not built yet")
 
 from recovery.kpnet.augment import AugmentSpec, apply_affine  # noqa: E402
 from recovery.kpnet.dataset import KeypointDataset, samples_from_coco  # noqa: E402
@@ -79,6 +78,26 @@ def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
     assert hm.shape == (1, 5, 45, 80) and paf.shape == (1, 8, 45, 80)  # dynamic height/width
     import onnx
     assert onnx.load(str(out)).opset_import[0].version >= 17
+
+
+def test_init_starts_a_fresh_run_from_the_weights(tiny_coco, tmp_path):
+    base = dict(val=None, model="star", epoch_size=4, batch=2, crop=(64, 96),
+                input_hw=(96, 160), seed=1, warmup_steps=1, stages=1, threads=1)
+    t = Trainer(TrainConfig(data=str(tiny_coco), out=str(tmp_path / "a"), epochs=1, **base))
+    t.run(progress=False)
+    ck = str(tmp_path / "a" / "last.pt")
+    # two files concatenated; weights from the first run, optimizer and schedule afresh
+    cfg = TrainConfig(data=[str(tiny_coco), str(tiny_coco)], out=str(tmp_path / "b"), epochs=1,
+                      init=ck, **base)
+    t2 = Trainer(cfg)
+    assert len(t2.train_ds) == 2 * len(t.train_ds)
+    assert t2.epoch == 0 and t2.step == 0 and t2.elapsed == 0.0 and not t2.history
+    for name, value in t.model.state_dict().items():
+        assert torch.equal(value, t2.model.state_dict()[name]), name
+    with pytest.raises(ValueError, match="either resume"):
+        Trainer(cfg, resume=ck)
+    with pytest.raises(ValueError, match="another architecture"):
+        Trainer(TrainConfig(**{**cfg.__dict__, "stages": 2, "out": str(tmp_path / "c")}))
 
 
 def test_training_is_deterministic_for_a_seed(tiny_coco, tmp_path):
