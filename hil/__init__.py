@@ -1,1 +1,2 @@
-"""The world around the library: rendered camera, simulated UGV ECU, buses, scenarios, recordings."""
+"""The world around the library: rendered camera, simulated UGV ECU, buses, scenarios,
+recordings."""

@@ -5,7 +5,8 @@ A dataset is a list of :class:`FrameSample`: continuous drives from far to near 
 random yaw over the whole view (about 0.5 to 8 m in front of the frame with the defaults); frames
 with the UGV partly out of view; frames flagged for an occluder; two-UGV frames; negatives
 with no UGV; and (kind "dock", off by default) the UGV on or just in front of the hanging
-frame, lined up with it as in the last metres of a recovery. World frame F^W, metres, radians (yaw = 0 faces world +Y).
+frame, lined up with it as in the last metres of a recovery. World frame F^W, metres, radians
+(yaw = 0 faces world +Y).
 
 Deterministic: ``sample_frames(n, seed, scene)`` returns the same list for the same arguments.
 """

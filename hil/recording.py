@@ -7,7 +7,8 @@ schema (JPEG, base64 in JSON) and show as a video in Foxglove; the top-down pose
 
 Topics:
     /camera/image       foxglove.CompressedImage
-    /detection          {"t", "corners" (4x2 px, null where missing), "present", "inferred", "scores"}
+    /detection          {"t", "corners" (4x2 px, null where missing), "present", "inferred",
+                         "scores"}
     /estimate           {"t", "x", "y", "yaw", "v", "omega", "cov" (5x5)}
     /command            {"t", "v_left", "v_right", "status", "state"}
     /ground_truth       {"t", "x", "y", "yaw"}

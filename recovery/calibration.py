@@ -1,4 +1,5 @@
-"""CALIBRATE: the camera-to-world transform from the UGV standing on the frame, as the paper does it.
+"""CALIBRATE: the camera-to-world transform from the UGV standing on the frame, as the paper
+does it.
 
 F^W is defined as F^R while the UGV stands on the hanging frame before it leaves. The corner pixels
 of that pose over several frames are averaged (the scene is static, so averaging the pixels is the

@@ -62,7 +62,8 @@ class CameraConfig:
 
 @dataclass(frozen=True)
 class MountConfig:
-    """Camera optical centre in F^W (m) and attitude (deg): yaw about Z from +Y, pitch down, roll."""
+    """Camera optical centre in F^W (m) and attitude (deg): yaw about Z from +Y, pitch down,
+    roll."""
 
     x: float
     y: float
@@ -107,7 +108,8 @@ class TrackerConfig:
 
 @dataclass(frozen=True)
 class LimitsConfig:
-    """Track speed (m/s) and acceleration (m/s^2) limits, cruise speed, effective track gauge (m)."""
+    """Track speed (m/s) and acceleration (m/s^2) limits, cruise speed, effective track gauge
+    (m)."""
 
     track_speed_max: float
     track_accel_max: float
@@ -140,7 +142,8 @@ class SupervisorConfig:
 
 @dataclass(frozen=True)
 class CanConfig:
-    """CAN bus (python-can interface, channel, bitrate), message ids, rates (Hz) and timeouts (s)."""
+    """CAN bus (python-can interface, channel, bitrate), message ids, rates (Hz) and timeouts
+    (s)."""
 
     interface: str
     channel: str

@@ -105,8 +105,8 @@ def planar_pose(x: float, y: float, yaw: float, z: float) -> FloatArray:
 
 def ugv_corners(ugv: UgvConfig) -> FloatArray:
     """The 4 top-surface corners k1..k4 in F^R, (4, 3) metres, in the paper's order."""
-    w, l, h = ugv.width / 2, ugv.length / 2, ugv.height / 2
-    return np.array([[-w, l, h], [-w, -l, h], [w, -l, h], [w, l, h]])
+    w, half_len, h = ugv.width / 2, ugv.length / 2, ugv.height / 2
+    return np.array([[-w, half_len, h], [-w, -half_len, h], [w, -half_len, h], [w, half_len, h]])
 
 
 def ground_z(ugv: UgvConfig, frame: FrameConfig) -> float:
@@ -116,7 +116,8 @@ def ground_z(ugv: UgvConfig, frame: FrameConfig) -> float:
 
 def on_frame(x: ArrayLike, y: ArrayLike, frame: FrameConfig) -> NDArray[np.bool_] | bool:
     """Whether a UGV centre at world (x, y) stands on the hanging frame (inside its footprint)."""
-    inside = (np.abs(np.asarray(x)) <= frame.width / 2) & (np.abs(np.asarray(y)) <= frame.length / 2)
+    inside = (np.abs(np.asarray(x)) <= frame.width / 2) \
+        & (np.abs(np.asarray(y)) <= frame.length / 2)
     return bool(inside) if np.ndim(inside) == 0 else inside
 
 
@@ -224,7 +225,8 @@ class Scene:
         """From the configured mount, or from a calibrated ``T_world_cam``."""
         Twc = camera_pose_from_mount(config.mount) if T_world_cam is None else np.asarray(
             T_world_cam, dtype=float)
-        return cls(corners_ugv=ugv_corners(config.ugv), camera=CameraModel.from_config(config.camera),
+        return cls(corners_ugv=ugv_corners(config.ugv),
+                   camera=CameraModel.from_config(config.camera),
                    T_cam_world=invert_transform(Twc), ugv=config.ugv, frame=config.frame)
 
     def ugv_pose(self, x: float, y: float, yaw: float) -> FloatArray:

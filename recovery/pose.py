@@ -316,7 +316,8 @@ def solve_ground(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
             return _failed("ground", int(vis.sum()), 3)
         inv_z = 1.0 / P_c[:, 2]
         residual = ((P_c[:, :2] * inv_z[:, None] - measured) * f).reshape(-1)
-        dP = np.stack([np.broadcast_to(R_cw[:, 0], P_c.shape), np.broadcast_to(R_cw[:, 1], P_c.shape),
+        dP = np.stack([np.broadcast_to(R_cw[:, 0], P_c.shape),
+                       np.broadcast_to(R_cw[:, 1], P_c.shape),
                        (model @ dRz.T) @ R_cw.T], axis=2)  # (n, 3 coords, 3 params)
         du = (dP[:, 0, :] - P_c[:, 0:1] * inv_z[:, None] * dP[:, 2, :]) * inv_z[:, None] * f[0]
         dv = (dP[:, 1, :] - P_c[:, 1:2] * inv_z[:, None] * dP[:, 2, :]) * inv_z[:, None] * f[1]

@@ -9,7 +9,8 @@ import sys
 def add_parser(sub: argparse._SubParsersAction, name: str,
                help_text: str) -> argparse.ArgumentParser:
     parser = sub.add_parser(name, help=help_text, description=__doc__)
-    parser.add_argument("--check", metavar="FILE", help="validate FILE instead of printing defaults")
+    parser.add_argument("--check", metavar="FILE",
+                        help="validate FILE instead of printing defaults")
     parser.set_defaults(func=run)
     return parser
 

@@ -12,7 +12,8 @@ import json
 import sys
 
 
-def add_parser(sub: argparse._SubParsersAction, name: str, help_text: str) -> argparse.ArgumentParser:
+def add_parser(sub: argparse._SubParsersAction, name: str,
+               help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("checkpoint", help="training checkpoint (OUT/last.pt or OUT/best.pt)")

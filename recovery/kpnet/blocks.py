@@ -106,7 +106,8 @@ class DUC(nn.Module):
 class ResidualAdapter(nn.Module):
     """Prediction-branch block: bottleneck residual block with a parallel 1x1 adapter.
 
-    ``y = ReLU(x + F(x))`` with ``F = 1x1 (BN, ReLU) -> [dw kxk + 1x1 adapter] (BN, ReLU) -> 1x1 (BN)``;
+    ``y = ReLU(x + F(x))`` with
+    ``F = 1x1 (BN, ReLU) -> [dw kxk + 1x1 adapter] (BN, ReLU) -> 1x1 (BN)``;
     the adapter ``W_a`` runs beside the depth-wise k x k conv on the bottleneck features.
     """
 

@@ -102,10 +102,12 @@ def samples_from_coco(path: str | Path, check_images: bool = True) -> list[Sampl
 class KeypointDataset(Dataset):
     """Augmented (image, heatmaps, pafs) tensors; call :meth:`set_epoch` before each epoch."""
 
-    def __init__(self, samples: list[Sample], augment: AugmentSpec = AugmentSpec(),
-                 targets: TargetSpec = TargetSpec(), seed: int = 0) -> None:
+    def __init__(self, samples: list[Sample], augment: AugmentSpec | None = None,
+                 targets: TargetSpec | None = None, seed: int = 0) -> None:
         if not samples:
             raise ValueError("dataset has no images")
+        augment = augment if augment is not None else AugmentSpec()
+        targets = targets if targets is not None else TargetSpec()
         self.samples = samples
         self.augment = augment
         self.targets = targets

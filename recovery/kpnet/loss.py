@@ -3,7 +3,8 @@
 Per pixel of the output grid, a pixel counts when it is foreground (some corner target > 0 or
 some PAF target non-zero) or when it is drawn among the sampled background pixels (a share
 ``bg_fraction`` of them: the paper starts at 5 % and adds 2 % per epoch until all count).
-Loss = sum over stages of  mean_counted((hm - hm_t)^2) * w_hm + mean_counted((paf - paf_t)^2) * w_paf
+Loss = sum over stages of
+    mean_counted((hm - hm_t)^2) * w_hm + mean_counted((paf - paf_t)^2) * w_paf
 with w_hm = 1 and w_paf = 0.1; means are over counted pixels and channels.
 """
 

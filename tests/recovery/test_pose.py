@@ -42,7 +42,7 @@ def test_noiseless_corners_give_the_exact_pose(scene):
 def test_lm_avoids_the_ippe_offset_of_corners_off_the_plane(scene):
     """IPPE fed the corners at z = +H/2 has returned poses ~100 px off; our solve must not."""
     worst_raw, worst_ours = 0.0, 0.0
-    for T, px in poses(scene, seed=3):
+    for _, px in poses(scene, seed=3):
         ours = solve_lm(px, scene)
         worst_ours = max(worst_ours, ours.reproj_px)
         n, rvecs, tvecs, _ = cv2.solvePnPGeneric(scene.corners_ugv, px.reshape(-1, 1, 2),
@@ -59,7 +59,7 @@ def test_lm_avoids_the_ippe_offset_of_corners_off_the_plane(scene):
 
 def test_planar_ambiguity_keeps_the_upright_solution(scene):
     rng = np.random.default_rng(5)
-    for T, px in poses(scene, n=30, seed=5):
+    for _, px in poses(scene, n=30, seed=5):
         result = solve_lm(px + rng.normal(0, 2.2, px.shape), scene)
         assert result.T_world_ugv[2, 2] > 0.9  # the UGV's up axis points up
         assert result.ambiguity_ratio is None or result.ambiguity_ratio > 0

@@ -1,4 +1,5 @@
-"""Forward shapes for every flag combination, parameter / MAC counts, the loss, one training step."""
+"""Forward shapes for every flag combination, parameter / MAC counts, the loss, one training
+step."""
 
 from __future__ import annotations
 
