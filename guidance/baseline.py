@@ -114,7 +114,7 @@ class GracefulController(ControllerBase):
         if isinstance(common, TrackCommand):
             return common
         s, pose, u_prev = common
-        if self._ensure_path(pose, s, follow=False) or not self._legs:
+        if self._ensure_path(t, pose, s, follow=False) or not self._legs:
             self._build_legs()
         v, omega = 0.0, 0.0
         while self._leg < len(self._legs):

@@ -70,6 +70,11 @@ class ControllerParams:
     dock_window: number of consecutive measured poses averaged for the docked test.
     measurement_blend: in (0, 1]; 1 uses each measured pose as is, smaller values blend it with
     the model prediction from the previous step (a light observer against white state noise).
+    reference_lead: while the UGV is on the path, the reference's progress runs on with time,
+    at most this far (s) ahead of the point the UGV projects to. Without it the reference would
+    only move when the UGV does: a UGV at rest at the start of a turn in place, or a couple of
+    centimetres beside the end of a leg (a tracked vehicle cannot close a sideways offset by
+    driving on), sees a reference that asks for nothing and stays where it is.
     """
 
     period: float = 0.1
@@ -81,13 +86,15 @@ class ControllerParams:
     max_retries: int = 2
     dock_window: int = 5
     measurement_blend: float = 1.0
+    reference_lead: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period) and self.period > 0):
             raise ValueError(f"ControllerParams.period must be > 0 s, got {self.period}")
         if not (math.isfinite(self.delay) and self.delay >= 0):
             raise ValueError(f"ControllerParams.delay must be >= 0 s, got {self.delay}")
-        for name in ("lateral_tol", "longitudinal_tol", "yaw_tol", "settle_speed"):
+        for name in ("lateral_tol", "longitudinal_tol", "yaw_tol", "settle_speed",
+                     "reference_lead"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.measurement_blend <= 1:
@@ -121,6 +128,7 @@ class ControllerBase:
         """Forget the path, the sent commands, failure counts and the docked latch."""
         self._path: ReferencePath | None = None
         self._progress = 0.0
+        self._progress_t: float | None = None
         self._sent: deque[tuple[float, np.ndarray]] = deque(maxlen=64)
         self._last_u: np.ndarray | None = None
         self._docked = False
@@ -192,9 +200,10 @@ class ControllerBase:
         ul, ur = track_speeds(s[3], s[4], self.track)
         return self.limits.clip_speed(np.array([ul, ur]))
 
-    def _ensure_path(self, pose: np.ndarray, s: np.ndarray, follow: bool = True) -> bool:
+    def _ensure_path(self, t: float, pose: np.ndarray, s: np.ndarray, follow: bool = True) -> bool:
         """Plan when there is no path, when the pose has left it (``follow``: the controller tracks
-        the path itself) or for a retry; returns True when it re-planned."""
+        the path itself, and its progress along it is kept here) or for a retry; returns True
+        when it re-planned. ``t``: the control time (s)."""
         pp = self.path_params
         if self._path is not None and not follow:
             finished = self._progress >= self._path.t[-1] - 1e-6
@@ -205,12 +214,19 @@ class ControllerBase:
             self._retries += 1
         elif self._path is not None:
             t_proj, dist, dyaw = self._path.project(pose[0], pose[1], pose[2], self._progress)
-            self._progress = max(self._progress, t_proj) if dist < 0.05 else t_proj
+            if dist < 0.05:  # on the path: on with time, boundedly ahead of the UGV, never back
+                since = 0.0 if self._progress_t is None else max(0.0, t - self._progress_t)
+                ran_on = self._progress + since
+                lead = min(ran_on, t_proj + self.params.reference_lead)
+                self._progress = max(self._progress, t_proj, lead)
+            else:
+                self._progress = t_proj
+            self._progress_t = t
+            at_rest = abs(s[3]) < self.params.settle_speed and abs(s[4]) < 0.05
             i = int(np.searchsorted(self._path.t, self._progress, side="right") - 1)
             turning = self._path.direction[min(i, len(self._path.t) - 1)] == 0
             off = dist > pp.replan_distance or (dyaw > pp.replan_yaw and not turning)
             finished = self._progress >= self._path.t[-1] - 1e-6
-            at_rest = abs(s[3]) < self.params.settle_speed and abs(s[4]) < 0.05
             retry = (finished and at_rest and not self._docked_estimate(pose)
                      and self._retries < self.params.max_retries and self._path.label != "docked")
             if retry:
@@ -219,7 +235,7 @@ class ControllerBase:
                 return False
         v_sigma = abs(s[3]) + self.track.gauge / 2 * abs(s[4])
         self._path = plan_path(pose[0], pose[1], pose[2], self.frame, pp, start_speed=v_sigma)
-        self._progress = 0.0
+        self._progress, self._progress_t = 0.0, t
         return True
 
     def _stop_command(self, t: float, u_prev: np.ndarray) -> np.ndarray:

@@ -69,7 +69,7 @@ class MpcController(ControllerBase):
         if isinstance(common, TrackCommand):
             return common
         s, pose, u_prev = common
-        replanned = self._ensure_path(pose, s)
+        replanned = self._ensure_path(t, pose, s)
         x_init = np.array([pose[0], pose[1], pose[2], u_prev[0], u_prev[1]])
         refs = self.references(x_init)
         guess, warm = self._guess(x_init, refs, replanned, t)

@@ -255,3 +255,27 @@ def test_bad_params() -> None:
         MpcParams(horizon_steps=1)
     with pytest.raises(ValueError, match="max_failures"):
         MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS, max_failures=0)
+
+
+def _commands_at_rest_before_the_turn(reference_lead: float) -> list[tuple[float, float]]:
+    """Plan from far out facing the carrier; the UGV then sits at rest 2.3 cm beside the end of
+    the forward leg, where the path's next piece is the 180 deg turn in place at staging."""
+    ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(
+        reference_lead=reference_lead), PARAMS)
+    ctrl.step(0.0, (1.8, 6.4, math.radians(-164.0), 0.0, 0.0))
+    path = ctrl.reference_path
+    assert path.label == "fwd->staging(-Y)"
+    leg_end = int(np.flatnonzero(path.direction != 1)[0]) - 1
+    gap = np.hypot(path.x[:leg_end] - path.x[leg_end], path.y[:leg_end] - path.y[leg_end])
+    i = int(np.flatnonzero(gap > 0.02)[-1])
+    ctrl._progress = float(path.t[i])  # white box: the projection had followed the UGV to here
+    at_rest = (path.x[i] - 0.023, path.y[i], path.yaw[i], 0.0, 0.0)
+    return [(c.v_left, c.v_right) for c in (ctrl.step(0.1 * k, at_rest) for k in range(1, 16))]
+
+
+def test_the_reference_runs_on_when_the_ugv_waits_for_it() -> None:
+    """At rest where the reference asks for almost nothing, the MPC would wait for ever (seen in
+    a rendered closed-loop run: 40 s at staging); the reference's lead makes it turn."""
+    turning = [abs(left - right) for left, right in _commands_at_rest_before_the_turn(0.5)]
+    waiting = [abs(left - right) for left, right in _commands_at_rest_before_the_turn(1e-6)]
+    assert max(turning) > 0.1 and max(waiting) < 0.05

@@ -197,3 +197,7 @@ def test_cli(tmp_path: Path, capsys) -> None:
     assert main(["render", "--preview", str(sheet2), "--seed", "1"]) == 0
     im = cv2.imread(str(sheet2))
     assert im.shape == (4 * 180, 4 * 320, 3)
+    capsys.readouterr()
+    assert main(["render", "--n", "3", "--out", str(tmp_path / "m"), "--mix", "docked:0.5",
+                 "--no-progress"]) == 2
+    assert "unknown frame kinds ['docked']" in capsys.readouterr().err
