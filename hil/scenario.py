@@ -47,7 +47,8 @@ class ScenarioParams:
         camera_rate_hz: camera frames per simulated second (the system steps on each).
         physics_dt: world step (s); ECU and CAN link are serviced at this rate.
         max_time_s: give up after this much simulated time after calibration.
-        calibration_s: time the UGV stands on the frame at the start (CALIBRATE).
+        calibration_s: time the UGV stands on the frame at the start (CALIBRATE; none with
+            ``calibration="mount"``).
         corner_noise_px, outlier_rate, dropout_rate: synthetic perception only.
         slip: the plant's nominal longitudinal slip; terrain_slip_sigma its terrain noise.
         mount_error: perturb the true camera pose from the configured mount (calibration fixes
@@ -262,7 +263,10 @@ class Scenario:
             self.recording.write("/calibration", 0.0, {
                 "T_world_cam_true": invert_transform(scene.T_cam_world)})
         while True:
-            if not placed and system.calibration is not None and t >= p.calibration_s:
+            # A saved calibration ("mount") needs no CALIBRATE frames: the UGV starts coming
+            # back at once (on the frame it would be seen docked before it ever left).
+            calibrating = p.calibration == "detect" and t < p.calibration_s
+            if not placed and system.calibration is not None and not calibrating:
                 plant.set_pose(*start)
                 placed, approach_t0 = True, t
                 log.info("%.2f s calibrated; the UGV comes back from (%.2f, %.2f) m, yaw %.0f deg",

@@ -64,7 +64,12 @@ class Command:
 
 @dataclass(frozen=True)
 class StepResult:
-    """Everything one step decided (times in s, poses in F^W, latencies in ms)."""
+    """Everything one step decided (times in s, poses in F^W, latencies in ms).
+
+    ``roi``: the crop (x0, y0, x1, y1) of the image, pixels, that the detector searched (ROI mode
+    around the tracker's prediction), or None when it searched the whole image (or there was no
+    image: :meth:`RecoverySystem.step_detection`).
+    """
 
     t: float
     state: State
@@ -75,6 +80,7 @@ class StepResult:
     reference_path: np.ndarray | None
     predicted: np.ndarray | None
     latency_ms: dict[str, float] = field(default_factory=dict)
+    roi: tuple[int, int, int, int] | None = None
 
 
 class RecoverySystem:
@@ -287,7 +293,8 @@ class RecoverySystem:
         state, command, estimate, control_latency = self.control(t, link_ok, ugv_fault)
         latency.update(control_latency)
         latency["step"] = (time.perf_counter() - start) * 1e3
-        return self._result(t, state, result.best, measurement, estimate, command, latency)
+        return self._result(t, state, result.best, measurement, estimate, command, latency,
+                            result.roi)
 
     def step_detection(self, detection: UgvDetection | None, t: float,
                        image_size: tuple[int, int] | None = None, link_ok: bool = True,
@@ -300,9 +307,10 @@ class RecoverySystem:
         latency["step"] = (time.perf_counter() - start) * 1e3
         return self._result(t, state, detection, measurement, estimate, command, latency)
 
-    def _result(self, t, state, detection, measurement, estimate, command, latency) -> StepResult:
+    def _result(self, t, state, detection, measurement, estimate, command, latency,
+                roi=None) -> StepResult:
         path = self.controller.reference_path
         ref = None if path is None else np.column_stack([path.x, path.y])
         predicted = self.controller.predicted_trajectory() if state.moving else None
         return StepResult(t, state, detection, measurement, estimate, command, ref, predicted,
-                          latency)
+                          latency, roi)

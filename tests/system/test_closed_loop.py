@@ -1,5 +1,6 @@
-"""The whole system in closed loop on the virtual CAN bus (synthetic perception: noisy true
-corners, so it runs without the network and fast enough for CI)."""
+"""The whole system in closed loop on the virtual CAN bus: with synthetic perception (noisy true
+corners: fast, both trackers) and once with nothing replaced (rendered frames, the shipped
+UGV-KPNet* in onnxruntime, the paper's CALIBRATE from detections)."""
 
 import math
 
@@ -28,6 +29,25 @@ def test_closed_loop_run_docks(tracker, tmp_path):
     estimates = list(read_recording(tmp_path / "run.mcap", topics=("/estimate",)))
     assert len(estimates) > 100
     assert (tmp_path / "can.log").stat().st_size > 10_000
+
+
+def test_rendered_closed_loop_run_docks():
+    """Rendered camera -> shipped detector -> EKF -> supervisor + MPC -> CAN -> ECU -> plant."""
+    config = load_config()
+    params = ScenarioParams(seed=3, perception="rendered", max_time_s=45.0)
+    searched: list[tuple[str, object]] = []
+    result = Scenario(config, params,
+                      on_frame=lambda f, image, step: searched.append((f.state, step.roi))).run()
+    assert result.docked, result.summary()
+    assert abs(result.lateral_err_cm) <= 3.0 and abs(result.yaw_err_deg) <= 2.0
+    assert result.detection_rate > 0.8
+    assert result.calibration_error_cm < 10.0       # CALIBRATE found the jittered camera
+    states = [b for _, _, b, _ in result.transitions]
+    assert states[0] == "WAIT" and states[-1] == "DOCKED"
+    # ROI mode ran once the UGV was tracked: most frames searched a crop, not the whole image
+    tracked = [roi for state, roi in searched if state in ("APPROACH", "ENTER")]
+    assert sum(roi is not None for roi in tracked) > 0.8 * len(tracked)
+    assert all(roi is None for state, roi in searched if state == "CALIBRATE")
 
 
 def test_vehicle_stops_when_the_link_is_cut(tmp_path):
