@@ -14,7 +14,10 @@ One step is two halves, usable apart (the threaded runner and replay do):
 
 Before the first UGV track the system calibrates (state CALIBRATE): the UGV stands on the frame,
 and ``calibration_frames`` complete detections give the camera-to-world transform (the paper's
-definition, :mod:`recovery.calibration`); a saved calibration skips that.
+definition, :mod:`recovery.calibration`); a saved calibration skips that. The configured mount
+says where the docked UGV's corners must appear: CALIBRATE searches that region (ROI mode) and
+keeps only detections whose four corners all lie within ``calibration_gate_px`` of where the
+mount puts them (a stray detection elsewhere never enters the calibration).
 
 Frames: the estimate and all poses are in F^W (m, rad); pixels are those of the image given.
 Nothing here reads the wall clock except to time its own stages (``latency_ms``).
@@ -100,13 +103,16 @@ class RecoverySystem:
         actuation_delay: command-to-motion delay to compensate (s).
         solver_deadline_s: an MPC solve slower than this (wall clock) counts as failed; None
             for none (simulations in simulated time, where wall-clock time means nothing).
+        calibration_gate_px: a calibration detection counts only when each corner lies this
+            close (px) to where the configured mount projects the docked UGV's corner.
     """
 
     def __init__(self, config: Config, calibration: Calibration | None = None, *,
                  tracker: str | None = None, controller: str = "mpc", detector: Any = None,
                  calibration_frames: int = 10, use_roi: bool = True,
                  control_period: float = 0.1, actuation_delay: float = 0.0,
-                 solver_deadline_s: float | None = 0.05) -> None:
+                 solver_deadline_s: float | None = 0.05,
+                 calibration_gate_px: float = 40.0) -> None:
         from guidance.factory import make_controller
 
         self.config = config
@@ -117,6 +123,9 @@ class RecoverySystem:
             raise ValueError(f"controller must be 'mpc' or 'baseline', got {controller!r}")
         if calibration_frames < 1:
             raise ValueError(f"calibration_frames must be >= 1, got {calibration_frames}")
+        if not calibration_gate_px > 0:
+            raise ValueError(f"calibration_gate_px must be > 0, got {calibration_gate_px}")
+        self.calibration_gate_px = float(calibration_gate_px)
         self.controller_kind = controller
         self.calibration_frames = calibration_frames
         self.use_roi = use_roi
@@ -175,15 +184,23 @@ class RecoverySystem:
         px, front = self.scene.project_corners(T)
         return px if front.all() else None
 
+    def expected_docked_corners(self) -> np.ndarray:
+        """Pixels (4, 2) of k1..k4 of the UGV docked on the frame, seen from the configured
+        mount (where CALIBRATE looks for them)."""
+        px, _ = self.scene.project_corners(np.eye(4))  # F^W is F^R of the docked UGV
+        return px
+
     def perceive(self, image: np.ndarray, t: float) -> tuple[DetectionResult, str, dict]:
         """Detect in ``image`` (BGR uint8, any size of the camera's aspect ratio) and update the
         tracker. Returns the detection result, what the tracker did, and stage latencies (ms)."""
         roi = None
-        if self.use_roi and self.supervisor.state not in (State.CALIBRATE, State.DOCKED):
+        h, w = image.shape[:2]
+        scale = np.array([w / self.scene.camera.width, h / self.scene.camera.height])
+        if self.calibration is None:
+            roi = (self.expected_docked_corners() + 0.5) * scale - 0.5
+        elif self.use_roi and self.supervisor.state is not State.DOCKED:
             predicted = self.predicted_corners(t)
             if predicted is not None:
-                h, w = image.shape[:2]
-                scale = np.array([w / self.scene.camera.width, h / self.scene.camera.height])
                 roi = (predicted + 0.5) * scale - 0.5
         start = time.perf_counter()
         result = self.detector.detect(image, roi=roi)
@@ -211,7 +228,8 @@ class RecoverySystem:
         visible = detection.visible_mask()
         with self._lock:
             if self.calibration is None:
-                if visible.all():
+                gap = np.linalg.norm(px - self.expected_docked_corners(), axis=1)
+                if visible.all() and bool(np.all(gap <= self.calibration_gate_px)):
                     self._calibration_px.append(px)
                 if len(self._calibration_px) >= self.calibration_frames:
                     self.set_calibration(calibrate(np.stack(self._calibration_px), self.scene))

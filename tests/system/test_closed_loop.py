@@ -47,7 +47,6 @@ def test_rendered_closed_loop_run_docks():
     # ROI mode ran once the UGV was tracked: most frames searched a crop, not the whole image
     tracked = [roi for state, roi in searched if state in ("APPROACH", "ENTER")]
     assert sum(roi is not None for roi in tracked) > 0.8 * len(tracked)
-    assert all(roi is None for state, roi in searched if state == "CALIBRATE")
 
 
 def test_vehicle_stops_when_the_link_is_cut(tmp_path):

@@ -1,0 +1,44 @@
+"""CALIBRATE inside RecoverySystem: the region it searches, and its gate."""
+
+import numpy as np
+
+from hil.render import SimulatedCamera
+from recovery.config import load_config
+from recovery.geometry import Scene
+from recovery.keypoints.types import UgvDetection
+from recovery.supervisor import State
+from recovery.system import RecoverySystem
+
+
+def _detection(px: np.ndarray) -> UgvDetection:
+    return UgvDetection(corners=px, present=np.ones(4, bool), inferred=np.zeros(4, bool),
+                        scores=np.ones(4), score=1.0)
+
+
+def test_calibration_keeps_only_detections_where_the_mount_puts_the_docked_ugv():
+    config = load_config()
+    system = RecoverySystem(config, calibration_frames=3, calibration_gate_px=40.0)
+    expected = system.expected_docked_corners()
+    scene = Scene.from_config(config)
+    np.testing.assert_allclose(expected, scene.project_corners(np.eye(4))[0])
+    far = expected + np.array([[60.0, 0.0], [0, 0], [0, 0], [0, 0]])   # one corner 60 px off
+    for i in range(5):
+        assert system.observe(_detection(far), 0.1 * i)[0] == "calibrating"
+    assert system.calibration is None
+    for i in range(3):
+        system.observe(_detection(expected + 2.0), 0.5 + 0.1 * i)
+    assert system.calibration is not None and system.calibration.n_frames == 3
+
+
+def test_calibrate_searches_where_the_mount_puts_the_docked_ugv():
+    config = load_config()
+    scene = Scene.from_config(config)
+    system = RecoverySystem(config)
+    camera = SimulatedCamera(scene, seed=3)
+    step = system.step(camera.capture(np.eye(4)).image, 0.0)
+    assert step.state is State.CALIBRATE
+    x0, y0, x1, y1 = step.roi                     # a crop, not the whole 640 x 360 image
+    assert (x1 - x0) * (y1 - y0) < 0.6 * 640 * 360
+    expected = system.expected_docked_corners()
+    assert np.all((expected >= [x0, y0]) & (expected <= [x1, y1]))
+    assert step.detection is not None and step.detection.visible_mask().all()
