@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hil.poses import MIX_KINDS, FrameSample, sample_frames
+from hil.poses import FrameSample, check_mix, sample_frames
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
@@ -77,16 +77,13 @@ def parse_splits(text: str) -> dict[str, float]:
 
 def parse_mix(text: str) -> dict[str, float]:
     """``"random:0.3,dock:0.15"`` -> the frame-kind shares of :func:`hil.poses.sample_frames`
-    (kinds in ``hil.poses.MIX_KINDS``; shares of frames, summing to <= 1; drives fill the rest;
-    a kind left out gets no frames)."""
-    out = _parse_shares(text, "--mix", "dock:0.15", allow_zero=True)
-    unknown = sorted(set(out) - set(MIX_KINDS))
-    if unknown:
-        raise DatasetError(f"--mix: unknown frame kinds {unknown} (known: {', '.join(MIX_KINDS)})")
-    if sum(out.values()) > 1.0 + 1e-9:
-        raise DatasetError(f"--mix: shares sum to {sum(out.values()):.3f} > 1 (drives fill the "
-                           "rest)")
-    return out
+    (checked by :func:`hil.poses.check_mix`; a kind left out gets no frames)."""
+    try:
+        return check_mix(_parse_shares(text, "--mix", "dock:0.15", allow_zero=True))
+    except ValueError as exc:
+        if isinstance(exc, DatasetError):
+            raise
+        raise DatasetError(f"--mix: {exc}") from None
 
 
 def assign_splits(samples: Sequence[FrameSample], splits: dict[str, float], seed: int
@@ -336,17 +333,17 @@ def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, floa
     if not 1 <= jpeg_quality <= 100:
         raise DatasetError(f"JPEG quality must be in 1..100, got {jpeg_quality}")
     splits = splits or {"train": 0.75, "val": 0.25}
+    try:  # before anything is written to ``out``
+        mix = None if mix is None else check_mix(mix)
+    except ValueError as exc:
+        raise DatasetError(f"mix: {exc}") from None
     opts = WriteOptions(n=n, seed=seed, splits=dict(splits), image_format=image_format,
-                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter,
-                        mix=None if mix is None else dict(mix))
+                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter, mix=mix)
     out = Path(out)
     resuming = _prepare_out(out, opts, force)
     from recovery.config import load_config
     scene = Scene.from_config(load_config(config_path) if config_path else load_config())
-    try:
-        samples = sample_frames(n, seed, scene, mix=opts.mix)
-    except ValueError as exc:
-        raise DatasetError(str(exc)) from None
+    samples = sample_frames(n, seed, scene, mix=opts.mix)
     split_of = assign_splits(samples, opts.splits, seed)
     for name in opts.splits:
         (out / "images" / name).mkdir(parents=True, exist_ok=True)

@@ -150,17 +150,26 @@ def _drive(rng: np.random.Generator, view: ViewChecker, start_index: int, group:
     return out
 
 
+def check_mix(mix: dict[str, float]) -> dict[str, float]:
+    """A copy of ``mix`` (frame kind -> share of frames), or ValueError naming what is wrong:
+    kinds from :data:`MIX_KINDS`, shares >= 0 summing to <= 1 (drives fill the rest)."""
+    mix = {str(k): float(v) for k, v in mix.items()}
+    unknown = sorted(set(mix) - set(MIX_KINDS))
+    if unknown:
+        raise ValueError(f"unknown frame kinds {unknown} in mix (known: {', '.join(MIX_KINDS)})")
+    if min(mix.values(), default=0.0) < 0:
+        raise ValueError(f"mix shares must be >= 0, got {mix}")
+    if sum(mix.values()) > 1.0 + 1e-9:
+        raise ValueError(f"mix shares sum to {sum(mix.values()):.3f} > 1 (drives fill the rest)")
+    return mix
+
+
 def sample_frames(n: int, seed: int, scene: Scene, mix: dict[str, float] | None = None
                   ) -> list[FrameSample]:
     """``n`` frames: drives, random placements, edge (partly out of view), multi, negatives."""
     if n < 0:
         raise ValueError(f"n must be >= 0, got {n}")
-    mix = dict(DEFAULT_MIX if mix is None else mix)
-    unknown = set(mix) - set(MIX_KINDS)
-    if unknown:
-        raise ValueError(f"unknown frame kinds {sorted(unknown)} in mix (known: {MIX_KINDS})")
-    if sum(mix.values()) > 1.0 + 1e-9 or min(mix.values(), default=0) < 0:
-        raise ValueError(f"mix shares must be >= 0 and sum to <= 1, got {mix}")
+    mix = check_mix(DEFAULT_MIX if mix is None else mix)
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x9053])
     view = ViewChecker(scene)
     frames: list[FrameSample] = []

@@ -144,6 +144,7 @@ class RecoverySystem:
         self.supervisor = Supervisor(config.supervisor)
         self._lock = threading.RLock()
         self._calibration_px: list[np.ndarray] = []
+        self._gate_warned = False
         self._last_detected = False
         self._guidance_ok = True
         self._last_command: Command | None = None
@@ -193,6 +194,9 @@ class RecoverySystem:
     def perceive(self, image: np.ndarray, t: float) -> tuple[DetectionResult, str, dict]:
         """Detect in ``image`` (BGR uint8, any size of the camera's aspect ratio) and update the
         tracker. Returns the detection result, what the tracker did, and stage latencies (ms)."""
+        from recovery.keypoints.preprocess import check_image
+
+        image = check_image(image)  # a clear ImageError for a malformed frame
         roi = None
         h, w = image.shape[:2]
         scale = np.array([w / self.scene.camera.width, h / self.scene.camera.height])
@@ -231,6 +235,12 @@ class RecoverySystem:
                 gap = np.linalg.norm(px - self.expected_docked_corners(), axis=1)
                 if visible.all() and bool(np.all(gap <= self.calibration_gate_px)):
                     self._calibration_px.append(px)
+                elif visible.all() and not self._gate_warned:
+                    self._gate_warned = True
+                    log.warning("CALIBRATE: a complete detection lies %.0f px from where the "
+                                "configured [mount] puts the docked UGV (gate %.0f px); it is "
+                                "not used. Check the mount if calibration does not complete.",
+                                float(gap.max()), self.calibration_gate_px)
                 if len(self._calibration_px) >= self.calibration_frames:
                     self.set_calibration(calibrate(np.stack(self._calibration_px), self.scene))
                 return "calibrating", {}

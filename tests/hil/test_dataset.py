@@ -179,6 +179,9 @@ def test_mix_is_part_of_the_render(tmp_path: Path) -> None:
     assert len(coco["images"]) == 6 and len(coco["annotations"]) == 6  # one UGV per dock frame
     with pytest.raises(DatasetError, match="other arguments"):     # another mix: not a resume
         write_dataset(out, 6, seed=2, splits={"train": 1.0}, workers=1, progress=False)
+    with pytest.raises(DatasetError, match="unknown frame kinds"):  # checked before writing
+        write_dataset(tmp_path / "bad", 6, progress=False, mix={"docking": 0.5})
+    assert not (tmp_path / "bad").exists()
 
 
 def test_cli(tmp_path: Path, capsys) -> None:

@@ -1,6 +1,9 @@
 """CALIBRATE inside RecoverySystem: the region it searches, and its gate."""
 
+import logging
+
 import numpy as np
+import pytest
 
 from hil.render import SimulatedCamera
 from recovery.config import load_config
@@ -15,16 +18,19 @@ def _detection(px: np.ndarray) -> UgvDetection:
                         scores=np.ones(4), score=1.0)
 
 
-def test_calibration_keeps_only_detections_where_the_mount_puts_the_docked_ugv():
+def test_calibration_keeps_only_detections_where_the_mount_puts_the_docked_ugv(caplog):
     config = load_config()
     system = RecoverySystem(config, calibration_frames=3, calibration_gate_px=40.0)
     expected = system.expected_docked_corners()
     scene = Scene.from_config(config)
     np.testing.assert_allclose(expected, scene.project_corners(np.eye(4))[0])
     far = expected + np.array([[60.0, 0.0], [0, 0], [0, 0], [0, 0]])   # one corner 60 px off
-    for i in range(5):
-        assert system.observe(_detection(far), 0.1 * i)[0] == "calibrating"
+    with caplog.at_level(logging.WARNING, logger="recovery.system"):
+        for i in range(5):
+            assert system.observe(_detection(far), 0.1 * i)[0] == "calibrating"
     assert system.calibration is None
+    warned = [r for r in caplog.records if "configured [mount]" in r.getMessage()]
+    assert len(warned) == 1 and "60 px" in warned[0].getMessage()   # once, naming the gap
     for i in range(3):
         system.observe(_detection(expected + 2.0), 0.5 + 0.1 * i)
     assert system.calibration is not None and system.calibration.n_frames == 3
@@ -42,3 +48,12 @@ def test_calibrate_searches_where_the_mount_puts_the_docked_ugv():
     expected = system.expected_docked_corners()
     assert np.all((expected >= [x0, y0]) & (expected <= [x1, y1]))
     assert step.detection is not None and step.detection.visible_mask().all()
+
+
+def test_a_malformed_frame_is_a_clear_error_in_every_state():
+    from recovery.keypoints.preprocess import ImageError
+
+    system = RecoverySystem(load_config())
+    for bad in (None, np.zeros(5, np.uint8), np.zeros((360, 640), np.float32) * np.nan):
+        with pytest.raises(ImageError):
+            system.step(bad, 0.0)
