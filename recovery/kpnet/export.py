@@ -25,10 +25,14 @@ class ExportError(RuntimeError):
     """The exported graph failed the checker or differs from PyTorch."""
 
 
-def export_onnx(model: UGVKPNet, out: str | Path, input_hw: tuple[int, int] = (360, 640),
+def export_onnx(model: UGVKPNet | torch.nn.Module, out: str | Path,
+                input_hw: tuple[int, int] = (360, 640),
                 opset: int = 17, dynamic: bool = True, metadata: dict[str, str] | None = None,
                 atol: float = 1e-4, seed: int = 0) -> dict[str, float]:
     """Write ``model`` (eval, fp32) to ``out``; return {"max_abs_diff_heatmaps", ...}.
+
+    ``model``: a UGVKPNet (its last prediction stage is exported), or any module that already
+    maps the contract's input to (heatmaps, pafs) (then ``metadata`` must give "variant").
 
     Raises ExportError when onnx.checker fails or onnxruntime's outputs differ from PyTorch's
     by more than ``atol`` on a seeded random input of ``input_hw`` (and on a smaller one when
@@ -42,7 +46,10 @@ def export_onnx(model: UGVKPNet, out: str | Path, input_hw: tuple[int, int] = (3
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     model = model.to(memory_format=torch.contiguous_format).float().eval()
-    wrapper = ExportWrapper(model).eval()
+    is_kpnet = isinstance(model, UGVKPNet)
+    if not is_kpnet and "variant" not in (metadata or {}):
+        raise ValueError("metadata must give 'variant' for a module that is not a UGVKPNet")
+    wrapper = (ExportWrapper(model) if is_kpnet else model).eval()
     h, w = input_hw
     g = torch.Generator().manual_seed(seed)
     x = torch.randn(1, 3, h, w, generator=g)
@@ -57,8 +64,9 @@ def export_onnx(model: UGVKPNet, out: str | Path, input_hw: tuple[int, int] = (3
                           output_names=["heatmaps", "pafs"], opset_version=opset,
                           dynamic_axes=axes, do_constant_folding=True, dynamo=False)
     proto = onnx.load(str(tmp))
-    meta = {"stride": str(STRIDE), "variant": model.spec.variant, "input_height": str(h),
-            "input_width": str(w), "spec": json.dumps(model.spec.to_dict())}
+    meta = {"stride": str(STRIDE), "input_height": str(h), "input_width": str(w)}
+    if is_kpnet:
+        meta.update(variant=model.spec.variant, spec=json.dumps(model.spec.to_dict()))
     meta.update({k: str(v) for k, v in (metadata or {}).items()})
     del proto.metadata_props[:]
     for k, v in meta.items():
