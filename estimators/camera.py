@@ -1,14 +1,17 @@
 """The corner camera: projection of the UGV's top corners from a ground-plane state, with Jacobians.
 
-Frames (as in DESIGN.md): F^W world (X starboard, Y forward, Z up), F^R robot (origin at the UGV's
-centre), F^C camera (OpenCV: X right, Y down, Z along the optical axis). ``T_cam_world`` maps world
-points into the camera frame. The UGV stands level: its centre is at world z = 0 when the centre
-is on the hanging frame's footprint (|x| <= frame_half_width, |y| <= frame_half_length) and at
-z = -frame_height elsewhere; roll and pitch are zero. That is the ground-plane and height
+Frames (as in docs/architecture.md): F^W world (X starboard, Y forward, Z up), F^R robot (origin at
+the UGV's centre), F^C camera (OpenCV: X right, Y down, Z along the optical axis). ``T_cam_world``
+maps world points into the camera frame. The UGV stands level: its centre is at world z = 0 when
+the centre is on the hanging frame's footprint (|x| <= frame_half_width, |y| <= frame_half_length)
+and at z = -frame_height elsewhere; roll and pitch are zero. That is the ground-plane and height
 constraint, built into the model, so a state (x, y, yaw) fixes all 6 degrees of freedom.
 
-Distortion is OpenCV's 5-parameter model (k1, k2, p1, p2, k3). Jacobians are analytic; the step of
-the height at the frame's edge has zero derivative almost everywhere and is ignored there.
+Distortion is OpenCV's: ``model="pinhole"`` takes 4, 5, 8, 12 or 14 coefficients in OpenCV's order
+(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1, s2, s3, s4[, tau_x, tau_y]]]]: radial, rational,
+tangential, thin prism and tilted sensor), exactly as ``cv2.projectPoints``; ``model="fisheye"``
+takes cv2.fisheye's 4 (k1..k4, equidistant). Jacobians are analytic; the step of the height at the
+frame's edge has zero derivative almost everywhere and is ignored there.
 """
 
 from __future__ import annotations
@@ -24,6 +27,76 @@ BoolArray = NDArray[np.bool_]
 
 #: Points closer to the image plane than this (m, camera z) are treated as not projectable.
 MIN_DEPTH = 1e-3
+#: Accepted lengths of the pinhole distortion vector (OpenCV's).
+PINHOLE_DIST_LENGTHS = (4, 5, 8, 12, 14)
+CAMERA_MODELS = ("pinhole", "fisheye")
+
+
+def _tilt_matrix(tau_x: float, tau_y: float) -> FloatArray:
+    """OpenCV's computeTiltProjectionMatrix (the 14-coefficient model's tilted sensor)."""
+    cx, sx = math.cos(tau_x), math.sin(tau_x)
+    cy, sy = math.cos(tau_y), math.sin(tau_y)
+    rot_x = np.array([[1.0, 0.0, 0.0], [0.0, cx, sx], [0.0, -sx, cx]])
+    rot_y = np.array([[cy, 0.0, -sy], [0.0, 1.0, 0.0], [sy, 0.0, cy]])
+    rxy = rot_y @ rot_x
+    proj_z = np.array([[rxy[2, 2], 0.0, -rxy[0, 2]], [0.0, rxy[2, 2], -rxy[1, 2]],
+                       [0.0, 0.0, 1.0]])
+    return proj_z @ rxy
+
+
+def distort_points(ab: FloatArray, dist: FloatArray, model: str = "pinhole"
+                   ) -> tuple[FloatArray, FloatArray]:
+    """OpenCV's lens model: normalised coords (N, 2) -> distorted normalised coords (N, 2) and
+    the Jacobian d(out)/d(in) (N, 2, 2). ``dist`` as in :class:`CornerCamera`."""
+    ab = np.asarray(ab, dtype=float).reshape(-1, 2)
+    a, b = ab[:, 0], ab[:, 1]
+    J = np.empty((len(ab), 2, 2))
+    if model == "fisheye":
+        k1, k2, k3, k4 = (float(v) for v in dist)
+        r = np.hypot(a, b)
+        th = np.arctan(r)
+        t2 = th * th
+        thd = th * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+        dthd = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+        small = r < 1e-8
+        rs = np.where(small, 1.0, r)
+        scale = np.where(small, 1.0, thd / rs)
+        # d scale / d r, divided by r (finite at r -> 0: 2 (k1 - 1/3))
+        dscale_r = np.where(small, 2.0 * (k1 - 1.0 / 3.0),
+                            (dthd / (1.0 + rs * rs) * rs - thd) / (rs * rs * rs))
+        out = ab * scale[:, None]
+        J[:, 0, 0] = scale + dscale_r * a * a
+        J[:, 0, 1] = dscale_r * a * b
+        J[:, 1, 0] = J[:, 0, 1]
+        J[:, 1, 1] = scale + dscale_r * b * b
+        return out, J
+    d = np.zeros(14)
+    d[:len(dist)] = dist
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4, tx, ty = d
+    r2 = a * a + b * b
+    num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    radial = num / den
+    dradial = ((k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)) * den
+               - num * (k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2))) / (den * den)  # d radial / d r2
+    px_ = s1 + 2.0 * s2 * r2  # d(thin prism x) / d r2
+    py_ = s3 + 2.0 * s4 * r2
+    xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a) + r2 * (s1 + s2 * r2)
+    yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b + r2 * (s3 + s4 * r2)
+    J[:, 0, 0] = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a + 2.0 * a * px_
+    J[:, 0, 1] = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b + 2.0 * b * px_
+    J[:, 1, 0] = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b + 2.0 * a * py_
+    J[:, 1, 1] = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a + 2.0 * b * py_
+    out = np.column_stack((xd, yd))
+    if tx != 0.0 or ty != 0.0:
+        M = _tilt_matrix(tx, ty)
+        v = out @ M[:, :2].T + M[:, 2]
+        w = v[:, 2]
+        out = v[:, :2] / w[:, None]
+        # d(v01 / v2) / d(xd, yd) = (M[:2, :2] - out (x) M[2, :2]) / v2
+        Jt = (M[None, :2, :2] - out[:, :, None] * M[None, None, 2, :2]) / w[:, None, None]
+        J = Jt @ J
+    return out, J
 
 
 def _frozen(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
@@ -42,13 +115,16 @@ class CornerCamera:
 
     Attributes:
         K: 3x3 intrinsics at the working image size, pixels.
-        dist: (5,) OpenCV distortion k1, k2, p1, p2, k3.
+        dist: OpenCV distortion: for ``model="pinhole"`` 4, 5, 8, 12 or 14 coefficients (k1, k2,
+            p1, p2[, k3[, k4, k5, k6[, s1, s2, s3, s4[, tau_x, tau_y]]]]); for "fisheye" 4
+            (k1..k4 of cv2.fisheye).
         T_cam_world: 4x4 rigid transform mapping world points (m) into the camera frame.
         corners_ugv: (4, 3) corners k1..k4 in F^R, metres.
         frame_half_width: half the hanging frame's extent along world X, m.
         frame_half_length: half its extent along world Y, m.
         frame_height: how much higher the UGV's centre stands on the frame than on the ground, m.
         width, height: image size in pixels (used for visibility checks only).
+        model: "pinhole" (cv2) or "fisheye" (cv2.fisheye).
     """
 
     K: FloatArray
@@ -60,6 +136,7 @@ class CornerCamera:
     frame_height: float
     width: int = 640
     height: int = 360
+    model: str = "pinhole"
     _R: FloatArray = field(init=False, repr=False, compare=False)
     _t: FloatArray = field(init=False, repr=False, compare=False)
     _Rl: tuple = field(init=False, repr=False, compare=False)
@@ -86,7 +163,16 @@ class CornerCamera:
             raise ValueError(f"CornerCamera: image size must be > 0, "
                              f"got {self.width}x{self.height}")
         object.__setattr__(self, "K", K)
-        object.__setattr__(self, "dist", _frozen(self.dist, (5,), "dist"))
+        if self.model not in CAMERA_MODELS:
+            raise ValueError(f"CornerCamera.model: must be one of {CAMERA_MODELS}, "
+                             f"got {self.model!r}")
+        n_dist = np.size(self.dist)
+        allowed = (4,) if self.model == "fisheye" else PINHOLE_DIST_LENGTHS
+        if n_dist not in allowed:
+            raise ValueError(f"CornerCamera.dist: a {self.model} camera needs "
+                             f"{' / '.join(map(str, allowed))} coefficients, got shape "
+                             f"{np.shape(self.dist)}")
+        object.__setattr__(self, "dist", _frozen(np.ravel(self.dist), (n_dist,), "dist"))
         object.__setattr__(self, "T_cam_world", T)
         object.__setattr__(self, "corners_ugv", _frozen(self.corners_ugv, (4, 3), "corners_ugv"))
         object.__setattr__(self, "_R", R)
@@ -96,7 +182,11 @@ class CornerCamera:
         object.__setattr__(self, "_tl", tuple(float(v) for v in T[:3, 3]))
         object.__setattr__(self, "_cl", tuple(tuple(float(v) for v in row)
                                               for row in self.corners_ugv))
-        object.__setattr__(self, "_dl", tuple(float(v) for v in self.dist))
+        # the scalar path inlines the 5-coefficient pinhole model; others go through
+        # distort_points
+        simple = self.model == "pinhole" and n_dist <= 5
+        object.__setattr__(self, "_dl", tuple(float(v) for v in np.pad(self.dist, (0, 5 - n_dist)))
+                           if simple else None)
         object.__setattr__(self, "_kl", (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]),
                                          float(K[1, 1]), float(K[1, 2])))
 
@@ -129,19 +219,7 @@ class CornerCamera:
 
     def distort(self, ab: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Normalised coords (N, 2) -> distorted normalised (N, 2) and d(out)/d(in) (N, 2, 2)."""
-        k1, k2, p1, p2, k3 = self.dist
-        a, b = ab[:, 0], ab[:, 1]
-        r2 = a * a + b * b
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)  # d radial / d r2
-        xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
-        yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
-        J = np.empty((len(ab), 2, 2))
-        J[:, 0, 0] = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a
-        J[:, 0, 1] = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
-        J[:, 1, 0] = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
-        J[:, 1, 1] = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
-        return np.column_stack((xd, yd)), J
+        return distort_points(ab, self.dist, self.model)
 
     def project_cam(self, p_cam: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
         """Project (N, 3) camera-frame points: pixels (N, 2), d(pixel)/d(point) (N, 2, 3), in front.
@@ -206,17 +284,23 @@ class CornerCamera:
         dX = (R[0], R[1], -R[0] * ry + R[1] * rx)
         dY = (R[3], R[4], -R[3] * ry + R[4] * rx)
         dZ = (R[6], R[7], -R[6] * ry + R[7] * rx)
-        k1, k2, p1, p2, k3 = self._dl
         iz = 1.0 / Z
         a, b = X * iz, Y * iz
-        r2 = a * a + b * b
-        radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-        xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
-        yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
-        j00 = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a
-        j01 = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
-        j11 = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
+        if self._dl is not None:
+            k1, k2, p1, p2, k3 = self._dl
+            r2 = a * a + b * b
+            radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+            dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
+            xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
+            yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
+            j00 = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a
+            j01 = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
+            j10 = j01
+            j11 = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
+        else:
+            dd, Jd = distort_points(np.array([[a, b]]), self.dist, self.model)
+            xd, yd = float(dd[0, 0]), float(dd[0, 1])
+            j00, j01, j10, j11 = (float(v) for v in Jd[0].reshape(-1))
         fx, sk, u0, fy, v0 = self._kl
         u = fx * xd + sk * yd + u0
         v = fy * yd + v0
@@ -225,7 +309,7 @@ class CornerCamera:
             da = (dX[i] - a * dZ[i]) * iz
             db = (dY[i] - b * dZ[i]) * iz
             dxd = j00 * da + j01 * db
-            dyd = j01 * da + j11 * db
+            dyd = j10 * da + j11 * db
             out.append((fx * dxd + sk * dyd, fy * dyd))
         return u, v, (out[0][0], out[1][0], out[2][0], out[0][1], out[1][1], out[2][1])
 
@@ -237,7 +321,8 @@ class CornerCamera:
                     & (px[:, 1] >= margin) & (px[:, 1] <= self.height - 1 - margin))
 
     def undistort(self, pixels: ArrayLike, iterations: int = 20) -> FloatArray:
-        """Pixels (N, 2) -> undistorted normalised coordinates (N, 2), by fixed-point iteration."""
+        """Pixels (N, 2) -> undistorted normalised coordinates (N, 2), by Newton iteration on
+        the distortion (its analytic Jacobian), at most ``iterations`` steps."""
         px = np.asarray(pixels, dtype=float).reshape(-1, 2)
         K = self.K
         yd = (px[:, 1] - K[1, 2]) / K[1, 1]
@@ -245,8 +330,17 @@ class CornerCamera:
         target = np.column_stack((xd, yd))
         ab = target.copy()
         for _ in range(iterations):
-            d, _ = self.distort(ab)
-            ab = ab + (target - d)
+            d, J = self.distort(ab)
+            err = target - d
+            det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
+            ok = np.abs(det) > 1e-12
+            det = np.where(ok, det, 1.0)
+            step = np.column_stack((J[:, 1, 1] * err[:, 0] - J[:, 0, 1] * err[:, 1],
+                                    -J[:, 1, 0] * err[:, 0] + J[:, 0, 0] * err[:, 1]))
+            step /= det[:, None]
+            ab = ab + np.where(ok[:, None], step, err)
+            if np.max(np.abs(err), initial=0.0) < 1e-14:
+                break
         return ab
 
     def camera_centre_world(self) -> FloatArray:

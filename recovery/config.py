@@ -1,7 +1,9 @@
 """Configuration: one TOML file loaded into frozen dataclasses, validated at load.
 
 A configuration file is complete: every section and key of ``recovery/data/default.toml`` must be
-present (``ugv-recovery config`` prints the defaults to start from). An unknown key, a missing key,
+present (``ugv-recovery config`` prints the defaults to start from), except the few optional keys
+that have a default in their dataclass (``camera.model``, ``detector.providers``,
+``detector.sha256``), so older files keep loading. An unknown key, a missing key,
 a value of the wrong type or a physically impossible value raises :class:`ConfigError` with the
 dotted key in the message (``camera.fx: must be > 0, got -1``).
 
@@ -45,9 +47,19 @@ class FrameConfig:
     height: float
 
 
+#: Lengths of OpenCV's pinhole distortion vector (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1..s4 [tx ty]]]]).
+PINHOLE_DISTORTION_LENGTHS = (4, 5, 8, 12, 14)
+#: Camera models: "pinhole" (OpenCV's cv2 model) or "fisheye" (cv2.fisheye, k1..k4).
+CAMERA_MODELS = ("pinhole", "fisheye")
+
+
 @dataclass(frozen=True)
 class CameraConfig:
-    """Pinhole camera with OpenCV distortion, intrinsics in pixels at ``width`` x ``height``."""
+    """Camera with OpenCV distortion, intrinsics in pixels at ``width`` x ``height``.
+
+    ``model`` "pinhole" (default): OpenCV's model with 4, 5, 8, 12 or 14 coefficients;
+    "fisheye": cv2.fisheye's equidistant model, 4 coefficients k1..k4. Optional key.
+    """
 
     native_width: int
     native_height: int
@@ -58,6 +70,7 @@ class CameraConfig:
     cx: float
     cy: float
     distortion: tuple[float, ...]
+    model: str = "pinhole"
 
 
 @dataclass(frozen=True)
@@ -75,7 +88,10 @@ class MountConfig:
 
 @dataclass(frozen=True)
 class DetectorConfig:
-    """Keypoint detector run time: model path (empty = shipped), threads, input sizes (px)."""
+    """Keypoint detector run time: model ("full" / "star" / a path; empty = shipped full),
+    threads, input sizes (px); optional: onnxruntime execution providers in priority order
+    (empty = CPU) and the model file's expected SHA-256 (empty = not checked, except the shipped
+    models, which are always checked)."""
 
     model: str
     threads: int
@@ -83,6 +99,8 @@ class DetectorConfig:
     input_height: int
     roi_input_width: int
     roi_input_height: int
+    providers: tuple[str, ...] = ()
+    sha256: str = ""
 
 
 @dataclass(frozen=True)
@@ -226,6 +244,8 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
     for f in fields(cls):
         key = prefix + f.name
         if f.name not in data:
+            if f.default is not dataclasses.MISSING:  # an optional key
+                continue
             raise ConfigError(f"{key}: missing")
         values[f.name] = _coerce(hints[f.name], data[f.name], key)
     return cls(**values)
@@ -279,8 +299,14 @@ def _check_physics(c: Config) -> None:
         _require(getattr(cam, name) > 0, f"camera.{name}", "must be > 0", getattr(cam, name))
     _require(0 <= cam.cx < cam.width, "camera.cx", f"must lie in [0, {cam.width})", cam.cx)
     _require(0 <= cam.cy < cam.height, "camera.cy", f"must lie in [0, {cam.height})", cam.cy)
-    _require(len(cam.distortion) in (4, 5, 8), "camera.distortion", "needs 4, 5 or 8 coefficients",
-             cam.distortion)
+    _require(cam.model in CAMERA_MODELS, "camera.model", "must be 'pinhole' or 'fisheye'",
+             cam.model)
+    if cam.model == "fisheye":
+        _require(len(cam.distortion) == 4, "camera.distortion",
+                 "needs 4 coefficients (k1 k2 k3 k4) for camera.model = 'fisheye'", cam.distortion)
+    else:
+        _require(len(cam.distortion) in PINHOLE_DISTORTION_LENGTHS, "camera.distortion",
+                 "needs 4, 5, 8, 12 or 14 coefficients (OpenCV's order)", cam.distortion)
     ground_z = -(c.ugv.height / 2 + c.frame.height)
     _require(c.mount.z > ground_z, "mount.z", f"must be above the ground (z = {ground_z:.3f})",
              c.mount.z)
@@ -289,6 +315,9 @@ def _check_physics(c: Config) -> None:
     d = c.detector
     for name in ("threads", "input_width", "input_height", "roi_input_width", "roi_input_height"):
         _require(getattr(d, name) > 0, f"detector.{name}", "must be > 0", getattr(d, name))
+    _require(d.sha256 == "" or (len(d.sha256) == 64
+                                and all(ch in "0123456789abcdefABCDEF" for ch in d.sha256)),
+             "detector.sha256", "must be empty or 64 hex digits", d.sha256)
     n = c.noise
     for name in ("corner_sigma_px", "accel_sigma", "yaw_accel_sigma", "slip_sigma",
                  "max_measurement_age_s"):

@@ -1,6 +1,6 @@
 """Geometry and frames: rotations, SE(3) transforms, the UGV's corner model, the camera model.
 
-Frames (see DESIGN.md):
+Frames (see docs/architecture.md):
 - F^R, robot: origin at the UGV's centre, X starboard, Y forward, Z up.
 - F^W, world: F^R while the UGV stands on the hanging frame before it leaves.
 - F^C, camera: OpenCV convention, X right, Y down, Z along the optical axis.
@@ -166,18 +166,59 @@ def ugv_pose_in_world(T_world_cam: ArrayLike, R: ArrayLike, T: ArrayLike) -> Flo
 
 @dataclass(frozen=True)
 class CameraModel:
-    """Pinhole camera with OpenCV distortion; pixel coordinates at ``width`` x ``height``."""
+    """Camera with OpenCV distortion; pixel coordinates at ``width`` x ``height``.
+
+    ``model`` "pinhole" (default): OpenCV's cv2 model, ``distortion`` of 4, 5, 8, 12 or 14
+    coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tau_x tau_y]]]]); "fisheye": the
+    cv2.fisheye equidistant model, 4 coefficients k1..k4. The same model is used by the
+    renderer, the detector's ground truth, PnP, calibration and the trackers
+    (:class:`estimators.camera.CornerCamera` through ``recovery.tracking``).
+    """
 
     K: FloatArray
     distortion: FloatArray
     width: int
     height: int
+    model: str = "pinhole"
+
+    def __post_init__(self) -> None:
+        n = int(np.size(self.distortion))
+        if self.model == "fisheye":
+            if n != 4:
+                raise ValueError(f"CameraModel: a fisheye camera needs 4 distortion coefficients "
+                                 f"(k1..k4), got {n}")
+        elif self.model == "pinhole":
+            if n not in (4, 5, 8, 12, 14):
+                raise ValueError(f"CameraModel: OpenCV's pinhole model takes 4, 5, 8, 12 or 14 "
+                                 f"distortion coefficients, got {n}")
+        else:
+            raise ValueError(f"CameraModel.model must be 'pinhole' or 'fisheye', "
+                             f"got {self.model!r}")
 
     @classmethod
     def from_config(cls, camera: CameraConfig) -> CameraModel:
         K = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
         return cls(K=K, distortion=np.asarray(camera.distortion, dtype=float),
-                   width=camera.width, height=camera.height)
+                   width=camera.width, height=camera.height,
+                   model=getattr(camera, "model", "pinhole"))
+
+    @property
+    def is_fisheye(self) -> bool:
+        return self.model == "fisheye"
+
+    def scaled(self, width: int, height: int) -> CameraModel:
+        """The same camera at another image size: fx, cx scale by width ratio, fy, cy by height
+        ratio (pixel-centre convention: c' = (c + 0.5) s - 0.5); distortion is unchanged (it acts
+        on normalised coordinates)."""
+        sx, sy = width / self.width, height / self.height
+        K = self.K.copy()
+        K[0, 0] *= sx
+        K[0, 1] *= sx
+        K[1, 1] *= sy
+        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+        return CameraModel(K=K, distortion=self.distortion.copy(), width=int(width),
+                           height=int(height), model=self.model)
 
     def project(self, points_cam: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
         """Project (N, 3) points in F^C (m) to (N, 2) pixels; also returns ``in_front`` (z > 0).
@@ -188,19 +229,38 @@ class CameraModel:
         in_front = p[:, 2] > 1e-6
         px = np.full((len(p), 2), np.nan)
         if in_front.any():
-            proj, _ = cv2.projectPoints(p[in_front], np.zeros(3), np.zeros(3), self.K,
-                                        self.distortion)
+            if self.is_fisheye:
+                proj, _ = cv2.fisheye.projectPoints(p[in_front].reshape(-1, 1, 3), np.zeros(3),
+                                                    np.zeros(3), self.K, self.distortion)
+            else:
+                proj, _ = cv2.projectPoints(p[in_front], np.zeros(3), np.zeros(3), self.K,
+                                            self.distortion)
             px[in_front] = proj.reshape(-1, 2)
         return px, in_front
 
     def unproject(self, pixels: ArrayLike) -> FloatArray:
         """Undistort (N, 2) pixels to (N, 3) rays in F^C with z = 1 (normalised coordinates)."""
         px = np.asarray(pixels, dtype=float).reshape(-1, 1, 2)
-        norm = cv2.undistortPoints(px, self.K, self.distortion, None, None,
-                                   criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20,
-                                             1e-10))
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
+        if self.is_fisheye:
+            norm = cv2.fisheye.undistortPoints(px, self.K, self.distortion, criteria=criteria)
+        else:
+            norm = cv2.undistortPoints(px, self.K, self.distortion, None, None,
+                                       criteria=criteria)
         xy = norm.reshape(-1, 2)
         return np.column_stack([xy, np.ones(len(xy))])
+
+    def pnp_inputs(self, pixels: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(image_points (N, 1, 2), K, distortion)`` for cv2.solvePnP* (pinhole-only OpenCV
+        functions): the pixels and the camera as they are for a pinhole camera; for a fisheye
+        camera the pixels undistorted to the ideal pinhole image of the same K, and no
+        distortion."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if not self.is_fisheye:
+            return px.reshape(-1, 1, 2), self.K, self.distortion
+        rays = self.unproject(px)
+        ideal = rays[:, :2] @ self.K[:2, :2].T + self.K[:2, 2]
+        return ideal.reshape(-1, 1, 2), self.K, np.zeros(5)
 
     def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
         """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""

@@ -185,9 +185,8 @@ def solve_lm(pixels: ArrayLike, scene: Scene, prior_T_world_ugv: ArrayLike | Non
     px, _ = _check_pixels(pixels, None, 4)
     cam = scene.camera
     obj, half_h = _top_plane_object(scene)
-    img = px.reshape(-1, 1, 2)
-    n, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, img, cam.K, cam.distortion,
-                                                  flags=cv2.SOLVEPNP_IPPE)
+    img, K, dist = cam.pnp_inputs(px)  # a fisheye camera: ideal pinhole pixels
+    n, rvecs, tvecs, errors = cv2.solvePnPGeneric(obj, img, K, dist, flags=cv2.SOLVEPNP_IPPE)
     T_world_cam = invert_transform(scene.T_cam_world)
     prior = None if prior_T_world_ugv is None else np.asarray(prior_T_world_ugv, dtype=float)
     errs = np.asarray(errors, dtype=float).reshape(-1)
@@ -219,11 +218,11 @@ def solve_lm(pixels: ArrayLike, scene: Scene, prior_T_world_ugv: ArrayLike | Non
         T_cam_top[:3, 3] += T_cam_top[:3, :3] @ np.array([0.0, 0.0, half_h])
         rvec, _ = cv2.Rodrigues(T_cam_top[:3, :3])
         tvec = T_cam_top[:3, 3].reshape(3, 1).copy()
-    ok, rvec, tvec = cv2.solvePnP(obj, img, cam.K, cam.distortion, rvec, tvec,
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, rvec, tvec,
                                   useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
     if not ok:
         return _failed("lm", 4, 6)
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, cam.K, cam.distortion, rvec, tvec)
+    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
     return _result_6dof("lm", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px,
                         ambiguity)
 
@@ -233,8 +232,8 @@ def solve_epnp(pixels: ArrayLike, scene: Scene, sigma_px: float = 2.2) -> PnpRes
     px, _ = _check_pixels(pixels, None, 4)
     cam = scene.camera
     obj, half_h = _top_plane_object(scene)
-    ok, rvec, tvec = cv2.solvePnP(obj, px.reshape(-1, 1, 2), cam.K, cam.distortion,
-                                  flags=cv2.SOLVEPNP_EPNP)
+    img, K, dist = cam.pnp_inputs(px)
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_EPNP)
     if not ok:
         return _failed("epnp", 4, 6)
     return _result_6dof("epnp", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px, None)

@@ -21,7 +21,8 @@ def corner_camera_from_scene(scene: Scene) -> Any:
                         frame_half_width=scene.frame.width / 2,
                         frame_half_length=scene.frame.length / 2,
                         frame_height=scene.frame.height,
-                        width=scene.camera.width, height=scene.camera.height)
+                        width=scene.camera.width, height=scene.camera.height,
+                        model=scene.camera.model)
 
 
 def tracker_kwargs(config: Config) -> dict[str, Any]:

@@ -22,7 +22,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
-    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
+    p.add_argument("--model", type=str, default=None,
+                   help="ONNX model: a path, or 'full' / 'star' (shipped) (default: the "
+                        "config's detector.model)")
     p.add_argument("--config", type=Path, default=None,
                    help="configuration TOML (default: shipped)")
     p.add_argument("--threads", type=int, default=None,
@@ -55,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         det = KeypointDetector(model_path=args.model or (cfg.model or None),
                                threads=kwargs.get("threads", cfg.threads),
-                               roi_input_size=(cfg.roi_input_height, cfg.roi_input_width))
+                               roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
+                               providers=cfg.providers or None,
+                               sha256=None if args.model else (cfg.sha256 or None))
     except ModelError as exc:
         print(f"ugv-recovery detect: {exc}", file=sys.stderr)
         return 2

@@ -27,7 +27,11 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, required=True, metavar="COCO_JSON")
-    p.add_argument("--model", type=Path, default=None, help="ONNX model (default: shipped)")
+    p.add_argument("--model", type=str, default=None,
+                   help="ONNX model: a path, or 'full' / 'star' (shipped) (default: the "
+                        "config's detector.model, as detect and the system use)")
+    p.add_argument("--config", type=Path, default=None,
+                   help="configuration TOML for the default model (default: shipped)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
     p.add_argument("--limit", type=int, default=None, help="N images only")
     p.add_argument("--skip", type=int, default=0, help="skip the first N images")
@@ -75,7 +79,16 @@ def run(args: argparse.Namespace) -> int:
     gt_json = json.loads(Path(args.data).read_text(encoding="utf-8"))
     asm_params = json.loads(args.assembler) if args.assembler else {}
     try:
-        det = KeypointDetector(args.model, threads=args.threads)
+        from recovery.config import ConfigError, load_config
+
+        try:
+            cfg = load_config(args.config).detector
+        except ConfigError as exc:
+            print(f"ugv-recovery eval: {exc}", file=sys.stderr)
+            return 2
+        det = KeypointDetector(args.model or (cfg.model or None), threads=args.threads,
+                               providers=cfg.providers or None,
+                               sha256=None if args.model else (cfg.sha256 or None))
     except ModelError as exc:
         print(f"ugv-recovery eval: {exc}", file=sys.stderr)
         return 2

@@ -1,4 +1,4 @@
-"""The run-time UGV keypoint detector: onnxruntime (CPU) + PAF assembly, full frame or ROI.
+"""The run-time UGV keypoint detector: onnxruntime + PAF assembly, full frame or ROI.
 
 Per call: check the BGR uint8 image -> letterbox to the network input (full frame, 360 x 640 by
 default; or a crop around a predicted region scaled to the smaller ROI input, 192 x 320 by default)
@@ -21,7 +21,6 @@ from recovery.keypoints.model import (
     PAFS,
     ModelError,
     check_outputs,
-    default_model_path,
     open_session,
 )
 from recovery.keypoints.preprocess import Letterbox, check_image, grid_to_input, letterbox, roi_box
@@ -36,7 +35,8 @@ class KeypointDetector:
     """UGV-KPNet over onnxruntime.
 
     Arguments:
-        model_path: ONNX file; None = the full model shipped in recovery/data/models/.
+        model_path: ONNX file, or "full" / "star" (shipped in recovery/data/models/); None =
+            the shipped full model.
         threads: onnxruntime intra-op threads (CPU provider).
         input_size: (height, width) of the full-frame input; None = the model's (metadata).
         roi_input_size: smallest (height, width) of the ROI input, multiples of the stride. With a
@@ -54,6 +54,10 @@ class KeypointDetector:
             of a crop edge that is not an image edge; otherwise the call falls back to full frame.
         validate: run one zero image at load to check the output shapes (catches models whose
             channel counts are only known at run time).
+        providers: onnxruntime execution providers in priority order (None = CPU); one that
+            this onnxruntime build lacks raises ModelError.
+        sha256: the model file's expected SHA-256 (hex); shipped models are always checked
+            against recovery/data/models/SHA256SUMS.
     """
 
     def __init__(self, model_path: str | Path | None = None, threads: int = 2,
@@ -62,8 +66,10 @@ class KeypointDetector:
                  assembler: QuadAssembler | None = None, roi_margin: float = 0.25,
                  roi_min_margin_px: float = 16.0, roi_min_corners: int = 3,
                  roi_border_px: float = 4.0, roi_multiple: int = 32,
-                 validate: bool = True) -> None:
-        self.session, self.info = open_session(model_path, threads)
+                 validate: bool = True, providers: tuple[str, ...] | list[str] | None = None,
+                 sha256: str | None = None) -> None:
+        self.session, self.info = open_session(model_path, threads, providers=providers,
+                                               sha256=sha256)
         s = self.info.stride
         self.input_size = tuple(input_size) if input_size else (self.info.input_height,
                                                                  self.info.input_width)
@@ -99,8 +105,9 @@ class KeypointDetector:
         """From ``load_config().detector``: model "full" / "star" (shipped) / "" (the shipped
         full model) / a path; threads, input sizes."""
         c = detector_config
-        model = default_model_path(c.model) if c.model in ("full", "star") else c.model or None
-        return cls(model_path=model, threads=c.threads,
+        kwargs.setdefault("providers", getattr(c, "providers", None) or None)
+        kwargs.setdefault("sha256", getattr(c, "sha256", "") or None)
+        return cls(model_path=c.model or None, threads=c.threads,
                    input_size=(c.input_height, c.input_width),
                    roi_input_size=(c.roi_input_height, c.roi_input_width), **kwargs)
 

@@ -96,7 +96,13 @@ def test_undistort_round_trip():
 def test_bad_camera_is_rejected():
     good = default_camera()
     with pytest.raises(ValueError, match="dist"):
-        CornerCamera(good.K, np.zeros(4), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05)
+        CornerCamera(good.K, np.zeros(6), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05)
+    with pytest.raises(ValueError, match="dist"):
+        CornerCamera(good.K, np.zeros(5), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05,
+                     model="fisheye")
+    with pytest.raises(ValueError, match="model"):
+        CornerCamera(good.K, np.zeros(5), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05,
+                     model="orthographic")
     with pytest.raises(ValueError, match="K"):
         CornerCamera(np.full((3, 3), np.nan), good.dist, good.T_cam_world, good.corners_ugv,
                      0.3, 0.4, 0.05)
@@ -106,3 +112,72 @@ def test_bad_camera_is_rejected():
         CornerCamera(good.K, good.dist, T, good.corners_ugv, 0.3, 0.4, 0.05)
     with pytest.raises(ValueError, match="frame_height"):
         CornerCamera(good.K, good.dist, good.T_cam_world, good.corners_ugv, 0.3, 0.4, -1.0)
+
+
+# OpenCV's longer pinhole vectors (rational, thin prism, tilted sensor) and cv2.fisheye.
+LONG_DISTS = {
+    4: (-0.06, 0.015, 0.002, -0.001),
+    8: (-0.08, 0.02, 0.004, -0.003, 0.006, 0.01, -0.004, 0.002),
+    12: (-0.08, 0.02, 0.004, -0.003, 0.006, 0.01, -0.004, 0.002, 0.003, -0.001, 0.002, 0.0005),
+    14: (-0.08, 0.02, 0.004, -0.003, 0.006, 0.01, -0.004, 0.002, 0.003, -0.001, 0.002, 0.0005,
+         0.01, -0.02),
+}
+FISHEYE = (-0.02, 0.004, -0.001, 0.0002)
+
+
+def _camera(dist, model="pinhole") -> CornerCamera:
+    cam = default_camera()
+    return CornerCamera(cam.K, np.array(dist), cam.T_cam_world, cam.corners_ugv,
+                        cam.frame_half_width, cam.frame_half_length, cam.frame_height,
+                        model=model)
+
+
+def _cv_project_any(cam: CornerCamera, x: float, y: float, yaw: float) -> np.ndarray:
+    T = cam.T_world_ugv(x, y, yaw)
+    pw = cam.corners_ugv @ T[:3, :3].T + T[:3, 3]
+    pc = pw @ cam.T_cam_world[:3, :3].T + cam.T_cam_world[:3, 3]
+    if cam.model == "fisheye":
+        px, _ = cv2.fisheye.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cam.K,
+                                          cam.dist)
+    else:
+        px, _ = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), cam.K, cam.dist)
+    return px.reshape(-1, 2)
+
+
+CASES = [(d, "pinhole") for d in LONG_DISTS.values()] + [(FISHEYE, "fisheye")]
+IDS = [f"pinhole{n}" for n in LONG_DISTS] + ["fisheye"]
+
+
+@pytest.mark.parametrize(("dist", "model"), CASES, ids=IDS)
+@pytest.mark.parametrize("pose", [(0.3, 2.5, 0.7), (-1.0, 6.0, -2.5), (0.8, 1.0, math.pi)])
+def test_every_opencv_model_projects_like_opencv(dist, model, pose):
+    cam = _camera(dist, model)
+    px, J, front = cam.project(*pose)
+    assert front.all()
+    np.testing.assert_allclose(px, _cv_project_any(cam, *pose), atol=1e-6)
+    h = 1e-6
+    for i in range(3):
+        dp = np.zeros(3)
+        dp[i] = h
+        plus, _, _ = cam.project(*(np.array(pose) + dp))
+        minus, _, _ = cam.project(*(np.array(pose) - dp))
+        np.testing.assert_allclose(J[:, :, i], (plus - minus) / (2 * h), rtol=1e-5, atol=1e-4)
+    for j in range(4):  # the scalar path agrees
+        u, v, jac = cam.project_one(j, *pose)
+        np.testing.assert_allclose((u, v), px[j], atol=1e-9)
+        np.testing.assert_allclose(np.reshape(jac, (2, 3)), J[j], atol=1e-9)
+
+
+@pytest.mark.parametrize(("dist", "model"), CASES, ids=IDS)
+def test_every_model_distortion_jacobian_and_undistort(dist, model):
+    cam = _camera(dist, model)
+    ab = np.array([[0.3, -0.2], [-0.5, 0.4], [0.05, 0.01], [0.0, 0.0]])
+    d, J = cam.distort(ab)
+    h = 1e-7
+    for i in range(2):
+        e = np.zeros(2)
+        e[i] = h
+        num = (cam.distort(ab + e)[0] - cam.distort(ab - e)[0]) / (2 * h)
+        np.testing.assert_allclose(J[:, :, i], num, rtol=1e-6, atol=1e-7)
+    px = d @ cam.K[:2, :2].T + cam.K[:2, 2]
+    np.testing.assert_allclose(cam.undistort(px), ab, atol=1e-9)

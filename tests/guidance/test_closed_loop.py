@@ -20,19 +20,24 @@ F = FrameGeometry()
 TRACK = TrackParams(gauge=0.40)
 LIM = TrackLimits()
 EXACT = PlantParams(track=TRACK, delay=0.0, pos_sigma=0.0, yaw_sigma=0.0)
+#: Closed-loop runs have no wall-clock solver deadline (a late solve on a slow machine would
+#: change the trajectory); the deadline itself is tested in test_mpc.py.
+NO_DEADLINE = None
 HARD = PlantParams(track=TrackParams(gauge=0.40 * 1.25, eta=0.93), delay=0.05, pos_sigma=0.02,
                    yaw_sigma=math.radians(1.0))
 
 
 @pytest.fixture(scope="module")
 def mpc() -> MpcController:
-    return MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), MpcParams())
+    return MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), MpcParams(),
+                         deadline_s=NO_DEADLINE)
 
 
 @pytest.fixture(scope="module")
 def mpc_delay() -> MpcController:
     return MpcController(F, TRACK, LIM, PathParams(),
-                         ControllerParams(delay=0.05, measurement_blend=0.4), MpcParams())
+                         ControllerParams(delay=0.05, measurement_blend=0.4), MpcParams(),
+                         deadline_s=NO_DEADLINE)
 
 
 def _assert_docked(ep, lateral=0.03, yaw_deg=2.0) -> None:
@@ -57,7 +62,7 @@ def test_mpc_docks_with_slip_noise_delay(mpc_delay: MpcController) -> None:
 def test_mpc_forward_entry() -> None:
     fwd = FrameGeometry(entry="forward")
     ctrl = MpcController(fwd, TRACK, LIM, PathParams(), ControllerParams(),
-                         MpcParams(horizon_steps=15))
+                         MpcParams(horizon_steps=15), deadline_s=NO_DEADLINE)
     ep = run_episode(ctrl, fwd, LIM, EXACT, (1.0, 2.5, 0.5), np.random.default_rng(2))
     assert ep.success
     assert abs(math.remainder(ep.final_pose[2] - math.pi, 2 * math.pi)) < math.radians(2)
@@ -113,7 +118,7 @@ def test_bad_controller_params() -> None:
 
 def test_mpc_faster_control_rate() -> None:
     ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(period=0.05),
-                         MpcParams(horizon_steps=15))
+                         MpcParams(horizon_steps=15), deadline_s=NO_DEADLINE)
     ep = run_episode(ctrl, F, LIM, EXACT, (0.5, 2.5, 0.3), np.random.default_rng(3), period=0.05)
     _assert_docked(ep)
     assert ep.statuses.get("fallback", 0) == 0

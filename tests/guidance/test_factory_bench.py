@@ -15,7 +15,8 @@ from recovery.benchmarks import guidance as bench
 
 def test_make_controller_kinds() -> None:
     for kind in ("mpc", "baseline"):
-        ctrl = make_controller(kind, horizon_steps=10, entry="forward", staging_distance=1.5)
+        ctrl = make_controller(kind, horizon_steps=10, entry="forward", staging_distance=1.5,
+                               deadline_s=None)  # no wall-clock deadline in tests
         cmd = ctrl.step(0.0, (1.0, 4.0, 0.0, 0.0, 0.0))
         assert math.isfinite(cmd.v_left) and math.isfinite(cmd.v_right)
         assert ctrl.reference_path is not None
@@ -37,7 +38,7 @@ def _args(**over) -> argparse.Namespace:
 
 
 def test_bench_smoke(capsys) -> None:
-    figures = bench.run(_args(n=2, horizon=15))
+    figures = bench.run(_args(n=2, horizon=15, deadline_ms=0))  # no wall-clock deadline
     json.dumps(figures)
     for name in ("mpc", "baseline"):
         for key in ("success_rate", "solve_ms_median", "solve_ms_p99", "time_to_dock_s_median",

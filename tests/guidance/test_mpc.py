@@ -19,6 +19,10 @@ TRACK = TrackParams(gauge=0.40)
 LIM = TrackLimits(speed_max=0.6, accel_max=0.8)
 N = 12
 PARAMS = MpcParams(horizon_steps=N, dt=0.1)
+#: No wall-clock solver deadline in these tests: a solve's wall time depends on the machine (a
+#: garbage warm start took 55-85 ms on a slower one). Only test_late_solve_counts_as_failure
+#: sets a deadline, and that one is tested with an impossible 1e-9 s.
+NO_DEADLINE = None
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +32,8 @@ def ocp() -> DockingOcp:
 
 @pytest.fixture(scope="module")
 def controller() -> MpcController:
-    return MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS)
+    return MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS,
+                         deadline_s=NO_DEADLINE)
 
 
 def _refs_straight_in(y0: float) -> np.ndarray:
@@ -233,7 +238,8 @@ def test_late_solve_counts_as_failure() -> None:
 
 
 def test_failure_without_plan_brakes_not_nan(monkeypatch) -> None:
-    ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS, max_failures=3)
+    ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(), PARAMS, max_failures=3,
+                         deadline_s=NO_DEADLINE)
 
     def failing(x_init, refs, guess):
         return MpcSolution(False, np.full((N + 1, 5), np.nan), np.full((N, 3), np.nan),
@@ -261,7 +267,7 @@ def _commands_at_rest_before_the_turn(reference_lead: float) -> list[tuple[float
     """Plan from far out facing the carrier; the UGV then sits at rest 2.3 cm beside the end of
     the forward leg, where the path's next piece is the 180 deg turn in place at staging."""
     ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(
-        reference_lead=reference_lead), PARAMS)
+        reference_lead=reference_lead), PARAMS, deadline_s=NO_DEADLINE)
     ctrl.step(0.0, (1.8, 6.4, math.radians(-164.0), 0.0, 0.0))
     path = ctrl.reference_path
     assert path.label == "fwd->staging(-Y)"

@@ -11,6 +11,19 @@ from recovery.geometry import Scene
 from recovery.runner import ThreadedRunner
 from recovery.system import RecoverySystem
 
+#: Generous bound for a condition that any machine reaches; the tests never count what happened
+#: in a fixed time (that depends on the machine's speed).
+PATIENCE_S = 120.0
+
+
+def _wait_until(condition, timeout: float = PATIENCE_S, poll: float = 0.01) -> bool:
+    end = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > end:
+            return False
+        time.sleep(poll)
+    return True
+
 
 def test_control_runs_at_its_own_rate_and_stops_the_vehicle():
     config = load_config()
@@ -30,14 +43,41 @@ def test_control_runs_at_its_own_rate_and_stops_the_vehicle():
 
     runner = ThreadedRunner(system, grab, send, control_period=0.02,
                             clock=lambda: time.monotonic() - start)
+    # The network is made slow on purpose, not by the machine: each perceive returns only once
+    # control has sent 2 more commands and the camera has delivered 2 more frames. So whatever
+    # the machine's speed, perception is busy while frames arrive and control runs.
+    done = threading.Event()
+    perceive = system.perceive
+
+    def slow_perceive(image, t):
+        commands, frames = runner.commands_sent, runner.frames_seen
+        result = perceive(image, t)
+        _wait_until(lambda: done.is_set() or (runner.commands_sent >= commands + 2
+                                              and runner.frames_seen >= frames + 2))
+        return result
+
+    system.perceive = slow_perceive
+    seen: dict[str, int] = {}
+
+    def progressed() -> bool:
+        if runner.error is not None:
+            return True
+        if runner.frames_processed >= 2:
+            seen.update(processed=runner.frames_processed, frames=runner.frames_seen,
+                        commands=runner.commands_sent)
+            return True
+        return False
+
     with runner:
-        time.sleep(1.5)
+        ok = _wait_until(progressed)
+        done.set()
+    assert ok, "the runner made no progress"
     assert runner.error is None
-    assert runner.frames_processed >= 1
-    # Frames come faster than the network runs: most are dropped, never queued.
-    assert runner.frames_seen > runner.frames_processed
+    assert seen["processed"] >= 2
+    # Frames came faster than the network ran: most were dropped, never queued.
+    assert seen["frames"] > seen["processed"]
     # Control kept its own rate while perception was busy.
-    assert runner.commands_sent > runner.frames_processed
+    assert seen["commands"] > seen["processed"]
     assert sent[-1].mode == "stop" and sent[-1].v_left == 0.0 == sent[-1].v_right
     assert all(np.isfinite([c.v_left, c.v_right]).all() for c in sent)
 
@@ -50,7 +90,7 @@ def test_a_failing_camera_stops_the_runner():
         raise OSError("camera unplugged")
 
     runner = ThreadedRunner(system, grab, sent.append, control_period=0.01).start()
-    time.sleep(0.3)
+    assert _wait_until(lambda: runner.error is not None)
     runner.stop()
     assert isinstance(runner.error, OSError)
     assert sent[-1].mode == "stop"
