@@ -23,9 +23,14 @@ log = logging.getLogger(__name__)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", type=Path, action="append", default=None,
+    parser.add_argument("--model", type=str, action="append", default=None,
                         help="ONNX model (repeatable; default: the shipped models)")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--providers", type=str, nargs="+", default=None, metavar="PROVIDER",
+                        help="onnxruntime execution providers in priority order (default: the "
+                             "config's detector.providers)")
+    parser.add_argument("--config", type=Path, default=None,
+                        help="configuration TOML for the providers (default: shipped)")
     parser.add_argument("--frames", type=int, default=30, help="timed calls per mode")
     parser.add_argument("--warmup", type=int, default=3)
     parser.add_argument("--data", type=Path, default=None, metavar="COCO_JSON",
@@ -76,11 +81,15 @@ def _time_mode(det, frames, rois, n: int, warmup: int) -> dict:
 
 
 def run(args: argparse.Namespace) -> dict:
+    from recovery.config import load_config
     from recovery.keypoints.detector import KeypointDetector
-    from recovery.keypoints.model import ModelError, default_model_path
+    from recovery.keypoints.model import ModelError, default_model_path, resolve_model
 
-    models = args.model or [p for p in (default_model_path("full"), default_model_path("star"))
-                            if p.is_file()]
+    providers = getattr(args, "providers", None)
+    if providers is None:
+        providers = list(load_config(getattr(args, "config", None)).detector.providers) or None
+    models = [resolve_model(m) for m in args.model] if args.model else [
+        p for p in (default_model_path("full"), default_model_path("star")) if p.is_file()]
     if not models:
         raise SystemExit("bench detector: no shipped model in recovery/data/models/ "
                          "(export one, or pass --model)")
@@ -111,14 +120,15 @@ def run(args: argparse.Namespace) -> dict:
     figures: dict = {"threads": args.threads, "frames": source, "models": {}}
     for path in models:
         try:
-            det = KeypointDetector(path, threads=args.threads)
+            det = KeypointDetector(path, threads=args.threads, providers=providers)
         except ModelError as exc:
             raise SystemExit(f"bench detector: {exc}") from exc
         h, w = det.input_size
         rh, rw = det.roi_input_size
         full = _time_mode(det, frames, None, args.frames, args.warmup)
         roi = _time_mode(det, frames, rois, args.frames, args.warmup)
-        entry = {"variant": det.info.variant, "input": f"{h}x{w}", "roi_input": f"{rh}x{rw}",
+        entry = {"variant": det.info.variant, "providers": list(det.info.providers),
+                 "input": f"{h}x{w}", "roi_input": f"{rh}x{rw}",
                  "full": full, "roi": roi,
                  "roi_speedup": full["total_ms"]["median"] / roi["total_ms"]["median"]}
         if dataset is not None:
@@ -160,7 +170,8 @@ def _print_table(f: dict) -> None:
                   f"{m['network_ms']['median']:8.1f} {m['network_ms']['p95']:8.1f} "
                   f"{m['assembly_ms']['median']:7.2f} {m['total_ms']['median']:8.1f} "
                   f"{m['total_ms']['p95']:8.1f} {m['fps']:6.2f} {m['assembly_over_network']:8.4f}")
-        print(f"{'':24s} ROI speed-up x{e['roi_speedup']:.2f}")
+        print(f"{'':24s} ROI speed-up x{e['roi_speedup']:.2f}, onnxruntime providers: "
+              f"{', '.join(e.get('providers', []))}")
         if "accuracy" in e:
             for mode in ("full", "roi"):
                 a = e["accuracy"][mode]

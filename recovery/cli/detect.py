@@ -1,9 +1,14 @@
-"""``ugv-recovery detect IMAGE... [--model M] [--overlay OUT_DIR] [--json]``.
+"""``ugv-recovery detect IMAGE... | --video FILE | --camera DEV | --bag BAG [--topic T]``.
 
-Detects the UGV's corners in each image with the ONNX detector, prints corners, scores and the
-pose (ground-plane 3-DoF solve from the seen corners, and 6-DoF LM when all 4 are present), and
-optionally writes overlays in the style of the paper's figures. With --json the last line is one
-JSON object {"images": [...]}.
+Detects the UGV's corners in each frame with the ONNX detector (the configuration's
+``detector.model`` unless --model), prints corners, scores and the pose (ground-plane 3-DoF solve
+from the seen corners, and 6-DoF LM when all 4 are present), and optionally writes overlays in the
+style of the paper's figures.
+
+--json: stdout carries only JSON (the human-readable lines go to stderr). For image files the last
+line is one JSON object {"model": {...}, "images": [...]}; for a video, a camera or a bag there is
+one JSON object per frame, one per line, as each frame is done (JSON Lines: "frame", "t",
+"name", "image_size", "ugvs", ...).
 """
 
 from __future__ import annotations
@@ -21,7 +26,18 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("images", nargs="+", type=Path, metavar="IMAGE")
+    p.add_argument("images", nargs="*", type=Path, metavar="IMAGE")
+    src = p.add_argument_group("frame sources (instead of IMAGE files)")
+    src.add_argument("--video", type=Path, default=None, metavar="FILE",
+                     help="a video file (MP4, AVI, MKV, ... through OpenCV)")
+    src.add_argument("--camera", type=str, default=None, metavar="DEV",
+                     help="a camera: device index (0), device path or stream URL")
+    src.add_argument("--bag", type=Path, default=None, metavar="BAG",
+                     help="a ROS 2 bag (folder) or ROS 1 .bag; needs the bags extra")
+    src.add_argument("--topic", type=str, default=None,
+                     help="image topic in --bag (default: its only image topic)")
+    src.add_argument("--max-frames", type=int, default=None, metavar="N",
+                     help="stop after N frames (a camera runs until Ctrl-C otherwise)")
     p.add_argument("--model", type=str, default=None,
                    help="ONNX model: a path, or 'full' / 'star' (shipped) (default: the "
                         "config's detector.model)")
@@ -34,90 +50,155 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--overlay", type=Path, default=None, metavar="OUT_DIR",
                    help="write <name>_overlay.png per image here")
     p.add_argument("--no-pose", action="store_true", help="skip the PnP")
-    p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.add_argument("--json", action="store_true",
+                   help="JSON on stdout only (see above); human text to stderr")
     p.set_defaults(func=run)
     return p
 
 
-def run(args: argparse.Namespace) -> int:
+def _frame_record(det, image, roi, scene, args, out, overlay_name: str | None) -> dict:
+    """Detect in one image, print its human lines to ``out``, return its JSON record."""
     import cv2
     import numpy as np
 
-    from recovery.config import load_config
-    from recovery.geometry import Scene
-    from recovery.keypoints.detector import KeypointDetector
-    from recovery.keypoints.model import ModelError
     from recovery.keypoints.overlay import draw_detection, draw_pose, draw_text
     from recovery.keypoints.posing import measure_pose, pose_summary
 
-    config = load_config(args.config)
+    res = det.detect(image, roi=roi)
+    total = sum(res.timings_ms.values())
+    rec = {"image_size": list(res.image_size), "roi": res.roi, "timings_ms": res.timings_ms,
+           "ugvs": []}
+    lines = [f"{len(res.ugvs)} UGV(s), {total:.1f} ms "
+             f"({', '.join(f'{k} {v:.1f}' for k, v in res.timings_ms.items())})"]
+    vis_img = image
+    text: list[str] = []
+    for n, u in enumerate(res.ugvs):
+        ud = u.to_dict()
+        corners = ", ".join("--" if c is None else f"({c[0]:.1f}, {c[1]:.1f})"
+                            + ("*" if inf else "")
+                            for c, inf in zip(ud["corners"], ud["inferred"], strict=True))
+        lines.append(f"  #{n} score {u.score:.3f}  corners {corners}  scores "
+                     f"{' '.join(f'{s:.2f}' for s in u.scores)}")
+        text = [f"#{n} score {u.score:.2f}"]
+        if not args.no_pose:
+            try:
+                poses = measure_pose(u, res.image_size, scene)
+            except ValueError as exc:
+                poses = {"ground": None, "lm": None, "errors": {"camera": str(exc)}}
+            ud["pose"] = {k: pose_summary(poses[k]) for k in ("ground", "lm")}
+            ud["pose_errors"] = poses["errors"]
+            for k in ("ground", "lm"):
+                s = ud["pose"][k]
+                if s:
+                    line = (f"{k}: x {s['x']:+.3f} m  y {s['y']:+.3f} m  yaw "
+                            f"{np.degrees(s['yaw']):+.1f} deg  reproj {s['reproj_px']:.2f} px")
+                    lines.append(f"     pose {line}")
+                    text.append(line)
+            for k, msg in poses["errors"].items():
+                lines.append(f"     pose {k}: no solution ({msg})")
+            best_pose = poses["ground"] if poses["ground"] is not None and poses["ground"].ok \
+                else poses["lm"]
+            if overlay_name and best_pose is not None and best_pose.ok:
+                vis_img = draw_pose(vis_img, best_pose.T_world_ugv, scene)
+        if overlay_name:
+            vis_img = draw_detection(vis_img, u)
+        rec["ugvs"].append(ud)
+    if overlay_name:
+        path = args.overlay / overlay_name
+        cv2.imwrite(str(path), draw_text(vis_img, text if res.ugvs else ["no UGV"]))
+        rec["overlay"] = str(path)
+    rec["_lines"] = lines
+    return rec
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from recovery.config import ConfigError, load_config
+    from recovery.geometry import Scene
+    from recovery.keypoints.detector import KeypointDetector
+    from recovery.keypoints.model import ModelError
+    from recovery.sources import SourceError, open_source
+
+    out = sys.stderr if args.json else sys.stdout
+    streams = [n for n in ("video", "camera", "bag") if getattr(args, n) is not None]
+    if bool(args.images) + len(streams) != 1:
+        print("ugv-recovery detect: give IMAGE files or one of --video, --camera, --bag",
+              file=sys.stderr)
+        return 2
+    try:
+        config = load_config(args.config)
+    except ConfigError as exc:
+        print(f"ugv-recovery detect: {exc}", file=sys.stderr)
+        return 2
     scene = Scene.from_config(config)
-    kwargs = {} if args.threads is None else {"threads": args.threads}
     cfg = config.detector
     try:
         det = KeypointDetector(model_path=args.model or (cfg.model or None),
-                               threads=kwargs.get("threads", cfg.threads),
+                               threads=cfg.threads if args.threads is None else args.threads,
                                roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
                                providers=cfg.providers or None,
                                sha256=None if args.model else (cfg.sha256 or None))
     except ModelError as exc:
         print(f"ugv-recovery detect: {exc}", file=sys.stderr)
         return 2
+    model = {"path": str(det.info.path), "variant": det.info.variant,
+             "providers": list(det.info.providers), "sha256": det.info.sha256}
     if args.overlay:
         args.overlay.mkdir(parents=True, exist_ok=True)
-    records = []
-    status = 0
-    for path in args.images:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            print(f"{path}: cannot read image", file=sys.stderr)
-            records.append({"image": str(path), "error": "cannot read image"})
-            status = 1
-            continue
-        res = det.detect(image, roi=None if args.roi is None else np.array(args.roi))
-        total = sum(res.timings_ms.values())
-        print(f"{path}: {len(res.ugvs)} UGV(s), {total:.1f} ms "
-              f"({', '.join(f'{k} {v:.1f}' for k, v in res.timings_ms.items())})")
-        rec = {"image": str(path), "image_size": list(res.image_size), "roi": res.roi,
-               "timings_ms": res.timings_ms, "ugvs": []}
-        vis_img = image
-        for n, u in enumerate(res.ugvs):
-            ud = u.to_dict()
-            corners = ", ".join("--" if c is None else f"({c[0]:.1f}, {c[1]:.1f})"
-                                + ("*" if inf else "")
-                                for c, inf in zip(ud["corners"], ud["inferred"], strict=True))
-            print(f"  #{n} score {u.score:.3f}  corners {corners}  scores "
-                  f"{' '.join(f'{s:.2f}' for s in u.scores)}")
-            text = [f"#{n} score {u.score:.2f}"]
-            if not args.no_pose:
-                try:
-                    poses = measure_pose(u, res.image_size, scene)
-                except ValueError as exc:
-                    poses = {"ground": None, "lm": None, "errors": {"camera": str(exc)}}
-                ud["pose"] = {k: pose_summary(poses[k]) for k in ("ground", "lm")}
-                ud["pose_errors"] = poses["errors"]
-                for k in ("ground", "lm"):
-                    s = ud["pose"][k]
-                    if s:
-                        line = (f"{k}: x {s['x']:+.3f} m  y {s['y']:+.3f} m  yaw "
-                                f"{np.degrees(s['yaw']):+.1f} deg  reproj {s['reproj_px']:.2f} px")
-                        print(f"     pose {line}")
-                        text.append(line)
-                for k, msg in poses["errors"].items():
-                    print(f"     pose {k}: no solution ({msg})")
-                best_pose = poses["ground"] if poses["ground"] is not None and poses["ground"].ok \
-                    else poses["lm"]
-                if args.overlay and best_pose is not None and best_pose.ok:
-                    vis_img = draw_pose(vis_img, best_pose.T_world_ugv, scene)
-            if args.overlay:
-                vis_img = draw_detection(vis_img, u)
-            rec["ugvs"].append(ud)
-        if args.overlay:
-            out = args.overlay / f"{path.stem}_overlay.png"
-            cv2.imwrite(str(out), draw_text(vis_img, text if res.ugvs else ["no UGV"]))
-            rec["overlay"] = str(out)
-        records.append(rec)
-    if args.json:
-        sys.stdout.flush()
-        print(json.dumps({"images": records}))
-    return status
+    roi = None if args.roi is None else np.array(args.roi)
+
+    if args.images:  # image files: one summary object at the end (as before)
+        records, status = [], 0
+        with open_source(images=args.images, skip_unreadable=True) as frames:
+            for frame in frames:
+                if frame.image is None:
+                    print(f"{frame.name}: cannot read image", file=sys.stderr)
+                    records.append({"image": frame.name, "error": "cannot read image"})
+                    status = 1
+                    continue
+                rec = _frame_record(det, frame.image, roi, scene, args, out,
+                                    f"{Path(frame.name).stem}_overlay.png" if args.overlay
+                                    else None)
+                lines = rec.pop("_lines")
+                print(f"{frame.name}: {lines[0]}", file=out)
+                for line in lines[1:]:
+                    print(line, file=out)
+                records.append({"image": frame.name, **rec})
+        if args.json:
+            out.flush()
+            print(json.dumps({"model": model, "images": records}))
+        return status
+
+    try:
+        source = open_source(video=args.video, camera=args.camera, bag=args.bag,
+                             topic=args.topic)
+    except SourceError as exc:
+        print(f"ugv-recovery detect: {exc}", file=sys.stderr)
+        return 2
+    print(f"{source.description}, model {det.info.path.name} on "
+          f"{', '.join(det.info.providers)}", file=out)
+    n = 0
+    try:
+        with source:
+            for frame in source:
+                if args.max_frames is not None and n >= args.max_frames:
+                    break
+                rec = _frame_record(det, frame.image, roi, scene, args, out,
+                                    f"frame_{frame.index:06d}_overlay.png" if args.overlay
+                                    else None)
+                lines = rec.pop("_lines")
+                print(f"{frame.name} t {frame.t:.3f} s: {lines[0]}", file=out)
+                for line in lines[1:]:
+                    print(line, file=out)
+                if args.json:
+                    print(json.dumps({"frame": frame.index, "t": frame.t, "name": frame.name,
+                                      **rec}), flush=True)
+                n += 1
+    except SourceError as exc:
+        print(f"ugv-recovery detect: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        pass
+    print(f"{n} frame(s)", file=out)
+    return 0 if n else 1

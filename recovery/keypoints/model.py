@@ -38,7 +38,8 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 #: The sums file of the shipped models (``sha256sum`` format: "<hex>  <file name>").
 SUMS_FILE = MODELS_DIR / "SHA256SUMS"
 #: Shipped model names and their files.
-SHIPPED = {"full": "ugv_kpnet.onnx", "star": "ugv_kpnet_star.onnx"}
+SHIPPED = {"full": "ugv_kpnet.onnx", "star": "ugv_kpnet_star.onnx",
+           "star-authors": "ugv_kpnet_star_authors.onnx"}
 DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
 
 
@@ -68,15 +69,16 @@ class ModelInfo:
 
 
 def default_model_path(variant: str = "full") -> Path:
-    """The model shipped in the package: ugv_kpnet.onnx (full) or ugv_kpnet_star.onnx (star)."""
+    """The model shipped in the package: ugv_kpnet.onnx (full), ugv_kpnet_star.onnx (star) or
+    ugv_kpnet_star_authors.onnx (star-authors, the paper authors' released weights)."""
     if variant not in SHIPPED:
-        raise ValueError(f"variant must be 'full' or 'star', got {variant!r}")
+        raise ValueError(f"variant must be one of {sorted(SHIPPED)}, got {variant!r}")
     return MODELS_DIR / SHIPPED[variant]
 
 
 def resolve_model(model: str | Path | None) -> Path:
     """The ONNX file of a model name or path: None / "" = the shipped full model, "full" /
-    "star" = a shipped model, anything else a path (``~`` expanded)."""
+    "star" / "star-authors" = a shipped model, anything else a path (``~`` expanded)."""
     if model is None or str(model) == "":
         return default_model_path("full")
     if isinstance(model, str) and model in SHIPPED:

@@ -24,9 +24,36 @@ def _set_metadata(model, variant: str = "full", h: int = 360, w: int = 640) -> N
         model.metadata_props.append(entry)
 
 
+#: Pre-built encoder models (so the detector and CLI tests need only onnxruntime, not onnx):
+#: variant key -> file in tests/recovery/keypoints/data/. Rebuild them with
+#: ``python -m tests.recovery.keypoints.models`` (needs onnx).
+DATA_DIR = Path(__file__).resolve().parent / "data"
+PREBUILT = {
+    (5, 8, None, True): "encoder.onnx",
+    (4, 8, None, True): "encoder_hm4.onnx",
+    (5, 6, None, True): "encoder_paf6.onnx",
+    (5, 8, (360, 640), True): "encoder_static.onnx",
+}
+
+
 def encoder_model(path: Path, n_heatmaps: int = 5, n_pafs: int = 8, static_hw=None,
                   metadata: bool = True) -> Path:
-    """Write the map-decoding model to ``path`` (channel counts changeable to test the checks)."""
+    """Write the map-decoding model to ``path`` (channel counts changeable to test the checks).
+
+    A variant in :data:`PREBUILT` is copied from the committed file (no onnx needed); others are
+    built with onnx.helper."""
+    key = (n_heatmaps, n_pafs, None if static_hw is None else tuple(static_hw), metadata)
+    if key in PREBUILT and (DATA_DIR / PREBUILT[key]).is_file():
+        import shutil
+
+        shutil.copyfile(DATA_DIR / PREBUILT[key], path)
+        return Path(path)
+    return build_encoder_model(path, n_heatmaps, n_pafs, static_hw, metadata)
+
+
+def build_encoder_model(path: Path, n_heatmaps: int = 5, n_pafs: int = 8, static_hw=None,
+                        metadata: bool = True) -> Path:
+    """Build the map-decoding model with onnx.helper and save it to ``path``."""
     import onnx
     from onnx import TensorProto, helper, numpy_helper
 
@@ -91,3 +118,9 @@ def tiny_torch_model(path: Path, seed: int = 0, variant: str = "full") -> Path:
     _set_metadata(model, variant)
     onnx.save(model, str(path))
     return path
+
+
+if __name__ == "__main__":
+    DATA_DIR.mkdir(exist_ok=True)
+    for (nh, npf, hw, meta), name in PREBUILT.items():
+        print(build_encoder_model(DATA_DIR / name, nh, npf, hw, meta))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import cv2
@@ -13,8 +14,6 @@ from recovery.keypoints.preprocess import grid_to_input
 
 from .models import encoder_model
 from .synth import QUAD_A, QUAD_B, add_ugv, blank_maps, encode_maps_image
-
-pytest.importorskip("onnx", reason="the onnx package builds the test model")
 
 
 @pytest.fixture(scope="module")
@@ -84,8 +83,11 @@ def test_eval_prints_the_table_row(coco_set, capsys):
     assert row["precision"] == 1.0 and row["recall"] == 1.0
     assert (row["tp"], row["fp"], row["fn"]) == (3, 0, 0)
     assert row["iou"] > 0.95 and row["dist_px"] < 1.5
-    assert row["gflops"] == pytest.approx(13 * 45 * 80 * 192 / 1e9)
-    assert row["params_m"] == pytest.approx((13 * 192 + 13) / 1e6)
+    if importlib.util.find_spec("onnx") is not None:  # graph_stats counts with onnx
+        assert row["gflops"] == pytest.approx(13 * 45 * 80 * 192 / 1e9)
+        assert row["params_m"] == pytest.approx((13 * 192 + 13) / 1e6)
+    else:
+        assert row["gflops"] is None and row["params_m"] is None
     assert row["oks_ap"] > 0.9 and row["fps"] > 0
 
 

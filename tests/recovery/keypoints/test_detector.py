@@ -15,8 +15,6 @@ from recovery.keypoints.preprocess import ImageError, grid_to_input, letterbox, 
 from .models import encoder_model, tiny_torch_model
 from .synth import QUAD_A, QUAD_B, add_ugv, blank_maps, encode_maps_image
 
-onnx = pytest.importorskip("onnx", reason="the onnx package builds the test models")
-
 TOL_PX = 1.5  # 0.15 grid px of refinement error at stride 8, plus 1/255 quantisation
 
 

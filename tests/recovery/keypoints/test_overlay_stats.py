@@ -50,7 +50,7 @@ def test_draw_pose_box_and_axes_at_the_projection():
 
 
 def test_graph_stats_encoder_hand_count(tmp_path):
-    pytest.importorskip("onnx")
+    pytest.importorskip("onnx", reason="graph_stats reads the graph with onnx")
     from recovery.keypoints.graph_stats import graph_stats
 
     g = graph_stats(encoder_model(tmp_path / "enc.onnx"), 360, 640)
