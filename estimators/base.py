@@ -2,6 +2,18 @@
 
 All times are explicit seconds on the caller's clock; no tracker reads the wall clock. Inputs are
 numpy arrays; bad input (NaN/inf, wrong shapes, non-PD covariances) raises ValueError naming it.
+
+Time discipline (a tracker is a library core; the stream's clock is the caller's to police):
+- a non-finite time stamp raises ValueError (every entry point);
+- a measurement older than ``max_measurement_age_s`` before the newest time is dropped, counted
+  (``stats.too_old``) and answered with reason "too old";
+- a measurement more than ``max_gap_s`` after the last one the tracker used restarts the track
+  from it (reason "restarted", ``stats.restarts``) instead of integrating the gap: after a long
+  dropout (or a clock that jumped ahead) the prediction says nothing, and a linearised update from
+  it would be worse than a fresh ground-plane start. A corner set that cannot start a track
+  (fewer than 3 good corners) is fused the ordinary way;
+- prediction over any interval costs at most :data:`estimators.motion.MAX_STEPS` steps per
+  command segment (:meth:`estimators.motion.MotionModel.propagate`), never time linear in a gap.
 """
 
 from __future__ import annotations
@@ -32,12 +44,13 @@ class Tracker(ABC):
         init_speed_sigma: prior standard deviation of v at start, m/s.
         init_turn_sigma: prior standard deviation of omega at start, rad/s.
         init_slip_sigma: prior standard deviation of the slip factors at start.
+        max_gap_s: a measurement this long (s) after the last one used restarts the track.
     """
 
     def __init__(self, camera: CornerCamera, motion: MotionModel | None = None,
                  gate_probability: float = 0.997, max_measurement_age_s: float = 0.3,
                  init_speed_sigma: float = 0.5, init_turn_sigma: float = 1.0,
-                 init_slip_sigma: float = 0.1) -> None:
+                 init_slip_sigma: float = 0.1, max_gap_s: float = 5.0) -> None:
         if not isinstance(camera, CornerCamera):
             raise TypeError(f"camera: expected a CornerCamera, got {type(camera).__name__}")
         self.camera = camera
@@ -54,6 +67,11 @@ class Tracker(ABC):
                 raise ValueError(f"{name}: must be finite and {'>=' if zero_ok else '>'} 0, "
                                  f"got {value!r}")
         self.max_measurement_age_s = float(max_measurement_age_s)
+        if not math.isfinite(max_gap_s) or max_gap_s <= max_measurement_age_s:
+            raise ValueError(f"max_gap_s: must be finite and > max_measurement_age_s "
+                             f"({max_measurement_age_s}), got {max_gap_s!r}")
+        self.max_gap_s = float(max_gap_s)
+        self._last_used_t = -math.inf
         self._init_sigmas = (float(init_speed_sigma), float(init_turn_sigma),
                              float(init_slip_sigma))
 
@@ -70,15 +88,15 @@ class Tracker(ABC):
         from estimators.measurement import check_corners, check_time
         t = check_time(t)
         px, vis, sigma = check_corners(pixels, visible, sigma_px)
-        if not self.initialised:
+        gap = self.initialised and t - self._last_used_t > self.max_gap_s
+        if not self.initialised or gap:
             start = self._start_from_corners(px, vis, sigma)
-            if start is None:
+            if start is not None:
+                x, P = self._initial_state(start[0], start[1], 0.0, 0.0, (1.0, 1.0))
+                return self._begin(t, x, P, restart=gap, used_corners=int(vis.sum()))
+            if not gap:
                 return UpdateOutcome(False, "not initialised")
-            x, P = self._initial_state(start[0], start[1], 0.0, 0.0, (1.0, 1.0))
-            self._start(t, x, P)
-            self._counts["updates"] += 1
-            return UpdateOutcome(True, "initialised", used_corners=int(vis.sum()))
-        return self._process(t, "corners", (px, vis, sigma))
+        return self._used(t, self._process(t, "corners", (px, vis, sigma)))
 
     def update_pose(self, t: float, pose_xy_yaw: ArrayLike, cov: ArrayLike) -> UpdateOutcome:
         """Fuse a pose measurement (x m, y m, yaw rad in F^W) with its 3x3 covariance.
@@ -87,12 +105,33 @@ class Tracker(ABC):
         from estimators.measurement import check_pose, check_time
         t = check_time(t)
         z, R = check_pose(pose_xy_yaw, cov)
-        if not self.initialised:
+        gap = self.initialised and t - self._last_used_t > self.max_gap_s
+        if not self.initialised or gap:
             x, P = self._initial_state(z, R, 0.0, 0.0, (1.0, 1.0))
-            self._start(t, x, P)
-            self._counts["updates"] += 1
-            return UpdateOutcome(True, "initialised", dof=3)
-        return self._process(t, "pose", (z, R))
+            return self._begin(t, x, P, restart=gap, dof=3)
+        return self._used(t, self._process(t, "pose", (z, R)))
+
+    def _used(self, t: float, outcome: UpdateOutcome) -> UpdateOutcome:
+        if outcome.accepted:
+            self._last_used_t = max(self._last_used_t, t)
+        return outcome
+
+    def _begin(self, t: float, x: FloatArray, P: FloatArray, restart: bool, **fields: int
+               ) -> UpdateOutcome:
+        """Start (or, after a gap, restart) the track at ``t``: counts and the commands in force
+        from ``t`` on survive a restart."""
+        if restart:
+            counts = dict(self._counts)
+            kept = self._commands.window(t, math.inf)
+            self.reset()
+            for cmd in kept:
+                self._commands.add(cmd)
+            self._counts = counts
+            self._counts["restarts"] = counts.get("restarts", 0) + 1
+        self._start(t, x, P)
+        self._last_used_t = t
+        self._counts["updates"] += 1
+        return UpdateOutcome(True, "restarted" if restart else "initialised", **fields)
 
     @abstractmethod
     def _start(self, t: float, x: FloatArray, P: FloatArray) -> None:

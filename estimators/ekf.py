@@ -65,9 +65,9 @@ class EkfTracker(Tracker):
     def __init__(self, camera: CornerCamera, motion: MotionModel | None = None,
                  gate_probability: float = 0.997, max_measurement_age_s: float = 0.3,
                  init_speed_sigma: float = 0.5, init_turn_sigma: float = 1.0,
-                 init_slip_sigma: float = 0.1) -> None:
+                 init_slip_sigma: float = 0.1, max_gap_s: float = 5.0) -> None:
         super().__init__(camera, motion, gate_probability, max_measurement_age_s,
-                         init_speed_sigma, init_turn_sigma, init_slip_sigma)
+                         init_speed_sigma, init_turn_sigma, init_slip_sigma, max_gap_s)
         self._gates = chi2_gates(self.gate_probability, 8)
         self._kf = ExtendedKalmanFilter(dim_x=STATE_DIM, dim_z=3)
         self._commands = CommandLog()
@@ -85,6 +85,7 @@ class EkfTracker(Tracker):
         self._commands.clear()
         self._initialised = False
         self._t = -math.inf
+        self._last_used_t = -math.inf
         if t is None and pose_xy_yaw is None:
             return
         if t is None or pose_xy_yaw is None or cov is None:
@@ -92,6 +93,7 @@ class EkfTracker(Tracker):
         t = check_time(t)
         x, P = self._initial_state(pose_xy_yaw, cov, v, omega, slip)
         self._start(t, x, P)
+        self._last_used_t = t
 
     def _start(self, t: float, x: FloatArray, P: FloatArray) -> None:
         self._kf.x = x.copy()

@@ -45,6 +45,10 @@ STATE_DIM = 7
 IX, IY, IYAW, IV, IW, IAV, IAW = range(STATE_DIM)
 #: Longest single prediction step, s (longer intervals are split for linearisation accuracy).
 MAX_STEP_S = 0.1
+#: Most steps of one command segment of :meth:`MotionModel.propagate`: an interval longer than
+#: ``MAX_STEPS * MAX_STEP_S`` (10 s) is split into this many longer steps, so the cost of a gap
+#: is bounded (a stamp 1e6 s ahead costs what 10 s does, not 1e7 steps).
+MAX_STEPS = 100
 
 
 def wrap_angle(a: float) -> float:
@@ -97,6 +101,10 @@ class CommandLog:
 
     def __len__(self) -> int:
         return len(self._cmds)
+
+    def __iter__(self):
+        """The commands in time order (a snapshot)."""
+        return iter(list(self._cmds))
 
     def add(self, cmd: TrackCommand) -> None:
         """Insert a command in time order (a later one at the same time replaces it)."""
@@ -226,8 +234,12 @@ class MotionModel:
         """Propagate x from t0 to t1 (s): new state, total Jacobian F and accumulated noise Q.
 
         The interval is split where a command starts or goes stale and into steps of at most
-        :data:`MAX_STEP_S`.
+        :data:`MAX_STEP_S`; a segment longer than ``MAX_STEPS * MAX_STEP_S`` is cut into
+        :data:`MAX_STEPS` equal steps instead, so the cost is bounded by the number of commands
+        in the interval, never linear in its length. t0 and t1 must be finite.
         """
+        if not (math.isfinite(t0) and math.isfinite(t1)):
+            raise ValueError(f"propagate: t0={t0} and t1={t1} must be finite")
         if t1 < t0:
             raise ValueError(f"propagate: t1={t1} is before t0={t0}")
         F = np.eye(STATE_DIM)
@@ -235,15 +247,20 @@ class MotionModel:
         t = t0
         x = np.array(x, dtype=float)
         first = True
+        seg_end, step_s = -math.inf, MAX_STEP_S
         while t1 - t > 1e-12:
             cmd, nxt = (None, math.inf) if commands is None else commands.active(t)
-            end = min(t1, nxt, t + MAX_STEP_S)
             fresh = None
+            boundary = min(t1, nxt)
             if cmd is not None:
                 stale_at = cmd.t + self.command_timeout_s
                 if t < stale_at:
                     fresh = cmd
-                    end = min(end, stale_at)
+                    boundary = min(boundary, stale_at)
+            if boundary != seg_end:  # a new segment: its step length
+                seg_end = boundary
+                step_s = max(MAX_STEP_S, (boundary - t) / MAX_STEPS)
+            end = min(boundary, t + step_s)
             dt = end - t
             x, Fk, Qk = self.step(x, dt, fresh)
             if first:

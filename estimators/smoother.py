@@ -127,9 +127,9 @@ class FixedLagSmootherTracker(Tracker):
                  init_turn_sigma: float = 1.0, init_slip_sigma: float = 0.1,
                  robust: str = "huber", robust_k: float = 2.5,
                  relinearize_threshold: float | tuple[float, ...] = RELINEARIZE_THRESHOLD,
-                 relinearize_skip: int = 1) -> None:
+                 relinearize_skip: int = 1, max_gap_s: float = 5.0) -> None:
         super().__init__(camera, motion, gate_probability, max_measurement_age_s,
-                         init_speed_sigma, init_turn_sigma, init_slip_sigma)
+                         init_speed_sigma, init_turn_sigma, init_slip_sigma, max_gap_s)
         if not math.isfinite(lag_s) or lag_s <= 0:
             raise ValueError(f"lag_s: must be finite and > 0, got {lag_s!r}")
         if robust not in ("huber", "cauchy", "none"):
@@ -172,6 +172,7 @@ class FixedLagSmootherTracker(Tracker):
                             too_old=0, consecutive_rejections=0)
         self._initialised = False
         self._t = -math.inf
+        self._last_used_t = -math.inf
         self._newest: tuple[float, FloatArray, FloatArray] | None = None
         if t is None and pose_xy_yaw is None:
             return
@@ -180,6 +181,7 @@ class FixedLagSmootherTracker(Tracker):
         t = check_time(t)
         x, P = self._initial_state(pose_xy_yaw, cov, v, omega, slip)
         self._start(t, x, P)
+        self._last_used_t = t
 
     def _start(self, t: float, x: FloatArray, P: FloatArray) -> None:
         key = self._new_key()

@@ -26,6 +26,8 @@ class TrackerStats:
         late: measurements that arrived out of order and were re-filtered into their place.
         too_old: measurements older than the maximum age (or the smoother's window), dropped.
         consecutive_rejections: whole measurements rejected in a row, up to now.
+        restarts: tracks restarted from a measurement that came more than ``max_gap_s`` after
+            the last one used (see :mod:`estimators.base`).
     """
 
     updates: int = 0
@@ -34,6 +36,7 @@ class TrackerStats:
     late: int = 0
     too_old: int = 0
     consecutive_rejections: int = 0
+    restarts: int = 0
 
 
 @dataclass(frozen=True)
@@ -83,7 +86,8 @@ class UpdateOutcome:
 
     Attributes:
         accepted: the measurement changed the state.
-        reason: "ok", "gated", "no corners", "too old", "initialised", "not initialised".
+        reason: "ok", "gated", "no corners", "too old", "initialised", "not initialised",
+            "restarted" (a measurement after a gap longer than ``max_gap_s`` started a new track).
         used_corners: corners that entered the update.
         rejected_corners: visible corners rejected by the single-corner gate.
         nis: normalised innovation squared of what was applied (or tested), NaN if none.

@@ -7,6 +7,11 @@
     the position uncertainty grows too large, or the CAN link or the UGV reports a fault; it goes
     back to where it came from when all of that clears.
 
+Time: the track counts as lost when the last detection is more than ``lost_timeout_s`` old; a
+tick whose time is before the previous one's or before the last detection (a negative age: the
+clock went back) holds, and counts as no detection, until the clock is past both again; so does
+a ``clock_fault`` the caller reports (e.g. a run of camera frames dropped for bad time stamps).
+
 The supervisor is pure logic: it sees one :class:`SupervisorInput` per control tick (times in
 seconds, given by the caller) and decides the state; it never reads a clock and owns no vehicle
 I/O. Every transition is logged with its reason and kept in :attr:`Supervisor.transitions`.
@@ -57,6 +62,10 @@ class SupervisorInput:
         entry_fault: during entry the UGV left the corridor's tolerance (would hit a rail).
         guidance_ok: the guidance controller produced a plan (False: it stopped after repeated
             solver failures).
+        consecutive_detections: camera frames in a row with an accepted detection, counted per
+            frame by the caller when frames and ticks run at different rates; None: count ticks
+            with ``detected``.
+        clock_fault: why the caller distrusts its time stamps (None: no fault); holds.
     """
 
     t: float
@@ -69,6 +78,8 @@ class SupervisorInput:
     docked: bool = False
     entry_fault: bool = False
     guidance_ok: bool = True
+    consecutive_detections: int | None = None
+    clock_fault: str | None = None
 
 
 @dataclass(frozen=True)
@@ -95,6 +106,7 @@ class Supervisor:
         self.retries = 0
         self._consecutive = 0
         self._last_detection_t: float | None = None
+        self._last_t: float | None = None
         self._held_from: State | None = None
 
     def _go(self, t: float, target: State, reason: str) -> None:
@@ -105,7 +117,11 @@ class Supervisor:
         log.info("%.2f s %s -> %s: %s", t, self.state.value, target.value, reason)
         self.state = target
 
-    def _hold_reason(self, u: SupervisorInput) -> str | None:
+    def _hold_reason(self, u: SupervisorInput, back: float | None) -> str | None:
+        if back is not None:
+            return f"clock went back {back:.3f} s"
+        if u.clock_fault is not None:
+            return u.clock_fault
         if not u.link_ok:
             return "CAN link fault"
         if u.ugv_fault:
@@ -121,11 +137,21 @@ class Supervisor:
 
     def update(self, u: SupervisorInput) -> State:
         """Advance by one tick and return the new state."""
-        if u.detected:
-            self._last_detection_t = u.t
-            self._consecutive += 1
-        else:
+        back = None  # the clock went back: before the last tick or the last detection
+        for ref in (self._last_t, self._last_detection_t):
+            if ref is not None and u.t < ref - 1e-9:
+                back = max(back or 0.0, ref - u.t)
+        if back is None:
+            self._last_t = u.t
+            if u.detected:
+                self._last_detection_t = u.t
+        detected = u.detected and back is None
+        if back is not None:
             self._consecutive = 0
+        elif u.consecutive_detections is not None:
+            self._consecutive = u.consecutive_detections
+        else:
+            self._consecutive = self._consecutive + 1 if detected else 0
         s = self.state
         if s is State.CALIBRATE:
             if u.calibrated:
@@ -134,12 +160,12 @@ class Supervisor:
         if s in (State.DOCKED, State.ABORT):
             return s
         if s is State.WAIT:
-            if u.detected:
+            if detected:
                 self._go(u.t, State.ACQUIRE, "UGV detected")
             return self.state
-        hold = self._hold_reason(u)
+        hold = self._hold_reason(u, back)
         if s is State.HOLD:
-            if hold is None and u.detected:
+            if hold is None and detected:
                 resume = self._held_from or State.APPROACH
                 self._go(u.t, resume, "fault cleared and UGV seen again")
             return self.state

@@ -21,6 +21,26 @@ mount puts them (a stray detection elsewhere never enters the calibration).
 
 Frames: the estimate and all poses are in F^W (m, rad); pixels are those of the image given.
 Nothing here reads the wall clock except to time its own stages (``latency_ms``).
+
+Time discipline. Two clocks meet here, and they must share one timebase (seconds):
+- the *control clock*: the times given to :meth:`control` (the threaded runner's clock, or the
+  caller's ``now`` in :meth:`step`). It is the caller's to keep sane: a non-finite time, or one
+  before the previous control time, raises ValueError.
+- *frame stamps* (:meth:`perceive`, :meth:`observe`, :meth:`step`): they come from a camera, so
+  a bad one is a sensor fault, not a programming error: the frame is dropped and counted
+  (:attr:`dropped_frames`, by reason; the measurement string says why) and never raises:
+  "stamp not finite"; "stamp not increasing" (not after the previous accepted frame: a camera
+  clock that stepped back, a repeated frame); "stamp in the future" (more than ``max_future_s``
+  after the control clock). A tracker's own "too old" (older than ``max_measurement_age_s``)
+  counts as a drop too. ``max_dropped_frames`` drops in a row make the supervisor HOLD (the
+  reason names the last cause) until a frame is accepted again; a control clock that goes back
+  behind the supervisor's last tick or detection holds as well (negative age).
+- :meth:`step` without ``now`` has only the frame stamp as its clock: an accepted stamp is also
+  the control time, a dropped one leaves the control time where it was (the supervisor still
+  holds after ``max_dropped_frames``). A forward jump then cannot be told from a real pause: it
+  restarts the track (``max_gap_s`` of the tracker, no integration of the gap) and later frames
+  of the old timebase are dropped as "not increasing", so the vehicle holds. Give ``now`` (a
+  monotonic clock of your own) to have far-future stamps dropped instead.
 """
 
 from __future__ import annotations
@@ -44,6 +64,10 @@ if TYPE_CHECKING:
     from recovery.keypoints.types import DetectionResult, UgvDetection
 
 log = logging.getLogger(__name__)
+
+#: Why a frame's stamp made it unusable (the measurement string of a dropped frame).
+STAMP_DROPS = ("stamp not a number", "stamp not finite", "stamp not increasing",
+               "stamp in the future")
 
 #: Track-speed command modes (values of the CAN protocol's TrackMode).
 MODE_DRIVE = "drive"
@@ -105,6 +129,9 @@ class RecoverySystem:
             for none (simulations in simulated time, where wall-clock time means nothing).
         calibration_gate_px: a calibration detection counts only when each corner lies this
             close (px) to where the configured mount projects the docked UGV's corner.
+        max_future_s: a frame stamped more than this after the control clock is dropped (s).
+        max_dropped_frames: this many frames in a row dropped for their stamp (or as too old)
+            make the supervisor HOLD.
     """
 
     def __init__(self, config: Config, calibration: Calibration | None = None, *,
@@ -112,7 +139,8 @@ class RecoverySystem:
                  calibration_frames: int = 10, use_roi: bool = True,
                  control_period: float = 0.1, actuation_delay: float = 0.0,
                  solver_deadline_s: float | None = 0.05,
-                 calibration_gate_px: float = 40.0) -> None:
+                 calibration_gate_px: float = 40.0, max_future_s: float = 0.5,
+                 max_dropped_frames: int = 5) -> None:
         from guidance.factory import make_controller
 
         self.config = config
@@ -126,6 +154,12 @@ class RecoverySystem:
         if not calibration_gate_px > 0:
             raise ValueError(f"calibration_gate_px must be > 0, got {calibration_gate_px}")
         self.calibration_gate_px = float(calibration_gate_px)
+        if not (math.isfinite(max_future_s) and max_future_s > 0):
+            raise ValueError(f"max_future_s must be finite and > 0, got {max_future_s}")
+        if int(max_dropped_frames) < 1:
+            raise ValueError(f"max_dropped_frames must be >= 1, got {max_dropped_frames}")
+        self.max_future_s = float(max_future_s)
+        self.max_dropped_frames = int(max_dropped_frames)
         self.controller_kind = controller
         self.calibration_frames = calibration_frames
         self.use_roi = use_roi
@@ -145,7 +179,15 @@ class RecoverySystem:
         self._lock = threading.RLock()
         self._calibration_px: list[np.ndarray] = []
         self._gate_warned = False
-        self._last_detected = False
+        self._last_detected = False    # a detection accepted since the last control tick
+        self._consecutive = 0          # frames in a row with an accepted detection
+        self._now = -math.inf          # the control clock: the latest control time
+        self._t_frame = -math.inf      # stamp of the latest accepted frame
+        self._dropped_run = 0          # frames dropped in a row (stamp or too old)
+        self._drop_reason = ""
+        #: frames dropped since the start, by reason ("stamp not finite", "stamp not
+        #: increasing", "stamp in the future", "too old")
+        self.dropped_frames: dict[str, int] = {}
         self._guidance_ok = True
         self._last_command: Command | None = None
         self.calibration: Calibration | None = None
@@ -193,12 +235,25 @@ class RecoverySystem:
 
     def perceive(self, image: np.ndarray, t: float) -> tuple[DetectionResult, str, dict]:
         """Detect in ``image`` (BGR uint8, any size of the camera's aspect ratio) and update the
-        tracker. Returns the detection result, what the tracker did, and stage latencies (ms)."""
+        tracker. Returns the detection result, what the tracker did, and stage latencies (ms).
+
+        A frame whose stamp ``t`` is dropped (see the module docstring) is not run through the
+        detector: the result is empty and the measurement names the cause."""
+        return self._perceive(image, t, self._now)
+
+    def _perceive(self, image: np.ndarray, t: float, future_ref: float | None
+                  ) -> tuple[DetectionResult, str, dict]:
         from recovery.keypoints.preprocess import check_image
+        from recovery.keypoints.types import DetectionResult
 
         image = check_image(image)  # a clear ImageError for a malformed frame
-        roi = None
         h, w = image.shape[:2]
+        with self._lock:
+            bad = self._stamp_fault(t, future_ref)
+            if bad is not None:
+                self._drop(bad)
+                return DetectionResult(ugvs=(), image_size=(w, h)), bad, {}
+        roi = None
         scale = np.array([w / self.scene.camera.width, h / self.scene.camera.height])
         if self.calibration is None:
             roi = (self.expected_docked_corners() + 0.5) * scale - 0.5
@@ -209,49 +264,104 @@ class RecoverySystem:
         start = time.perf_counter()
         result = self.detector.detect(image, roi=roi)
         detect_ms = (time.perf_counter() - start) * 1e3
-        measurement, latency = self.observe(result.best, t, result.image_size)
+        measurement, latency = self._observe(result.best, t, result.image_size, future_ref)
         latency = {"detect": detect_ms, **{f"detect_{k}": v for k, v in
                                            result.timings_ms.items()}, **latency}
         return result, measurement, latency
+
+    # ------------------------------------------------------------------ time discipline
+    def _stamp_fault(self, t: Any, future_ref: float | None) -> str | None:
+        """Why the frame stamp ``t`` is unusable, or None (see the module docstring)."""
+        try:
+            tf = float(t)
+        except (TypeError, ValueError):
+            return "stamp not a number"
+        if not math.isfinite(tf):
+            return "stamp not finite"
+        if tf <= self._t_frame:
+            return "stamp not increasing"
+        if future_ref is not None and math.isfinite(future_ref) \
+                and tf > future_ref + self.max_future_s:
+            return "stamp in the future"
+        return None
+
+    def _drop(self, reason: str) -> None:
+        self.dropped_frames[reason] = self.dropped_frames.get(reason, 0) + 1
+        self._dropped_run += 1
+        self._drop_reason = reason
+        self._consecutive = 0
+        if self._dropped_run == self.max_dropped_frames:
+            log.warning("%d camera frames in a row dropped (%s): HOLD until a frame is accepted",
+                        self._dropped_run, reason)
+
+    def _clock_fault(self) -> str | None:
+        if self._dropped_run >= self.max_dropped_frames:
+            return f"{self._dropped_run} camera frames in a row dropped ({self._drop_reason})"
+        return None
 
     def observe(self, detection: UgvDetection | None, t: float,
                 image_size: tuple[int, int] | None = None) -> tuple[str, dict]:
         """Feed one detection (or None: nothing seen) taken at ``t`` to calibration or tracker.
 
         ``image_size`` (width, height) of the image the corners are in; default: the camera's.
-        Returns what happened ("calibrating", "corners", a tracker rejection reason, "none")
-        and the tracker latency (ms).
+        Returns what happened ("calibrating", "corners", "restarted", a tracker rejection reason,
+        "none", or why the stamp was dropped) and the tracker latency (ms).
         """
+        return self._observe(detection, t, image_size, self._now)
+
+    def _observe(self, detection: UgvDetection | None, t: float,
+                 image_size: tuple[int, int] | None, future_ref: float | None
+                 ) -> tuple[str, dict]:
         from recovery.keypoints.posing import to_camera_pixels
 
-        self._last_detected = False
+        with self._lock:
+            bad = self._stamp_fault(t, future_ref)
+            if bad is not None:
+                self._drop(bad)
+                return bad, {}
+            t = float(t)
+            self._t_frame = t
+            self._dropped_run = 0
+            measurement, latency, accepted = self._observe_locked(detection, t, image_size,
+                                                                  to_camera_pixels)
+            if measurement == "too old":
+                self._drop("too old")
+            self._consecutive = self._consecutive + 1 if accepted else 0
+            self._last_detected = self._last_detected or accepted
+        return measurement, latency
+
+    def _observe_locked(self, detection, t, image_size, to_camera_pixels
+                        ) -> tuple[str, dict, bool]:
         if detection is None:
-            return "none", {}
+            return "none", {}, False
         size = image_size or (self.scene.camera.width, self.scene.camera.height)
         px = to_camera_pixels(detection.corners, size, self.scene)
         visible = detection.visible_mask()
-        with self._lock:
-            if self.calibration is None:
-                gap = np.linalg.norm(px - self.expected_docked_corners(), axis=1)
-                if visible.all() and bool(np.all(gap <= self.calibration_gate_px)):
-                    self._calibration_px.append(px)
-                elif visible.all() and not self._gate_warned:
-                    self._gate_warned = True
-                    log.warning("CALIBRATE: a complete detection lies %.0f px from where the "
-                                "configured [mount] puts the docked UGV (gate %.0f px); it is "
-                                "not used. Check the mount if calibration does not complete.",
-                                float(gap.max()), self.calibration_gate_px)
-                if len(self._calibration_px) >= self.calibration_frames:
-                    self.set_calibration(calibrate(np.stack(self._calibration_px), self.scene))
-                return "calibrating", {}
-            if visible.sum() < 2:
-                return "too few corners", {}
-            start = time.perf_counter()
-            outcome = self.tracker.update_corners(t, np.where(visible[:, None], px, np.nan),
-                                                  visible, self.config.noise.corner_sigma_px)
-            tracker_ms = (time.perf_counter() - start) * 1e3
-        self._last_detected = bool(outcome.accepted)
-        return ("corners" if outcome.accepted else outcome.reason), {"tracker": tracker_ms}
+        if self.calibration is None:
+            gap = np.linalg.norm(px - self.expected_docked_corners(), axis=1)
+            if visible.all() and bool(np.all(gap <= self.calibration_gate_px)):
+                self._calibration_px.append(px)
+            elif visible.all() and not self._gate_warned:
+                self._gate_warned = True
+                log.warning("CALIBRATE: a complete detection lies %.0f px from where the "
+                            "configured [mount] puts the docked UGV (gate %.0f px); it is "
+                            "not used. Check the mount if calibration does not complete.",
+                            float(gap.max()), self.calibration_gate_px)
+            if len(self._calibration_px) >= self.calibration_frames:
+                self.set_calibration(calibrate(np.stack(self._calibration_px), self.scene))
+            return "calibrating", {}, False
+        if visible.sum() < 2:
+            return "too few corners", {}, False
+        start = time.perf_counter()
+        outcome = self.tracker.update_corners(t, np.where(visible[:, None], px, np.nan),
+                                              visible, self.config.noise.corner_sigma_px)
+        tracker_ms = (time.perf_counter() - start) * 1e3
+        accepted = bool(outcome.accepted)
+        if not accepted:
+            measurement = outcome.reason
+        else:
+            measurement = "restarted" if outcome.reason == "restarted" else "corners"
+        return measurement, {"tracker": tracker_ms}, accepted
 
     def observe_tracks(self, t: float, v_left: float, v_right: float) -> None:
         """Measured track speeds (m/s, e.g. from UGV_STATUS) at ``t``: they drive the motion
@@ -263,10 +373,26 @@ class RecoverySystem:
     # ------------------------------------------------------------------ control
     def control(self, t: float, link_ok: bool = True, ugv_fault: bool = False
                 ) -> tuple[State, Command, Estimate | None, dict]:
-        """Supervisor and guidance at ``t``: the state, the command, the estimate, latencies."""
+        """Supervisor and guidance at ``t``: the state, the command, the estimate, latencies.
+
+        ``t`` is the control clock: finite and never before the previous call's (ValueError).
+        Whether a detection was accepted is consumed here: the supervisor sees each accepted
+        detection once, so a camera that stops loses the track after ``lost_timeout_s``."""
         start = time.perf_counter()
+        try:
+            t = float(t)
+        except (TypeError, ValueError):
+            raise ValueError(f"control: t must be a time in seconds, got {t!r}") from None
+        if not math.isfinite(t):
+            raise ValueError(f"control: t must be finite, got {t!r}")
         estimate = None
         with self._lock:
+            if t < self._now:
+                raise ValueError(f"control: t={t} is before the previous control time "
+                                 f"{self._now}; the control clock must be monotonic")
+            self._now = t
+            detected, self._last_detected = self._last_detected, False
+            consecutive, clock_fault = self._consecutive, self._clock_fault()
             if self.tracker is not None and self.tracker.initialised:
                 if t > self.tracker.time:
                     self.tracker.predict(t)
@@ -286,10 +412,11 @@ class RecoverySystem:
                                and frame.rail_violation(x, y, yaw))
         previous = self.supervisor.state
         state = self.supervisor.update(SupervisorInput(
-            t=t, calibrated=self.calibration is not None, detected=self._last_detected,
+            t=t, calibrated=self.calibration is not None, detected=detected,
             position_std=position_std, link_ok=link_ok, ugv_fault=ugv_fault,
             at_staging=at_staging, docked=docked, entry_fault=entry_fault,
-            guidance_ok=self._guidance_ok))
+            guidance_ok=self._guidance_ok, consecutive_detections=consecutive,
+            clock_fault=clock_fault))
         self._guidance_ok = True
         if state is State.RETRY and previous is not State.RETRY:
             self.controller.reset()  # re-plan from here: back to staging, then in again
@@ -297,9 +424,10 @@ class RecoverySystem:
             cmd = self.controller.step(t, estimate.state5)
             if cmd.docked and state is not State.DOCKED:
                 state = self.supervisor.update(SupervisorInput(
-                    t=t, calibrated=True, detected=self._last_detected,
+                    t=t, calibrated=True, detected=detected,
                     position_std=position_std, link_ok=link_ok, ugv_fault=ugv_fault,
-                    docked=True))
+                    docked=True, consecutive_detections=consecutive,
+                    clock_fault=clock_fault))
             mode = MODE_STOP if cmd.status == "stop" else MODE_DRIVE
             self._guidance_ok = cmd.status != "stop" or cmd.docked
             command = Command(t, float(cmd.v_left), float(cmd.v_right), mode, cmd.status)
@@ -314,26 +442,38 @@ class RecoverySystem:
 
     # ------------------------------------------------------------------ one step
     def step(self, image: np.ndarray, t: float, link_ok: bool = True,
-             ugv_fault: bool = False) -> StepResult:
-        """Perceive then control: one camera frame taken at ``t`` (s)."""
+             ugv_fault: bool = False, now: float | None = None) -> StepResult:
+        """Perceive then control: one camera frame taken at ``t`` (s).
+
+        ``now``: the control clock (s) if the caller has one (then a frame stamped more than
+        ``max_future_s`` after it is dropped); None: the frame stamp is the clock (see the
+        module docstring)."""
         start = time.perf_counter()
-        result, measurement, latency = self.perceive(image, t)
-        state, command, estimate, control_latency = self.control(t, link_ok, ugv_fault)
-        latency.update(control_latency)
-        latency["step"] = (time.perf_counter() - start) * 1e3
-        return self._result(t, state, result.best, measurement, estimate, command, latency,
-                            result.roi)
+        result, measurement, latency = self._perceive(image, t, now)
+        return self._finish(t, now, measurement, result.best, latency, link_ok, ugv_fault,
+                            start, result.roi)
 
     def step_detection(self, detection: UgvDetection | None, t: float,
                        image_size: tuple[int, int] | None = None, link_ok: bool = True,
-                       ugv_fault: bool = False) -> StepResult:
+                       ugv_fault: bool = False, now: float | None = None) -> StepResult:
         """:meth:`step` without an image: a detection from a recording (replay)."""
         start = time.perf_counter()
-        measurement, latency = self.observe(detection, t, image_size)
-        state, command, estimate, control_latency = self.control(t, link_ok, ugv_fault)
+        measurement, latency = self._observe(detection, t, image_size, now)
+        return self._finish(t, now, measurement, detection, latency, link_ok, ugv_fault, start)
+
+    def _finish(self, t, now, measurement, detection, latency, link_ok, ugv_fault, start,
+                roi=None) -> StepResult:
+        if now is None:  # the frame stamp is the clock; a dropped one does not move it
+            now = self._now if measurement in STAMP_DROPS else max(float(t), self._now)
+        if not math.isfinite(now):  # no usable time yet: nothing to decide, stop
+            command = Command.stop(math.nan, "no time yet")
+            return self._result(math.nan, self.supervisor.state, detection, measurement, None,
+                                command, latency, roi)
+        state, command, estimate, control_latency = self.control(now, link_ok, ugv_fault)
         latency.update(control_latency)
         latency["step"] = (time.perf_counter() - start) * 1e3
-        return self._result(t, state, detection, measurement, estimate, command, latency)
+        return self._result(now, state, detection, measurement, estimate, command, latency,
+                            roi)
 
     def _result(self, t, state, detection, measurement, estimate, command, latency,
                 roi=None) -> StepResult:
