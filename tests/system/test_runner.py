@@ -113,3 +113,96 @@ def test_roi_prediction_follows_the_track():
         system.observe(det, 0.1 * i)
     predicted = system.predicted_corners(0.5)
     np.testing.assert_allclose(predicted, px, atol=3.0)
+
+
+def _tracking_system():
+    """A calibrated system whose detector always sees the UGV standing at (0.4, 3.0, 0.3), and
+    whose only way to lose the track is the supervisor's lost_timeout_s (a position-std limit
+    far out of reach)."""
+    import dataclasses
+
+    from recovery.calibration import Calibration
+    from recovery.config import replace
+    from recovery.geometry import invert_transform
+    from recovery.keypoints.types import DetectionResult, UgvDetection
+
+    config = load_config()
+    config = replace(config, supervisor=dataclasses.replace(config.supervisor,
+                                                            max_position_std=1e6))
+    scene = Scene.from_config(config)
+    px, _ = scene.project_corners(scene.ugv_pose(0.4, 3.0, 0.3))
+    det = UgvDetection(corners=px, present=np.ones(4, bool), inferred=np.zeros(4, bool),
+                       scores=np.ones(4), score=1.0)
+
+    class SeesTheUgv:
+        def detect(self, image, roi=None):
+            return DetectionResult(ugvs=(det,), image_size=(image.shape[1], image.shape[0]))
+
+    cal = Calibration(invert_transform(scene.T_cam_world), 0.0, 0)
+    system = RecoverySystem(config, calibration=cal, controller="baseline",
+                            solver_deadline_s=None, detector=SeesTheUgv())
+    return system, det
+
+
+def test_a_camera_that_stops_loses_the_track_at_the_runners_rates():
+    """Issue 14, finding 5, on the runner's call pattern in simulated time: frames at 5 Hz,
+    control at 20 Hz; the camera stops and the supervisor holds after lost_timeout_s."""
+    from recovery.supervisor import State
+
+    system, det = _tracking_system()
+    lost = system.config.supervisor.lost_timeout_s
+    t_stop, states = 2.0, []
+    for k in range(120):                       # 6 s of 20 Hz control ticks
+        t = 0.05 * k
+        if k % 4 == 0 and t < t_stop:
+            system.observe(det, t - 0.01)      # a frame taken just before this tick
+        state, command, _, _ = system.control(t)
+        states.append((t, state, command))
+    moving = [t for t, s, _ in states if s is State.APPROACH]
+    assert moving and min(moving) < t_stop, "never left ACQUIRE at the runner's rates"
+    held = [t for t, s, _ in states if t > t_stop and not s.moving]
+    assert held, "the vehicle never stopped after the camera stopped"
+    assert held[0] <= t_stop + lost + 0.15
+    assert all(c.mode == "stop" for t, _, c in states if t >= held[0])
+    assert "track lost" in system.supervisor.transitions[-1].reason
+
+
+def test_threaded_runner_holds_when_the_camera_stops():
+    """Issue 14, finding 5, through ThreadedRunner's threads: generous waits, no timing
+    assumptions beyond 'eventually'."""
+    from recovery.supervisor import State
+
+    system, _ = _tracking_system()
+    image = np.zeros((360, 640, 3), np.uint8)
+    camera_on = threading.Event()
+    camera_on.set()
+    sent, lock = [], threading.Lock()
+
+    def grab():
+        if not camera_on.is_set():
+            return None
+        time.sleep(0.03)
+        return image, time.monotonic()
+
+    def send(cmd):
+        with lock:
+            sent.append(cmd)
+
+    def wait_for(condition, timeout=60.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not condition():
+            time.sleep(0.02)
+        return condition()
+
+    with ThreadedRunner(system, grab, send, control_period=0.05) as runner:
+        assert wait_for(lambda: system.supervisor.state is State.APPROACH), \
+            system.supervisor.transitions
+        camera_on.clear()
+        assert wait_for(lambda: not system.supervisor.state.moving), "never stopped"
+        with lock:
+            n = len(sent)
+        assert wait_for(lambda: len(sent) > n + 2)     # a few more control ticks
+    assert runner.error is None
+    assert "track lost" in system.supervisor.transitions[-1].reason
+    with lock:
+        assert sent[-1].mode == "stop" and sent[-2].mode == "stop"
