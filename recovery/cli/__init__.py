@@ -28,6 +28,8 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "hil": ("recovery.cli.hil", "run the simulated UGV ECU on a CAN bus", "issue 8"),
     "bench": ("recovery.cli.bench", "benchmarks that print their figures", "issue 2"),
     "config": ("recovery.cli.config", "print or check a configuration file", "issue 2"),
+    "camera": ("recovery.cli.camera", "camera intake: import an OpenCV / ROS calibration",
+               "issue 15"),
 }
 
 
