@@ -5,16 +5,25 @@ set-points with the vehicle's speed limit and acceleration rate limit, hands the
 (:class:`hil.plant.CrawlerPlant`, which adds the actuator lag and the dynamics), runs the
 watchdog, and publishes UGV_STATUS at 50 Hz.
 
-Safety behaviour (all times configurable in :class:`EcuParams`):
+Safety behaviour (all times configurable in :class:`EcuParams`). TRACK_CMD goes through
+:class:`recovery.can.guard.CommandGuard`, the E2E receiver state machine (see there):
 
-* no valid TRACK_CMD for ``watchdog_s`` (100 ms = 5 frames at 50 Hz) -> WATCHDOG fault;
-* ``bad_run_limit`` rejected TRACK_CMD frames in a row (CRC, counter, DLC) -> E2E fault;
+* no TRACK_CMD applied for ``watchdog_s`` (100 ms = 5 frames at 50 Hz) -> WATCHDOG fault;
+* ``e2e_max_errors`` E2E errors (CRC, DLC, counter) within the last ``e2e_window_s`` seconds,
+  in a row or not -> E2E fault;
 * a TRACK_CMD with a value outside its DBC range -> RANGE fault (the frame is never applied);
+* a frame whose counter repeats or lies behind a recently accepted one with a different command
+  (a second TRACK_CMD sender) -> SECOND_SENDER fault; a DRIVE command takes effect only when the
+  next in-sequence frame confirms it, so the second sender's commands are never applied;
 * no valid heartbeat for ``heartbeat_timeout_s`` -> HEARTBEAT fault; carrier state FAULT ->
   CARRIER fault. The ECU drives only after a first heartbeat;
 * any of these: the set-points ramp to zero at ``fault_decel`` and the status mode is STOP.
-  WATCHDOG / E2E / RANGE clear after ``recover_frames`` valid TRACK_CMD frames in a row;
-  HEARTBEAT / CARRIER clear when the heartbeat is fresh and not FAULT again.
+  WATCHDOG / E2E / RANGE / SECOND_SENDER **latch** (UGV_STATUS.RearmRequired): only a valid
+  CARRIER_REARM after ``rearm_hold_s`` of clean STOP frames (elapsed time) clears them, with
+  the heartbeat fresh and not FAULT. HEARTBEAT / CARRIER clear when the heartbeat has been fresh
+  and not FAULT for ``heartbeat_recover_s``.
+
+UGV_STATUS goes out at ``status_rate_hz``; UGV_DIAG (the rejection counts) at ``diag_rate_hz``.
 
 Two ways to run it:
 
@@ -40,9 +49,12 @@ import can
 from hil.ecu_faults import FaultInjector
 from hil.plant import CrawlerPlant, PlantParams
 from recovery.can.e2e import next_counter
+from recovery.can.guard import CommandGuard, GuardParams
 from recovery.can.protocol import (
     BLOCKING_FAULTS,
     CARRIER_HEARTBEAT,
+    CARRIER_REARM,
+    REARM_KEY,
     TRACK_CMD,
     CarrierState,
     Fault,
@@ -55,9 +67,6 @@ from recovery.can.receiver import E2EReceiver
 
 log = logging.getLogger(__name__)
 
-#: faults cleared by a run of valid TRACK_CMD frames
-_LINK_FAULTS = Fault.WATCHDOG | Fault.E2E | Fault.RANGE
-
 
 @dataclass(frozen=True)
 class EcuParams:
@@ -68,9 +77,14 @@ class EcuParams:
     fault_decel: float = 2.5
     watchdog_s: float = 0.1
     heartbeat_timeout_s: float = 0.5
-    bad_run_limit: int = 3
-    recover_frames: int = 5
+    heartbeat_recover_s: float = 0.25
+    command_rate_hz: float = 50.0
+    e2e_window_s: float = 1.0
+    e2e_max_errors: int = 5
+    rearm_hold_s: float = 0.5
+    confirm_drive: bool = True
     status_rate_hz: float = 50.0
+    diag_rate_hz: float = 10.0
     tick_hz: float = 200.0
     counter_tolerance: int = 2
     battery_low_pct: float = 20.0
@@ -83,8 +97,16 @@ class EcuParams:
                 continue
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"EcuParams.{f.name}: must be finite and > 0, got {v!r}")
-        if not 1 <= self.counter_tolerance <= 14:
-            raise ValueError("EcuParams.counter_tolerance: must lie in 1..14")
+        if not 1 <= self.counter_tolerance <= 8:
+            raise ValueError("EcuParams.counter_tolerance: must lie in 1..8")
+
+    def guard_params(self) -> GuardParams:
+        """The TRACK_CMD guard's windows and limits."""
+        period = 1.0 / self.command_rate_hz
+        return GuardParams(period_s=period, watchdog_s=self.watchdog_s,
+                           max_delta=self.counter_tolerance, window_s=self.e2e_window_s,
+                           max_errors=self.e2e_max_errors, history_s=min(8 * period, 0.16),
+                           rearm_hold_s=self.rearm_hold_s, confirm=self.confirm_drive)
 
     @classmethod
     def from_config(cls, config, **overrides) -> EcuParams:
@@ -93,6 +115,7 @@ class EcuParams:
         overrides.setdefault("accel_max", config.limits.track_accel_max)
         overrides.setdefault("watchdog_s", config.can.watchdog_s)
         overrides.setdefault("status_rate_hz", config.can.command_rate_hz)
+        overrides.setdefault("command_rate_hz", config.can.command_rate_hz)
         return cls(**overrides)
 
 
@@ -114,6 +137,10 @@ class EcuStats:
     status_sent: int
     tx_errors: int
     rx_errors: int
+    latched: Fault = Fault.NONE           #: faults that need the re-arm
+    window_errors: int = 0                #: TRACK_CMD E2E errors within the error window
+    guard: dict[str, int] | None = None   #: the guard's counts (second_sender, rearms, ...)
+    last_detail: str = ""                 #: why the first latched fault latched
 
 
 CommandCallback = Callable[[TrackCommand, float], None]
@@ -129,7 +156,9 @@ class UgvEcu:
         protocol: ids and DBC (must match the carrier's).
         step_plant: ``tick`` advances the plant by the elapsed time.
         faults: optional fault injector on the receive path.
-        on_command: called with (command, now) for every accepted TRACK_CMD.
+        on_command: called with (command, now) for every accepted TRACK_CMD (in sequence,
+            before confirmation).
+        on_apply: called with (command, now) for every TRACK_CMD that takes effect.
         clock: clock of thread mode (s).
     """
 
@@ -137,6 +166,7 @@ class UgvEcu:
                  params: EcuParams | None = None, protocol: Protocol | None = None, *,
                  step_plant: bool = True, faults: FaultInjector | None = None,
                  on_command: CommandCallback | None = None,
+                 on_apply: CommandCallback | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
         self.bus = bus
         self.params = params or EcuParams()
@@ -145,26 +175,29 @@ class UgvEcu:
         self.step_plant = step_plant
         self.faults = faults
         self.on_command = on_command
+        self.on_apply = on_apply
         self.clock = clock
-        self._receiver = E2EReceiver(self.protocol, [TRACK_CMD, CARRIER_HEARTBEAT],
-                                     self.params.counter_tolerance, on_reject=self._on_reject)
+        self._receiver = E2EReceiver(self.protocol, [TRACK_CMD, CARRIER_HEARTBEAT, CARRIER_REARM],
+                                     self.params.counter_tolerance,
+                                     max_deltas={CARRIER_REARM: 14},
+                                     unchecked_counters=[TRACK_CMD])
+        self.guard = CommandGuard(self.params.guard_params())
         self._lock = threading.RLock()
         self._command: TrackCommand | None = None
-        self._last_cmd_time: float | None = None
         self._last_hb_time: float | None = None
+        self._hb_fresh_since: float | None = None
+        self._carrier_ok_since: float | None = None
         self._carrier_state: CarrierState | None = None
         self._faults = Fault.NONE
-        self._good_run = 0
-        self._bad_run = 0
         self._setpoints = [0.0, 0.0]
         self._target = (0.0, 0.0)
         self._mode = TrackMode.IDLE
         self._last_tick: float | None = None
         self._next_status: float | None = None
+        self._next_diag: float | None = None
         self._status_counter = 0
+        self._diag_counter = 0
         self._now = 0.0
-        self.watchdog_trips = 0
-        self.last_watchdog_time: float | None = None
         self.status_sent = 0
         self.tx_errors = 0
         self.rx_errors = 0
@@ -214,13 +247,16 @@ class UgvEcu:
             self.plant.set_setpoints(*self._setpoints)
             if self.step_plant:
                 self.plant.step(dt)
-            status_due = self._next_status is None or now >= self._next_status
-            if status_due:
-                period = 1.0 / self.params.status_rate_hz
-                nxt = (now if self._next_status is None else self._next_status) + period
-                self._next_status = nxt if nxt > now else now + period
-                msg = self._status_frame()
-        if status_due:
+            frames = []
+            if self._next_status is None or now >= self._next_status:
+                self._next_status = _next_slot(self._next_status, now,
+                                               1.0 / self.params.status_rate_hz)
+                frames.append(self._status_frame())
+            if self._next_diag is None or now >= self._next_diag:
+                self._next_diag = _next_slot(self._next_diag, now,
+                                             1.0 / self.params.diag_rate_hz)
+                frames.append(self._diag_frame(now))
+        for msg in frames:
             self._send_status(msg, now)
 
     # ----------------------------------------------------------------- thread mode
@@ -283,7 +319,7 @@ class UgvEcu:
     @property
     def fault_flags(self) -> Fault:
         with self._lock:
-            return self._faults
+            return self._faults | self.guard.faults
 
     @property
     def mode(self) -> TrackMode:
@@ -295,16 +331,27 @@ class UgvEcu:
         with self._lock:
             return self._setpoints[0], self._setpoints[1]
 
+    @property
+    def watchdog_trips(self) -> int:
+        with self._lock:
+            return self.guard.counts["watchdog_trips"]
+
+    @property
+    def last_watchdog_time(self) -> float | None:
+        with self._lock:
+            return self.guard.last_watchdog_time
+
     def stats(self) -> EcuStats:
         """Snapshot of the ECU's state and counters."""
         with self._lock:
             rejected = {f"{n}/{r.value}": c for (n, r), c in self._receiver.counts.items()}
+            g = self.guard
             return EcuStats(self._now, self._mode, self._faults,
                             (self._setpoints[0], self._setpoints[1]), self._target,
-                            self._command, self._last_cmd_time, dict(self._receiver.accepted),
-                            rejected, self.watchdog_trips, self.last_watchdog_time,
-                            self.status_sent, self.tx_errors,
-                            self.rx_errors)
+                            self._command, g.applied_time, dict(self._receiver.accepted),
+                            rejected, g.counts["watchdog_trips"], g.last_watchdog_time,
+                            self.status_sent, self.tx_errors, self.rx_errors, g.latched,
+                            g.window_errors(self._now), dict(g.counts), g.last_detail)
 
     def rejected(self, reason: Rejection | None = None, name: str = TRACK_CMD) -> int:
         """Rejected frames of ``name`` (default TRACK_CMD), optionally of one reason."""
@@ -313,63 +360,92 @@ class UgvEcu:
 
     # ----------------------------------------------------------------- internals
     def _process(self, msg: can.Message, now: float) -> None:
+        callbacks: list[tuple[CommandCallback, TrackCommand]] = []
         with self._lock:
             accepted = self._receiver.receive(msg)
             if accepted is None:
+                rej = self._receiver.last_rejection
+                if rej is not None and rej[0] == TRACK_CMD:
+                    if rej[1] is Rejection.RANGE and not self.guard.faults & Fault.RANGE:
+                        log.warning("ECU: out-of-range TRACK_CMD rejected: %s", rej[2])
+                    self._guard_event(lambda: self.guard.error(now, rej[1], rej[2]))
                 return
             if accepted.name == TRACK_CMD:
                 cmd = self.protocol.track_command(accepted.values)
-                self._command = cmd
-                self._last_cmd_time = now
-                self._bad_run = 0
-                self._good_run += 1
-                callback = self.on_command
+                verdict = self._guard_event(lambda: self.guard.frame(now, cmd))
+                if verdict.rejection is not None:
+                    self._receiver.count(TRACK_CMD, verdict.rejection, verdict.detail)
+                    return
+                self._receiver.count_accepted(TRACK_CMD)
+                if self.on_command is not None:
+                    callbacks.append((self.on_command, cmd))
+                for applied in verdict.applied:
+                    self._command = applied
+                    if self.on_apply is not None:
+                        callbacks.append((self.on_apply, applied))
+            elif accepted.name == CARRIER_REARM:
+                self._rearm(accepted.values, now)
             else:
                 hb = self.protocol.heartbeat(accepted.values)
                 self._carrier_state = hb.state
                 self._last_hb_time = now
-                return
-        if callback is not None:
-            callback(cmd, now)
+        for callback, c in callbacks:
+            callback(c, now)
 
-    def _on_reject(self, name: str, reason: Rejection, detail: str) -> None:
-        # called by the receiver inside _process (lock held)
-        if name != TRACK_CMD:
-            return
-        self._good_run = 0
-        self._bad_run += 1
-        if reason is Rejection.RANGE:
-            if not self._faults & Fault.RANGE:
-                log.warning("ECU: out-of-range TRACK_CMD rejected: %s", detail)
-            self._faults |= Fault.RANGE
-        if self._bad_run >= self.params.bad_run_limit and not self._faults & Fault.E2E:
-            log.warning("ECU: %d bad TRACK_CMD frames in a row: E2E fault", self._bad_run)
-            self._faults |= Fault.E2E
+    def _guard_event(self, event):
+        """Run a guard call; log a newly latched fault (lock held)."""
+        before = self.guard.latched
+        out = event()
+        new = self.guard.latched & ~before
+        if new:
+            self._command = None
+            log.warning("ECU: %r latched: %s", new, self.guard.last_detail)
+        return out
+
+    def _rearm(self, values, now: float) -> None:
+        """A CARRIER_REARM passed E2E (lock held): check the key and the conditions."""
+        why = ""
+        if int(values["Key"]) != REARM_KEY:
+            why = f"bad key {int(values['Key']):#06x}"
+            self.guard.counts["rearm_refused"] += 1
+        elif self.params.require_heartbeat and (
+                self._last_hb_time is None
+                or now - self._last_hb_time > self.params.heartbeat_timeout_s
+                or self._carrier_state is CarrierState.FAULT):
+            why = "heartbeat missing, stale or FAULT"
+            self.guard.counts["rearm_refused"] += 1
+        else:
+            latched = self.guard.latched
+            done, why = self.guard.rearm(now)
+            if done:
+                if latched:
+                    log.info("ECU: re-armed, %r cleared", latched)
+                    self._command = None
+                return
+        log.warning("ECU: re-arm refused: %s", why)
+        self._receiver.count(CARRIER_REARM, Rejection.REARM, why)
 
     def _update_faults(self, now: float) -> None:
         p = self.params
-        f = self._faults
-        if self._last_cmd_time is not None and now - self._last_cmd_time > p.watchdog_s:
-            if not f & Fault.WATCHDOG:
-                self.watchdog_trips += 1
-                self.last_watchdog_time = now
-                log.warning("ECU watchdog: no valid TRACK_CMD for %.0f ms",
-                            (now - self._last_cmd_time) * 1000)
-                self._receiver.reset_counter(TRACK_CMD)
-            f |= Fault.WATCHDOG
-            self._good_run = 0
-        if f & _LINK_FAULTS and self._good_run >= p.recover_frames and \
-                self._last_cmd_time is not None and now - self._last_cmd_time <= p.watchdog_s:
-            f &= ~_LINK_FAULTS
+        self._guard_event(lambda: self.guard.tick(now))
+        f = (self._faults & (Fault.HEARTBEAT | Fault.CARRIER)) | self.guard.faults
         if self._last_hb_time is not None:
             if now - self._last_hb_time > p.heartbeat_timeout_s:
                 f |= Fault.HEARTBEAT
+                self._hb_fresh_since = None
             else:
-                f &= ~Fault.HEARTBEAT
+                if self._hb_fresh_since is None:
+                    self._hb_fresh_since = now
+                if now - self._hb_fresh_since >= p.heartbeat_recover_s:
+                    f &= ~Fault.HEARTBEAT
         if self._carrier_state is CarrierState.FAULT:
             f |= Fault.CARRIER
-        else:
-            f &= ~Fault.CARRIER
+            self._carrier_ok_since = None
+        elif self._carrier_state is not None:
+            if self._carrier_ok_since is None:
+                self._carrier_ok_since = now
+            if now - self._carrier_ok_since >= p.heartbeat_recover_s:
+                f &= ~Fault.CARRIER
         if self.plant.battery_pct < p.battery_low_pct:
             f |= Fault.BATTERY_LOW
         else:
@@ -403,7 +479,18 @@ class UgvEcu:
         self._status_counter = next_counter(counter)
         battery = min(max(self.plant.battery_pct, 0.0), 100.0)
         return self.protocol.encode_status(_clip(left, 2.0), _clip(right, 2.0), self._mode,
-                                           self._faults, battery, counter)
+                                           self._faults, battery, counter,
+                                           rearm_required=bool(self.guard.latched))
+
+    def _diag_frame(self, now: float) -> can.Message:
+        counter = self._diag_counter
+        self._diag_counter = next_counter(counter)
+        c = self.guard.counts
+        return self.protocol.encode_diag({
+            "WindowErrors": self.guard.window_errors(now), "RejectedCrc": c["crc"],
+            "RejectedCounter": c["counter"], "RejectedRange": c["range"],
+            "RejectedDlc": c["dlc"], "SecondSender": c["second_sender"],
+            "RearmRefused": c["rearm_refused"], "Rearms": c["rearms"]}, counter)
 
     def _send_status(self, msg: can.Message, now: float) -> None:
         if self.faults is not None and self.faults.silent(now):
@@ -421,6 +508,11 @@ class UgvEcu:
         with self._lock:
             self.rx_errors += 1
         log.debug("ECU receive error: %s", exc)
+
+
+def _next_slot(due: float | None, now: float, period: float) -> float:
+    nxt = (now if due is None else due) + period
+    return nxt if nxt > now else now + period
 
 
 def _clip(v: float, limit: float) -> float:

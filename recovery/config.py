@@ -357,3 +357,48 @@ def _check_physics(c: Config) -> None:
     for name in ("bitrate", "command_rate_hz", "heartbeat_rate_hz", "command_stale_s",
                  "watchdog_s"):
         _require(getattr(can, name) > 0, f"can.{name}", "must be > 0", getattr(can, name))
+    _check_safety_bounds(c)
+
+
+#: Hard limits of the safety-relevant keys (issue 14): a value outside is a load-time error that
+#: names the key and the limit. (key, lowest, highest); None = no bound on that side.
+SAFETY_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "can.watchdog_s": (None, 0.5),
+    "can.command_stale_s": (None, 0.5),
+    "can.command_rate_hz": (20.0, 500.0),
+    "can.heartbeat_rate_hz": (4.0, 100.0),
+    "supervisor.lost_timeout_s": (None, 5.0),
+    "limits.track_accel_max": (None, 5.0),
+}
+
+
+def _dbc_track_speed_limit() -> float:
+    """Largest |TRACK_CMD speed| the shipped DBC can carry (m/s)."""
+    from recovery.can.protocol import TRACK_CMD, signal_range  # lazy: cantools
+
+    lo_l, hi_l = signal_range(TRACK_CMD, "LeftSpeed")
+    lo_r, hi_r = signal_range(TRACK_CMD, "RightSpeed")
+    return min(-lo_l, hi_l, -lo_r, hi_r)
+
+
+def _check_safety_bounds(c: Config) -> None:
+    """Upper limits and cross-checks of the CAN/vehicle keys; each message names key and limit."""
+    for key, (lo, hi) in SAFETY_BOUNDS.items():
+        section, name = key.split(".")
+        v = getattr(getattr(c, section), name)
+        if lo is not None:
+            _require(v >= lo, key, f"must be >= {lo:g}", v)
+        if hi is not None:
+            _require(v <= hi, key, f"must be <= {hi:g} (hard limit)", v)
+    can = c.can
+    min_watchdog = 2.0 / can.command_rate_hz
+    _require(can.watchdog_s >= min_watchdog - 1e-12, "can.watchdog_s",
+             f"must span at least two TRACK_CMD periods (>= {min_watchdog:g} s at "
+             f"can.command_rate_hz = {can.command_rate_hz:g})", can.watchdog_s)
+    _require(can.command_stale_s >= 1.0 / can.command_rate_hz, "can.command_stale_s",
+             f"must be >= one TRACK_CMD period ({1.0 / can.command_rate_hz:g} s)",
+             can.command_stale_s)
+    speed_limit = _dbc_track_speed_limit()
+    _require(c.limits.track_speed_max <= speed_limit, "limits.track_speed_max",
+             f"must be <= {speed_limit:g} m/s (the DBC's TRACK_CMD speed range)",
+             c.limits.track_speed_max)

@@ -7,7 +7,11 @@ Messages (default ids; the configuration may move them, the data ids stay per me
 * CARRIER_HEARTBEAT (0x100, carrier, 10 Hz): CRC, Counter, State (STANDBY/ACTIVE/DEGRADED/FAULT),
   LinkErrors;
 * UGV_STATUS (0x201, UGV, 50 Hz): CRC, Counter, Mode, LeftSpeed, RightSpeed (measured),
-  Fault* bits, Battery (%).
+  Fault* bits (FaultSecondSender since issue 14), RearmRequired, Battery (%);
+* CARRIER_REARM (0x102, carrier, on demand): CRC, Counter, Key (0x5AA5): the explicit re-arm
+  that clears the UGV's latched faults after a STOP hold (see docs/can.md);
+* UGV_DIAG (0x202, UGV, 10 Hz): CRC, Counter, the ECU's TRACK_CMD rejection counts, errors in
+  the current window, second-sender evidence, re-arms (UGV_STATUS's 8 bytes are full).
 
 Encoding goes through cantools with ``strict=True`` (a value outside its DBC range raises
 :class:`RangeError`); the CRC byte is computed by :mod:`recovery.can.e2e` and encoded through
@@ -36,7 +40,11 @@ DBC_NAME = "ugv.dbc"
 TRACK_CMD = "TRACK_CMD"
 CARRIER_HEARTBEAT = "CARRIER_HEARTBEAT"
 UGV_STATUS = "UGV_STATUS"
-MESSAGE_NAMES = (TRACK_CMD, CARRIER_HEARTBEAT, UGV_STATUS)
+CARRIER_REARM = "CARRIER_REARM"
+UGV_DIAG = "UGV_DIAG"
+MESSAGE_NAMES = (TRACK_CMD, CARRIER_HEARTBEAT, UGV_STATUS, CARRIER_REARM, UGV_DIAG)
+#: the only CARRIER_REARM.Key the UGV accepts
+REARM_KEY = 0x5AA5
 
 
 class TrackMode(enum.IntEnum):
@@ -62,7 +70,12 @@ class CarrierState(enum.IntEnum):
 
 
 class Fault(enum.IntFlag):
-    """UGV_STATUS fault bits (``Fault*`` signals). All but BATTERY_LOW make the UGV stop."""
+    """UGV_STATUS fault bits (``Fault*`` signals). All but BATTERY_LOW make the UGV stop.
+
+    WATCHDOG, E2E, RANGE and SECOND_SENDER latch (:data:`LATCHED_FAULTS`): they stay set until
+    the carrier re-arms (CARRIER_REARM after a STOP hold); HEARTBEAT and CARRIER clear when the
+    heartbeat has been fresh and not FAULT for a while.
+    """
 
     NONE = 0
     WATCHDOG = 1
@@ -71,9 +84,12 @@ class Fault(enum.IntFlag):
     HEARTBEAT = 8
     CARRIER = 16
     BATTERY_LOW = 32
+    SECOND_SENDER = 64
 
 
-BLOCKING_FAULTS = Fault.WATCHDOG | Fault.E2E | Fault.RANGE | Fault.HEARTBEAT | Fault.CARRIER
+BLOCKING_FAULTS = (Fault.WATCHDOG | Fault.E2E | Fault.RANGE | Fault.HEARTBEAT | Fault.CARRIER
+                   | Fault.SECOND_SENDER)
+LATCHED_FAULTS = Fault.WATCHDOG | Fault.E2E | Fault.RANGE | Fault.SECOND_SENDER
 FAULT_SIGNALS: dict[Fault, str] = {
     Fault.WATCHDOG: "FaultWatchdog",
     Fault.E2E: "FaultE2E",
@@ -81,6 +97,7 @@ FAULT_SIGNALS: dict[Fault, str] = {
     Fault.HEARTBEAT: "FaultHeartbeat",
     Fault.CARRIER: "FaultCarrier",
     Fault.BATTERY_LOW: "FaultBatteryLow",
+    Fault.SECOND_SENDER: "FaultSecondSender",
 }
 
 
@@ -93,6 +110,7 @@ class Rejection(enum.Enum):
     REPEATED = "repeated"    #: alive counter did not advance (stuck sender, replay)
     SEQUENCE = "sequence"    #: alive counter jumped beyond the tolerance
     DECODE = "decode"        #: cantools could not decode the payload
+    REARM = "rearm"          #: CARRIER_REARM refused (bad key, or the re-arm conditions unmet)
 
 
 class ProtocolError(ValueError):
@@ -153,10 +171,45 @@ class UgvStatus:
     battery_pct: float
     counter: int
     stamp: float = 0.0
+    rearm_required: bool = False   #: a latched fault is active (RearmRequired)
 
     @property
     def stopped_by_fault(self) -> bool:
         return bool(self.faults & BLOCKING_FAULTS)
+
+    @property
+    def latched(self) -> Fault:
+        """The latched faults among ``faults`` (they need the re-arm)."""
+        return self.faults & LATCHED_FAULTS
+
+
+#: UGV_DIAG counters, in signal order
+DIAG_SIGNALS = ("WindowErrors", "RejectedCrc", "RejectedCounter", "RejectedRange", "RejectedDlc",
+                "SecondSender", "RearmRefused", "Rearms")
+
+
+@dataclass(frozen=True)
+class UgvDiag:
+    """A decoded UGV_DIAG: the ECU's TRACK_CMD rejection counts (each saturating)."""
+
+    window_errors: int
+    rejected_crc: int
+    rejected_counter: int
+    rejected_range: int
+    rejected_dlc: int
+    second_sender: int
+    rearm_refused: int
+    rearms: int
+    counter: int
+    stamp: float = 0.0
+
+
+def signal_range(message: str, signal: str, dbc: str | Path | None = None
+                 ) -> tuple[float, float]:
+    """(minimum, maximum) of a signal in the DBC (default: the shipped one)."""
+    db = _load_database(str(dbc_path() if dbc is None else Path(dbc)))
+    sig = db.get_message_by_name(message).get_signal_by_name(signal)
+    return float(sig.minimum), float(sig.maximum)
 
 
 def dbc_path() -> Path:
@@ -288,14 +341,33 @@ class Protocol:
                            counter)
 
     def encode_status(self, left: float, right: float, mode: TrackMode, faults: Fault,
-                      battery_pct: float, counter: int) -> can.Message:
-        """UGV_STATUS frame: measured speeds (m/s), mode, fault bits, battery (%)."""
+                      battery_pct: float, counter: int, rearm_required: bool | None = None
+                      ) -> can.Message:
+        """UGV_STATUS frame: measured speeds (m/s), mode, fault bits, battery (%).
+
+        ``rearm_required`` defaults to whether ``faults`` holds a latched fault.
+        """
         values: dict[str, float | int] = {"Mode": int(TrackMode(mode)), "LeftSpeed": float(left),
                                           "RightSpeed": float(right),
                                           "Battery": float(battery_pct)}
         for bit, signal in FAULT_SIGNALS.items():
             values[signal] = 1 if faults & bit else 0
+        if rearm_required is None:
+            rearm_required = bool(Fault(faults) & LATCHED_FAULTS)
+        values["RearmRequired"] = int(bool(rearm_required))
         return self.encode(UGV_STATUS, values, counter)
+
+    def encode_rearm(self, counter: int, key: int = REARM_KEY) -> can.Message:
+        """CARRIER_REARM frame (the explicit re-arm request; see docs/can.md)."""
+        return self.encode(CARRIER_REARM, {"Key": int(key)}, counter)
+
+    def encode_diag(self, counts: Mapping[str, int], counter: int) -> can.Message:
+        """UGV_DIAG frame from ``{signal: count}`` (:data:`DIAG_SIGNALS`; each saturates)."""
+        values: dict[str, float | int] = {}
+        for signal in DIAG_SIGNALS:
+            hi = 15 if signal in ("WindowErrors", "RearmRefused", "Rearms") else 255
+            values[signal] = min(max(int(counts.get(signal, 0)), 0), hi)
+        return self.encode(UGV_DIAG, values, counter)
 
     # ---------------------------------------------------------------- decoding
     def decode(self, msg: can.Message) -> tuple[str, dict[str, float | int]]:
@@ -345,7 +417,13 @@ class Protocol:
                 faults |= bit
         return UgvStatus(float(values["LeftSpeed"]), float(values["RightSpeed"]),
                          TrackMode(int(values["Mode"])), faults, float(values["Battery"]),
-                         int(values["Counter"]), stamp)
+                         int(values["Counter"]), stamp,
+                         bool(int(values.get("RearmRequired", 0))))
+
+    @staticmethod
+    def ugv_diag(values: Mapping[str, float | int], stamp: float = 0.0) -> UgvDiag:
+        """UgvDiag from decoded UGV_DIAG values."""
+        return UgvDiag(*(int(values[s]) for s in DIAG_SIGNALS), int(values["Counter"]), stamp)
 
 
 def with_stamp(status: UgvStatus, stamp: float) -> UgvStatus:

@@ -40,15 +40,28 @@ class E2EReceiver:
         names: messages this node consumes.
         max_delta: alive-counter tolerance (1..14; 2 tolerates one lost frame).
         on_reject: called with (message name, reason, detail) for every rejected frame.
+        max_deltas: per-message tolerance overriding ``max_delta`` (e.g. 14 for a sporadic
+            message, where only a repeat is an error).
+        unchecked_counters: messages whose alive counter the caller checks itself (e.g. with
+            :class:`recovery.can.guard.CommandGuard`): DLC, CRC and ranges are checked here, the
+            counter is not, and ``accepted`` is not counted (the caller counts with
+            :meth:`count_accepted` / :meth:`count`).
     """
 
     def __init__(self, protocol: Protocol, names: Iterable[str], max_delta: int = 2,
-                 on_reject: RejectCallback | None = None) -> None:
+                 on_reject: RejectCallback | None = None,
+                 max_deltas: dict[str, int] | None = None,
+                 unchecked_counters: Iterable[str] = ()) -> None:
         self.protocol = protocol
         self.names = frozenset(names)
         self._ids = {protocol.frame_id(n) for n in self.names}
-        self._counters = {n: CounterChecker(max_delta) for n in self.names}
+        deltas = dict(max_deltas or {})
+        self._unchecked = frozenset(unchecked_counters)
+        self._counters = {n: CounterChecker(deltas.get(n, max_delta)) for n in self.names
+                          if n not in self._unchecked}
         self.on_reject = on_reject
+        #: (message name, reason, detail) of the last rejection, None if the last frame passed
+        self.last_rejection: tuple[str, Rejection, str] | None = None
         #: rejections per (message name, Rejection)
         self.counts: Counter[tuple[str, Rejection]] = Counter()
         #: accepted frames per message name
@@ -62,7 +75,16 @@ class E2EReceiver:
 
     def reset_counter(self, name: str) -> None:
         """Forget the last alive counter of ``name`` (next frame accepted as initial)."""
-        self._counters[name].reset()
+        if name in self._counters:
+            self._counters[name].reset()
+
+    def count(self, name: str, reason: Rejection, detail: str) -> None:
+        """Count a rejection decided by the caller (for ``unchecked_counters`` messages)."""
+        self._reject(name, reason, detail)
+
+    def count_accepted(self, name: str) -> None:
+        """Count an acceptance decided by the caller."""
+        self.accepted[name] += 1
 
     def receive(self, msg: can.Message) -> Accepted | None:
         """Check one frame; the decoded values if accepted, None if ignored or rejected."""
@@ -70,12 +92,15 @@ class E2EReceiver:
                 or msg.is_remote_frame:
             self.ignored += 1
             return None
+        self.last_rejection = None
         name = self.protocol.name_of(msg.arbitration_id) or "?"
         try:
             name, values = self.protocol.decode(msg)
         except ProtocolError as exc:
             self._reject(name, exc.rejection, str(exc))
             return None
+        if name in self._unchecked:
+            return Accepted(name, values, 0)
         checker = self._counters[name]
         lost_before = checker.lost_frames
         status = checker.check(int(values["Counter"]))
@@ -91,6 +116,7 @@ class E2EReceiver:
 
     def _reject(self, name: str, reason: Rejection, detail: str) -> None:
         self.counts[(name, reason)] += 1
+        self.last_rejection = (name, reason, detail)
         log.debug("rejected %s: %s", reason.value, detail)
         if self.on_reject is not None:
             self.on_reject(name, reason, detail)

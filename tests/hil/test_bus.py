@@ -158,8 +158,11 @@ def test_carrier_and_ecu_in_two_processes_over_the_remote_bridge() -> None:
                      and link.ugv_status.faults & Fault.WATCHDOG
                      and link.ugv_status.right == 0.0)
         assert link.health().state is LinkState.ERROR
-        # the outage ends: the carrier side recovers and the UGV follows again
+        # the outage ends: the carrier side recovers; the UGV's watchdog stays latched until
+        # the carrier re-arms it (issue 14), then the UGV follows again
         cuttable.cut = False
+        assert _wait(lambda: link.health().holding)
+        link.request_rearm()
         assert _wait(lambda: (link.set_command(0.3, 0.4) or True) and
                      link.health().state is LinkState.OK and
                      link.ugv_status.mode is TrackMode.DRIVE)

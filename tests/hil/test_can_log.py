@@ -72,7 +72,7 @@ def test_every_format_holds_the_same_messages_in_the_same_order(tmp_path: Path) 
     sent, paths = _record_run(tmp_path, (".log", ".asc", ".blf"))
     assert len(sent) > 60
     ids = {m.arbitration_id for m in sent}
-    assert ids == {0x100, 0x101, 0x201}
+    assert ids == {0x100, 0x101, 0x201, 0x202}   # 0x202: UGV_DIAG (issue 14)
     for suffix, path in paths.items():
         got = read_log(path)
         assert [_key(m) for m in got] == [_key(m) for m in sent], suffix

@@ -122,19 +122,25 @@ def test_link_loss_stops_within_the_watchdog_time(rig) -> None:
 
 
 def test_corrupted_frames_are_rejected_counted_and_a_run_faults(rig) -> None:
-    r = rig(plan=FaultPlan(corrupt=0.3, ids=frozenset({P.frame_id(TRACK_CMD)}), seed=3))
+    r = rig(plan=FaultPlan(corrupt=0.03, ids=frozenset({P.frame_id(TRACK_CMD)}), seed=3))
     r.run(2.0)
     crc = r.ecu.rejected(Rejection.CRC)
-    assert crc > 10 and crc <= r.faults.injected["corrupt"]
-    assert r.ecu.receiver.accepted[TRACK_CMD] > 50   # the good ones still count
-    # a run of corrupted frames: E2E fault and stop
-    r.faults.set_plan(FaultPlan(corrupt=1.0, ids=frozenset({P.frame_id(TRACK_CMD)})))
-    r.run(0.1)
+    assert 1 <= crc <= r.faults.injected["corrupt"]
+    assert r.ecu.fault_flags == Fault.NONE               # a few errors per window: tolerated
+    assert r.ecu.receiver.accepted[TRACK_CMD] > 80       # the good ones still count
+    # 30 % corrupted (never necessarily in a row): the windowed count latches E2E
+    r.faults.set_plan(FaultPlan(corrupt=0.3, ids=frozenset({P.frame_id(TRACK_CMD)}), seed=4))
+    r.run(1.0)
     assert r.ecu.fault_flags & Fault.E2E and r.ecu.mode is TrackMode.STOP
-    # link healthy again: the fault clears after recover_frames valid frames
+    # link healthy again: the fault stays latched until the carrier re-arms
     r.faults.set_plan(FaultPlan())
+    r.run(0.6)
+    assert r.ecu.fault_flags & Fault.E2E and r.ecu.mode is TrackMode.STOP
+    assert r.link.health(r.t).ugv_latched & Fault.E2E
+    r.link.request_rearm()
     r.run(0.3)
     assert r.ecu.fault_flags == Fault.NONE and r.ecu.mode is TrackMode.DRIVE
+    assert r.link.health(r.t).ugv_diag.rejected_crc == r.ecu.rejected(Rejection.CRC)
 
 
 def test_replayed_and_duplicated_frames_are_rejected(rig) -> None:
@@ -148,7 +154,11 @@ def test_replayed_and_duplicated_frames_are_rejected(rig) -> None:
     old = P.encode_track_cmd(0.6, -0.6, TrackMode.DRIVE, r.ecu.stats().command.counter)
     before = r.ecu.rejected()
     r.ecu.handle_frame(old, r.t)
-    assert r.ecu.rejected() == before + 1 and r.ecu.stats().command.left != 0.6
+    assert r.ecu.rejected() == before + 1
+    # a valid counter that was used for another command: a second sender, latched
+    assert r.ecu.fault_flags & Fault.SECOND_SENDER
+    r.run(0.1)
+    assert r.ecu.stats().command is None and r.ecu.mode is TrackMode.STOP
 
 
 def test_stuck_counter_is_rejected_and_stops_the_vehicle(rig) -> None:
@@ -169,6 +179,9 @@ def test_delayed_frames_arrive_out_of_order_and_are_rejected(rig) -> None:
     assert r.faults.injected["delay"] > 5
     assert r.ecu.rejected(Rejection.SEQUENCE) >= r.faults.injected["delay"] // 2
     assert r.ecu.stats().watchdog_trips == 0
+    # 20 % of the frames out of order is far above the error window's limit: E2E, not a
+    # second sender (a late frame carries no command that contradicts an accepted one)
+    assert r.ecu.fault_flags & Fault.E2E and not r.ecu.fault_flags & Fault.SECOND_SENDER
 
 
 def test_dropped_frames_within_tolerance_keep_driving(rig) -> None:
@@ -200,6 +213,11 @@ def test_silent_bus_trips_the_watchdog_and_both_sides_recover(rig) -> None:
     assert r.ecu.fault_flags & Fault.WATCHDOG and r.ecu.fault_flags & Fault.HEARTBEAT
     assert r.link.health(r.t).state is LinkState.DEGRADED     # no status from the UGV
     r.run(0.6)
+    # the heartbeat is back (HEARTBEAT clears); the watchdog stays latched: re-arm
+    assert r.ecu.fault_flags == Fault.WATCHDOG and r.ecu.mode is TrackMode.STOP
+    assert r.link.health(r.t).holding
+    r.link.request_rearm()
+    r.run(0.3)
     assert r.ecu.fault_flags == Fault.NONE and r.ecu.mode is TrackMode.DRIVE
     assert r.link.health(r.t).state is LinkState.OK
 
@@ -211,7 +229,7 @@ def test_carrier_fault_state_stops_the_ugv(rig) -> None:
     r.run(0.3)
     assert r.ecu.fault_flags & Fault.CARRIER and r.ecu.mode is TrackMode.STOP
     r.link.set_carrier_state(CarrierState.ACTIVE)
-    r.run(0.3)
+    r.run(0.5)     # CARRIER clears after heartbeat_recover_s of ACTIVE heartbeats
     assert not r.ecu.fault_flags & Fault.CARRIER and r.ecu.mode is TrackMode.DRIVE
 
 

@@ -214,6 +214,10 @@ def test_send_errors_degrade_then_error_then_recover(chan) -> None:
         assert ecu.fault_flags & Fault.WATCHDOG and ecu.mode is TrackMode.STOP
         flaky.fail_send = False
         t = _run(link, ecu, t, t + 0.5)
+        # the link is fine again; the UGV's watchdog stays latched and the link holds STOP
+        assert ecu.fault_flags == Fault.WATCHDOG and link.health(t).holding
+        link.request_rearm()
+        t = _run(link, ecu, t, t + 0.5)
         assert link.health(t).state is LinkState.OK
         assert ecu.fault_flags == Fault.NONE and ecu.mode is TrackMode.DRIVE
         assert ecu.setpoints[0] > 0.2  # ramping up again at accel_max
@@ -240,6 +244,8 @@ def test_a_bus_that_goes_away_is_reopened(chan) -> None:
         t = _run(link, ecu, t, t + 0.15)
         assert link.health(t).state is LinkState.ERROR or opened
         t = _run(link, ecu, t, t + 0.6)
+        link.request_rearm()                  # the outage latched the UGV's watchdog
+        t = _run(link, ecu, t, t + 0.3)
         h = link.health(t)
         assert h.state is LinkState.OK and h.reopens == 1 and link.bus is opened[0]
         assert ecu.mode is TrackMode.DRIVE
