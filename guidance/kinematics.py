@@ -1,6 +1,6 @@
 """Crawler (skid-steer) track kinematics, written once for floats, numpy arrays and CasADi SX/MX.
 
-Frames and conventions (the repo's, see DESIGN.md):
+Frames and conventions (the repo's, see docs/architecture.md):
 
 - World F^W: origin at the UGV's centre on the hanging frame, X starboard, Y forward (away from the
   carrier), Z up.

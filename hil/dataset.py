@@ -1,4 +1,4 @@
-"""COCO keypoint dataset writer for rendered frames (the contract is docs in DATA.md).
+"""COCO keypoint dataset writer for rendered frames (the contract is in docs/data.md).
 
 Layout: ``DIR/images/<split>/<image_id:06d>.jpg`` and ``DIR/<split>.json`` per split. Work in
 progress lives in ``DIR/.render/`` (a manifest of the arguments and one record per finished

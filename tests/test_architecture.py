@@ -1,4 +1,4 @@
-"""The package boundaries of DESIGN.md, checked on the source."""
+"""The package boundaries of docs/architecture.md, checked on the source."""
 
 import ast
 import subprocess

@@ -1,4 +1,4 @@
-"""Detection types shared by the detector, the trackers and the tools (DATA.md contract).
+"""Detection types shared by the detector, the trackers and the tools (docs/data.md contract).
 
 Pixels are in the ORIGINAL image the caller passed in (x right, y down, pixel centres at integer
 coordinates), corners in the paper's order k1..k4.

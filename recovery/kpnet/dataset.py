@@ -1,6 +1,6 @@
 """COCO keypoint files -> network inputs and targets (a torch ``Dataset``).
 
-Reads through :func:`recovery.coco.load_coco_keypoints` (the DATA.md reader API). Per sample:
+Reads through :func:`recovery.coco.load_coco_keypoints` (the docs/data.md reader API). Per sample:
 BGR image -> letterbox to the input size (as the detector does: INTER_AREA when shrinking) ->
 random affine crop / scale / rotation -> brightness / contrast -> RGB, /255, ImageNet
 normalisation; targets drawn at stride 8 in the crop's pixels. Deterministic: the randomness of

@@ -1,4 +1,4 @@
-"""Checkpoint -> ONNX (the DATA.md model contract), checked and compared with PyTorch.
+"""Checkpoint -> ONNX (the docs/data.md model contract), checked and compared with PyTorch.
 
 Input "image" (N, 3, H, W) float32; outputs "heatmaps" (N, 5, H/8, W/8) and "pafs"
 (N, 8, H/8, W/8) of the last prediction stage. Batch, height and width are dynamic axes

@@ -1,4 +1,4 @@
-"""Small ONNX models that follow the DATA.md contract, built inside the tests.
+"""Small ONNX models that follow the docs/data.md contract, built inside the tests.
 
 - ``encoder_model``: a fixed stride-8 convolution that reads heatmaps/PAFs encoded in the red
   channel of an image (see ``synth.encode_maps_image``): the detector's whole pipeline can then be
