@@ -1,7 +1,7 @@
 """Reader of COCO keypoint files for the UGV (ours, with the ``ugv_gt`` record, or third-party).
 
-Pure json + numpy. The contract is in docs/data.md: one category whose keypoints are the 4 top corners
-k1..k4; per annotation 12 values (x, y, v) with v in {0, 1, 2}. Any violation raises
+Pure json + numpy. The contract is in docs/data.md: one category whose keypoints are the 4 top
+corners k1..k4; per annotation 12 values (x, y, v) with v in {0, 1, 2}. Any violation raises
 :class:`CocoError` naming the file and the image or annotation id.
 """
 

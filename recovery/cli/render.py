@@ -1,7 +1,8 @@
 """``ugv-recovery render --n N --out DIR [--seed S] [--split train:0.75,val:0.25] [--force]
 [--preview sheet.png]``: render a synthetic COCO keypoint dataset of the crawler UGV.
 
-Writes DIR/images/<split>/<image_id:06d>.jpg and DIR/<split>.json (COCO keypoints, see docs/data.md).
+Writes DIR/images/<split>/<image_id:06d>.jpg and DIR/<split>.json (COCO keypoints, see
+docs/data.md).
 Re-running with the same arguments resumes an interrupted run. ``--preview`` saves a contact
 sheet of 16 random frames with the ground truth drawn (from the written dataset, or freshly
 rendered when no --out is given).
