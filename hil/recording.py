@@ -19,13 +19,32 @@ Topics:
                         system was given at ``t`` (before that frame's detection)
 
 A /detection record also carries "image_size" [width, height] of the image its corners are in.
+
+Crash safety. The writer closes its chunk and flushes the file to the operating system whenever
+the messages it holds span ``flush_span_s`` of log time (0.25 s by default; also once on the
+first message, so the header is on disk at once): a process killed with SIGKILL loses at most
+the messages of the last ``flush_span_s`` plus one message interval (measured: see
+``tests/hil/test_recording_safety.py``). It does not fsync: the data survives the process, not a
+power cut. Chunks carry a CRC of their records, the data section a CRC of its bytes, the summary
+its own (``enable_crcs`` and ``enable_data_crcs`` of mcap's writer).
+
+Reading (:func:`read_recording`) is one linear pass over the records, never through the summary
+index (mcap's NonSeekingReader does the same), so a file without a footer (the writer was killed)
+still reads: every complete chunk is returned and the cut is reported (:func:`scan_recording`).
+Every CRC is checked, every record must parse; anything else about the file being wrong raises
+:class:`RecordingError` naming the byte offset of the record. A file that ends with the MCAP
+magic was finished, so a record cut short there is corruption, not a crash.
 """
 
 from __future__ import annotations
 
 import base64
+import io
 import json
+import logging
 import math
+import struct
+import zlib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,8 +52,17 @@ from typing import IO, Any
 
 import cv2
 import numpy as np
-from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
+from mcap.writer import CompressionType, Writer
+
+log = logging.getLogger(__name__)
+
+#: The MCAP magic bytes at both ends of a finished file.
+MAGIC = b"\x89MCAP0\r\n"
+#: Records longer than this are refused as corrupt (a flipped length must not allocate GiBs).
+RECORD_SIZE_LIMIT = 256 * 2**20
 
 _IMAGE_SCHEMA = {
     "title": "foxglove.CompressedImage",
@@ -74,13 +102,31 @@ def _clean(value: Any) -> Any:
     return value
 
 
-class RecordingWriter:
-    """Writes one run to an MCAP file; use as a context manager so the file is always finished."""
+class RecordingError(ValueError):
+    """A recording that cannot be read as it was written: the message names the byte offset."""
 
-    def __init__(self, path: str | Path, jpeg_quality: int = 80) -> None:
+
+class RecordingWriter:
+    """Writes one run to an MCAP file; use as a context manager so the file is always finished.
+
+    Args:
+        path: the file.
+        jpeg_quality: of the camera images.
+        flush_span_s: close the chunk and flush to the OS once the unflushed messages span this
+            much log time (s): the most a killed writer loses (plus one message interval).
+        chunk_size: also close a chunk at this many bytes (mcap's own rule).
+    """
+
+    def __init__(self, path: str | Path, jpeg_quality: int = 80, flush_span_s: float = 0.25,
+                 chunk_size: int = 256 * 1024) -> None:
+        if not (math.isfinite(flush_span_s) and flush_span_s >= 0):
+            raise ValueError(f"flush_span_s must be finite and >= 0, got {flush_span_s!r}")
         self.path = Path(path)
+        self.flush_span_s = float(flush_span_s)
         self._stream: IO[bytes] = open(self.path, "wb")  # noqa: SIM115 - closed in close()
-        self._writer = Writer(self._stream)
+        self._writer = Writer(self._stream, chunk_size=chunk_size,
+                              compression=CompressionType.ZSTD, enable_crcs=True,
+                              enable_data_crcs=True)
         self._writer.start(profile="", library="ugv-recovery")
         self._jpeg_quality = jpeg_quality
         image_schema = self._writer.register_schema(
@@ -93,6 +139,24 @@ class RecordingWriter:
             for topic in TOPICS}
         self._seq = 0
         self._closed = False
+        self._span: tuple[float, float] | None = None   # log times of the unflushed messages
+        self._flushed_once = False
+
+    def _added(self, t: float) -> None:
+        """Flush when the unflushed messages span ``flush_span_s`` (and after the first)."""
+        lo, hi = (t, t) if self._span is None else (min(self._span[0], t),
+                                                    max(self._span[1], t))
+        if not self._flushed_once or hi - lo >= self.flush_span_s:
+            self.flush()
+            self._flushed_once = True
+        else:
+            self._span = (lo, hi)
+
+    def flush(self) -> None:
+        """Close the chunk in progress and hand everything written to the OS (no fsync)."""
+        if not self._closed:
+            self._writer.flush()
+            self._span = None
 
     def write(self, topic: str, t: float, record: dict[str, Any]) -> None:
         """Write a JSON record on ``topic`` at time ``t`` (s)."""
@@ -102,6 +166,7 @@ class RecordingWriter:
         self._seq += 1
         self._writer.add_message(self._channels[topic], log_time=_ns(t), data=data,
                                  publish_time=_ns(t), sequence=self._seq)
+        self._added(t)
 
     def write_image(self, t: float, image_bgr: np.ndarray) -> None:
         """Write a BGR uint8 camera image as JPEG (foxglove.CompressedImage)."""
@@ -116,6 +181,7 @@ class RecordingWriter:
         self._writer.add_message(self._channels["/camera/image"], log_time=ns,
                                  data=json.dumps(msg).encode(), publish_time=ns,
                                  sequence=self._seq)
+        self._added(t)
 
     def close(self) -> None:
         if not self._closed:
@@ -132,21 +198,222 @@ class RecordingWriter:
 
 @dataclass(frozen=True)
 class RecordedMessage:
-    """One message of a recording: topic, time (s) and the decoded JSON record."""
+    """One message of a recording: topic, time (s), the decoded JSON record, and the byte offset
+    of its record in the file (of the chunk holding it, for a message in a chunk)."""
 
     topic: str
     t: float
     record: dict[str, Any]
+    offset: int = -1
+
+
+@dataclass(frozen=True)
+class ScanResult:
+    """What one linear pass over a recording found.
+
+    Attributes:
+        messages: in log-time order (file order among equal times).
+        finished: the file has its footer and closing magic (the writer was closed).
+        truncated_at: byte offset where a file without a footer stops making sense (the
+            incomplete record a killed writer left), None for a finished file.
+        lost_bytes: bytes after ``truncated_at`` (not read).
+        chunks: complete chunks read.
+    """
+
+    messages: list[RecordedMessage]
+    finished: bool
+    truncated_at: int | None
+    lost_bytes: int
+    chunks: int
+
+
+class _Truncated(Exception):
+    """The file ends inside a record."""
+
+
+def _record_at(data: memoryview, pos: int) -> tuple[int, memoryview, int]:
+    """(opcode, body, end) of the record at ``pos``; _Truncated if the file ends inside it."""
+    if pos + 9 > len(data):
+        raise _Truncated
+    op = data[pos]
+    (length,) = struct.unpack_from("<Q", data, pos + 1)
+    if length > RECORD_SIZE_LIMIT:
+        raise RecordingError(f"record length {length} above the limit {RECORD_SIZE_LIMIT}")
+    end = pos + 9 + length
+    if end > len(data):
+        raise _Truncated
+    return op, data[pos + 9:end], end
+
+
+def _parse(cls: Any, body: memoryview) -> Any:
+    stream = ReadDataStream(io.BytesIO(bytes(body)))
+    record = cls.read(stream, len(body)) if cls is Message else cls.read(stream)
+    if cls is not Message and stream.count != len(body):
+        raise RecordingError(f"{cls.__name__} record of {len(body)} bytes holds "
+                             f"{stream.count} bytes of fields")
+    return record
+
+
+def _chunk_records(chunk: Chunk) -> bytes:
+    if chunk.compression == "zstd":
+        import zstandard
+        data = zstandard.ZstdDecompressor().decompress(
+            chunk.data, max_output_size=chunk.uncompressed_size)
+    elif chunk.compression == "":
+        data = bytes(chunk.data)
+    else:
+        raise RecordingError(f"chunk compression {chunk.compression!r} is not one we write")
+    if len(data) != chunk.uncompressed_size:
+        raise RecordingError(f"chunk holds {len(data)} bytes, its header says "
+                             f"{chunk.uncompressed_size}")
+    if chunk.uncompressed_crc != 0 and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise RecordingError("chunk CRC mismatch (the chunk's data changed after writing)")
+    return data
+
+
+class _Scanner:
+    def __init__(self, topics: tuple[str, ...] | None) -> None:
+        self.topics = None if topics is None else set(topics)
+        self.schemas: set[int] = set()
+        self.channels: dict[int, str] = {}
+        self.messages: list[tuple[int, int, RecordedMessage]] = []
+
+    def record(self, op: int, body: memoryview, offset: int, in_chunk: bool) -> None:
+        if op == Opcode.SCHEMA:
+            self.schemas.add(_parse(Schema, body).id)
+        elif op == Opcode.CHANNEL:
+            ch = _parse(Channel, body)
+            if ch.schema_id != 0 and ch.schema_id not in self.schemas:
+                raise RecordingError(f"channel {ch.id} refers to unknown schema {ch.schema_id}")
+            self.channels[ch.id] = ch.topic
+        elif op == Opcode.MESSAGE:
+            msg = _parse(Message, body)
+            topic = self.channels.get(msg.channel_id)
+            if topic is None:
+                raise RecordingError(f"message on unknown channel {msg.channel_id}")
+            if self.topics is not None and topic not in self.topics:
+                return
+            try:
+                record = json.loads(bytes(msg.data))
+            except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+                raise RecordingError(f"message on {topic} is not JSON: {exc}") from None
+            if not isinstance(record, dict):
+                raise RecordingError(f"message on {topic} is not a JSON object")
+            self.messages.append((msg.log_time, len(self.messages),
+                                  RecordedMessage(topic, msg.log_time / 1e9, record, offset)))
+        elif in_chunk:
+            raise RecordingError(f"opcode 0x{op:02x} does not belong in a chunk")
+
+
+def scan_recording(path: str | Path, topics: tuple[str, ...] | None = None) -> ScanResult:
+    """Read every record of an MCAP recording once, in file order (see the module docstring).
+
+    Raises :class:`RecordingError` (with the byte offset) on anything malformed; a file without a
+    footer is read up to its last complete record.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot read: {exc.strerror}") from None
+    data = memoryview(raw)
+    if len(data) < len(MAGIC) or bytes(data[:8]) != MAGIC:
+        what = "empty" if len(data) == 0 else "no MCAP magic at byte 0"
+        raise RecordingError(f"{path}: {what}: not an MCAP recording")
+    finished = len(data) >= 2 * len(MAGIC) + 9 and bytes(data[-8:]) == MAGIC
+    scanner = _Scanner(topics)
+    pos, chunks, footer, data_end = 8, 0, None, None
+    truncated_at: int | None = None
+    while footer is None:
+        if pos == len(data):
+            truncated_at = pos
+            break
+        op = -1
+        try:
+            op, body, end = _record_at(data, pos)
+            if op == Opcode.CHUNK:
+                chunk = _parse(Chunk, body)
+                inner = memoryview(_chunk_records(chunk))
+                ipos = 0
+                while ipos < len(inner):
+                    try:
+                        iop, ibody, iend = _record_at(inner, ipos)
+                    except _Truncated:
+                        raise RecordingError("a record inside the chunk runs past its end") \
+                            from None
+                    scanner.record(iop, ibody, pos, in_chunk=True)
+                    ipos = iend
+                chunks += 1
+            elif op == Opcode.DATA_END:
+                if data_end is not None:
+                    raise RecordingError("a second DataEnd record")
+                data_end = _parse(DataEnd, body)
+                crc = data_end.data_section_crc
+                if crc != 0 and crc != zlib.crc32(data[:pos]):
+                    raise RecordingError("data section CRC mismatch (the file changed after "
+                                         "writing)")
+            elif op == Opcode.FOOTER:
+                footer = _parse(Footer, body)
+                start = footer.summary_start
+                if footer.summary_crc != 0:
+                    first = start if start else pos
+                    if not 0 < first <= pos:
+                        raise RecordingError(f"footer's summary start {start} lies outside the "
+                                             f"file")
+                    if zlib.crc32(data[first:pos + 9 + 16]) != footer.summary_crc:
+                        raise RecordingError("summary CRC mismatch")
+                tail = bytes(data[end:])
+                if tail != MAGIC:
+                    if finished or not MAGIC.startswith(tail):
+                        raise RecordingError("the footer is not followed by the closing magic")
+                    truncated_at = end  # killed while writing the last 8 bytes
+            elif op in (Opcode.HEADER, Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE) \
+                    and data_end is None:
+                if op == Opcode.HEADER and pos != 8:
+                    raise RecordingError("a Header record after the start")
+                if op != Opcode.HEADER:
+                    scanner.record(op, body, pos, in_chunk=False)
+            elif op in (Opcode.SCHEMA, Opcode.CHANNEL, Opcode.MESSAGE_INDEX,
+                        Opcode.CHUNK_INDEX, Opcode.ATTACHMENT, Opcode.ATTACHMENT_INDEX,
+                        Opcode.STATISTICS, Opcode.METADATA, Opcode.METADATA_INDEX,
+                        Opcode.SUMMARY_OFFSET):
+                pass  # indexes and summary copies: CRC-checked above, not needed to read
+            else:
+                raise RecordingError(f"unknown or misplaced opcode 0x{op:02x}")
+        except _Truncated:
+            if finished:
+                raise RecordingError(f"{path}: malformed record at byte {pos}: it runs past "
+                                     f"the end of a finished file") from None
+            truncated_at = pos
+            break
+        except RecordingError as exc:
+            raise RecordingError(f"{path}: malformed record at byte {pos} "
+                                 f"(opcode 0x{op & 0xFF:02x}): {exc}") from None
+        except Exception as exc:  # mcap's parsers, zstandard, struct: all say "malformed"
+            raise RecordingError(f"{path}: malformed record at byte {pos} "
+                                 f"(opcode 0x{op & 0xFF:02x}): {type(exc).__name__}: {exc}"
+                                 ) from None
+        pos = end
+    if truncated_at is not None and finished and footer is None:
+        raise RecordingError(f"{path}: malformed: the file ends with the MCAP magic but has no "
+                             f"footer (records stop at byte {truncated_at})")
+    lost = len(data) - truncated_at if truncated_at is not None else 0
+    messages = [m for _, _, m in sorted(scanner.messages, key=lambda e: (e[0], e[1]))]
+    if truncated_at is not None:
+        log.warning("%s: no footer (the writer did not finish): read %d complete chunks up to "
+                    "byte %d, %d bytes after it lost", path, chunks, truncated_at, lost)
+    return ScanResult(messages, footer is not None and truncated_at is None, truncated_at, lost,
+                      chunks)
 
 
 def read_recording(path: str | Path, topics: tuple[str, ...] | None = None
                    ) -> Iterator[RecordedMessage]:
-    """Messages of an MCAP recording in log-time order (images stay base64 JPEG)."""
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        for _, channel, message in reader.iter_messages(topics=topics, log_time_order=True):
-            yield RecordedMessage(channel.topic, message.log_time / 1e9,
-                                  json.loads(message.data))
+    """Messages of an MCAP recording in log-time order (images stay base64 JPEG).
+
+    One linear, CRC-checked pass (:func:`scan_recording`): a file whose writer was killed reads
+    up to its last complete chunk; anything malformed raises :class:`RecordingError`.
+    """
+    yield from scan_recording(path, topics).messages
 
 
 def decode_image(record: dict[str, Any]) -> np.ndarray:

@@ -27,14 +27,14 @@ from typing import Any
 
 import numpy as np
 
+from hil.recording import RecordingError
 from recovery.config import Config
 
 #: Config keys a replay may override ("section.key"), with the sections they live in.
 OVERRIDABLE_SECTIONS = ("noise", "tracker")
 
-
-class RecordingError(ValueError):
-    """A recording lacks what replay needs, or is not a recovery run."""
+__all__ = ["RecordingError", "Recording", "RecordedFrame", "load_recording", "replay",
+           "replay_many", "override_config", "ReplayResult", "ReplayMetrics"]
 
 
 @dataclass(frozen=True)
@@ -61,80 +61,137 @@ class RecordedFrame:
 @dataclass(frozen=True)
 class Recording:
     """The frames of one recording and the calibration the live system used (None: unrecorded,
-    replay recomputes it from the calibration frames as the live system did)."""
+    replay recomputes it from the calibration frames as the live system did).
+
+    ``truncated_at``: byte offset where a file whose writer was killed (no footer) stops, None
+    for a finished file; ``lost_bytes``: what lay after it."""
 
     path: str
     frames: tuple[RecordedFrame, ...]
     calibration: Any = None
     calibration_t: float | None = None
+    truncated_at: int | None = None
+    lost_bytes: int = 0
 
 
-def _nan(values: Any) -> np.ndarray:
-    """JSON list (null for missing) -> float array with NaN."""
-    return np.array([[math.nan if v is None else v for v in row] for row in values], dtype=float)
+class _Fields:
+    """Typed access to one recorded JSON record; every failure names the record's position."""
+
+    def __init__(self, where: str, rec: Mapping[str, Any]) -> None:
+        self.where, self.rec = where, rec
+
+    def fail(self, key: str, what: str) -> RecordingError:
+        value = self.rec.get(key, "<missing>")
+        return RecordingError(f"{self.where}: '{key}' {what}, got {str(value)[:60]}")
+
+    def num(self, key: str, optional: bool = False) -> float:
+        v = self.rec.get(key)
+        if v is None and optional:
+            return math.nan
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self.fail(key, "must be a finite number")
+        return float(v)
+
+    def array(self, key: str, shape: tuple[int, ...], kind: str = "num",
+              nullable: bool = False) -> np.ndarray:
+        v = self.rec.get(key)
+        try:
+            if kind == "bool":
+                arr = np.array(v, dtype=object)
+                if arr.shape != shape or not all(isinstance(x, bool) for x in arr.flat):
+                    raise ValueError
+                return arr.astype(bool)
+            arr = np.array(v, dtype=object)
+            if arr.shape != shape:
+                raise ValueError
+            out = np.empty(shape, float)
+            for i, x in np.ndenumerate(arr):
+                if x is None and nullable:
+                    out[i] = math.nan
+                elif isinstance(x, bool) or not isinstance(x, (int, float)) \
+                        or not math.isfinite(x):
+                    raise ValueError
+                else:
+                    out[i] = float(x)
+            return out
+        except (ValueError, TypeError):
+            what = "true/false" if kind == "bool" else "finite numbers" + \
+                (" or null" if nullable else "")
+            raise self.fail(key, f"must be {'x'.join(map(str, shape))} {what}") from None
 
 
-def _detection(record: Mapping[str, Any]) -> Any:
+def _detection(f: _Fields) -> tuple[Any, tuple[int, int] | None]:
     from recovery.keypoints.types import UgvDetection
 
-    if record.get("corners") is None:
-        return None
-    return UgvDetection(corners=_nan(record["corners"]),
-                        present=np.asarray(record["present"], bool),
-                        inferred=np.asarray(record["inferred"], bool),
-                        scores=np.asarray(record["scores"], float), score=float(record["score"]))
+    size = f.rec.get("image_size")
+    if size is not None:
+        wh = f.array("image_size", (2,))
+        if not np.all(wh >= 1) or not np.all(wh == np.round(wh)):
+            raise f.fail("image_size", "must be [width, height] in whole pixels >= 1")
+        size = (int(wh[0]), int(wh[1]))
+    if f.rec.get("corners") is None:
+        return None, size
+    return UgvDetection(corners=f.array("corners", (4, 2), nullable=True),
+                        present=f.array("present", (4,), "bool"),
+                        inferred=f.array("inferred", (4,), "bool"),
+                        scores=f.array("scores", (4,), nullable=True),
+                        score=f.num("score")), size
 
 
 def load_recording(path: str | Path) -> Recording:
     """Read a Scenario recording into frames (grouped by their exact time).
 
-    Raises :class:`RecordingError` if the file has no detections or is not readable as MCAP.
+    A file whose writer was killed (no footer) is read up to its last complete chunk
+    (``truncated_at``). Raises :class:`RecordingError`, naming the byte offset of the record,
+    when the file is not readable as MCAP, a CRC does not match, a record lacks a field replay
+    needs or holds a wrong value, or there are no detections.
     """
-    from hil.recording import read_recording
+    from hil.recording import scan_recording
     from recovery.calibration import Calibration
 
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such recording")
     topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration")
+    scan = scan_recording(path, topics=topics)
     by_t: dict[float, dict[str, Any]] = {}
     calibration, calibration_t = None, None
-    try:
-        for msg in read_recording(path, topics=topics):
-            rec = msg.record
-            t = float(rec.get("t", msg.t))
-            if msg.topic == "/calibration":
-                if "T_world_cam" in rec and calibration is None:
-                    calibration = Calibration(np.asarray(rec["T_world_cam"], float),
-                                              float(rec.get("reproj_px", math.nan)),
-                                              int(rec.get("n_frames", 0)))
-                    calibration_t = t
-                continue
-            by_t.setdefault(t, {})[msg.topic] = rec
-    except RecordingError:
-        raise
-    except Exception as exc:  # the mcap reader raises several types for a bad file
-        raise RecordingError(f"{path}: not a readable MCAP recording: {exc}") from exc
+    for msg in scan.messages:
+        f = _Fields(f"{path}: {msg.topic} record at byte {msg.offset} (t={msg.t:.3f} s)",
+                    msg.record)
+        t = f.num("t") if "t" in msg.record else msg.t
+        if msg.topic == "/calibration":
+            if "T_world_cam" in msg.record and calibration is None:
+                n = msg.record.get("n_frames", 0)
+                if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                    raise f.fail("n_frames", "must be a whole number >= 0")
+                calibration = Calibration(f.array("T_world_cam", (4, 4)),
+                                          f.num("reproj_px", optional=True), n)
+                calibration_t = t
+            continue
+        g = by_t.setdefault(t, {})
+        if msg.topic == "/detection":
+            g["/detection"] = _detection(f)
+        elif msg.topic == "/tracks":
+            g["/tracks"] = (f.num("left"), f.num("right"))
+        elif msg.topic == "/ground_truth":
+            g["/ground_truth"] = (f.num("x"), f.num("y"), f.num("yaw"))
+        elif msg.topic == "/estimate":
+            g["/estimate"] = (np.array([f.num(k) for k in ("x", "y", "yaw", "v", "omega")]),
+                              f.array("cov", (5, 5)))
     frames = []
     for t in sorted(by_t):
         g = by_t[t]
         if "/detection" not in g:
             continue
-        d = g["/detection"]
-        size = d.get("image_size")
-        tr, gt, est = g.get("/tracks"), g.get("/ground_truth"), g.get("/estimate")
-        live = None
-        if est is not None:
-            live = (np.array([est["x"], est["y"], est["yaw"], est["v"], est["omega"]], float),
-                    np.asarray(est["cov"], float))
-        frames.append(RecordedFrame(
-            t=t, detection=_detection(d), image_size=None if size is None else tuple(size),
-            tracks=None if tr is None else (float(tr["left"]), float(tr["right"])),
-            truth=None if gt is None else (float(gt["x"]), float(gt["y"]), float(gt["yaw"])),
-            live=live))
+        det, size = g["/detection"]
+        frames.append(RecordedFrame(t=t, detection=det, image_size=size,
+                                    tracks=g.get("/tracks"), truth=g.get("/ground_truth"),
+                                    live=g.get("/estimate")))
     if not frames:
         raise RecordingError(f"{path}: no /detection messages: not a recovery run recording")
-    return Recording(str(path), tuple(frames), calibration, calibration_t)
+    return Recording(str(path), tuple(frames), calibration, calibration_t,
+                     scan.truncated_at, scan.lost_bytes)
 
 
 def override_config(config: Config, overrides: Mapping[str, float] | None) -> Config:
