@@ -6,7 +6,9 @@ position and yaw RMSE against the recorded ground truth, NEES of the pose and NI
 updates (1 per degree of freedom when consistent, with 95 % chi-square intervals), outlier counts
 (gated measurements, rejected corners) and the largest difference from the live estimates (0.0:
 replay reproduces the live run). ``--set noise.corner_sigma_px=1.5`` replays with other values.
-Exit status 2 on a bad recording or argument.
+Exit status 2 on a bad recording (any malformed record, a CRC mismatch, a missing or wrong field:
+the message names the record's byte offset) or argument. A recording whose writer was killed (no
+footer) replays up to its last complete chunk, with a note on stderr.
 """
 
 from __future__ import annotations
@@ -63,6 +65,10 @@ def run(args: argparse.Namespace) -> int:
     for kind in kinds:
         results[kind] = replay(recording, config, kind, overrides).metrics().as_dict()
     cal = "recorded" if recording.calibration is not None else "recomputed"
+    if recording.truncated_at is not None:
+        print(f"ugv-recovery replay: {args.recording} has no footer (the writer did not "
+              f"finish): replaying up to byte {recording.truncated_at}, {recording.lost_bytes} "
+              f"bytes after it are not read", file=sys.stderr)
     print(f"{args.recording}: {len(recording.frames)} frames, calibration {cal}")
     print(f"{'tracker':9s} {'frames':>6s} {'pos cm':>7s} {'yaw deg':>7s} {'NEES':>7s} "
           f"{'NIS/dof':>7s} {'gated':>5s} {'rej.c':>5s} {'no det':>6s} {'vs live':>9s}")
@@ -79,6 +85,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         sys.stdout.flush()
         print(json.dumps({"recording": str(args.recording), "frames": len(recording.frames),
-                          "calibration": cal, "overrides": overrides, "trackers": results},
-                         sort_keys=True))
+                          "calibration": cal, "overrides": overrides, "trackers": results,
+                          "truncated_at": recording.truncated_at}, sort_keys=True))
     return 0
