@@ -9,8 +9,13 @@
   stops the vehicle.
 
 Times come from ``clock`` (default ``time.monotonic``); the frame's own timestamp is what the
-tracker sees. Any exception in a thread is kept, stops the runner and makes the control thread
-send a STOP.
+tracker sees, so frame stamps must be on the same timebase as ``clock``. The system polices the
+stamps (:mod:`recovery.system`, "Time discipline"): a frame stamped more than ``max_future_s``
+after the last control tick, not after the previous frame, or not finite is dropped and counted,
+and a run of ``max_dropped_frames`` such frames holds the vehicle. Each accepted detection counts
+once (the control thread consumes it), so when the camera stops delivering, the supervisor's
+``lost_timeout_s`` stops the vehicle. Any exception in a thread is kept, stops the runner and
+makes the control thread send a STOP.
 """
 
 from __future__ import annotations
