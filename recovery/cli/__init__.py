@@ -37,7 +37,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="ugv-recovery",
         description="Autonomous recovery of a crawler UGV onto its carrier, one monocular camera.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    parser.add_argument("-q", "--quiet", action="store_true", help="warnings and errors only")
+    parser.add_argument("--log-level", choices=("debug", "info", "warning", "error"),
+                        default=None, help="logging level (overrides -v / -q)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module_name, help_text, issue) in SUBCOMMANDS.items():
         try:
@@ -52,6 +56,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ugv-recovery")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
 def _not_built(name: str, issue: str):
     def run(args: argparse.Namespace) -> int:
         print(f"ugv-recovery {name}: not built yet ({issue} brings it)", file=sys.stderr)
@@ -62,8 +75,11 @@ def _not_built(name: str, issue: str):
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
-                        format="%(levelname)s %(name)s: %(message)s")
+    if args.log_level:
+        level = getattr(logging, args.log_level.upper())
+    else:
+        level = logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

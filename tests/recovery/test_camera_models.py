@@ -116,3 +116,20 @@ def test_camera_model_refuses_bad_lengths():
         CameraModel(K=np.eye(3), distortion=np.zeros(6), width=10, height=10)
     with pytest.raises(ValueError, match="fisheye"):
         CameraModel(K=np.eye(3), distortion=np.zeros(5), width=10, height=10, model="fisheye")
+
+
+@pytest.mark.parametrize("name", ["pinhole8", "pinhole14", "fisheye"])
+def test_closed_loop_docks_with_the_camera_model(name):
+    """Issue 15's bar: a camera with 8 (or 14, or fisheye) coefficients runs the whole loop
+    (perception through the camera model, CALIBRATE, the trackers' CornerCamera, MPC, CAN) to
+    DOCKED; before, the 8-coefficient config raised "expected shape (5,)" after CALIBRATE."""
+    import math
+
+    from hil.scenario import Scenario, ScenarioParams
+
+    config = _config(*DISTS[name])
+    params = ScenarioParams(seed=1, perception="synthetic", start=(1.0, 4.0, math.radians(150)),
+                            max_time_s=45.0)
+    result = Scenario(config, params).run()
+    assert result.docked, result.summary()
+    assert abs(result.lateral_err_cm) <= 3.0 and abs(result.yaw_err_deg) <= 2.0
