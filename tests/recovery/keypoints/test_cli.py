@@ -115,3 +115,14 @@ def test_bench_detector_json(coco_set, capsys):
     assert e["input"] == "360x640" and e["roi_input"] == "192x320"
     for mode in ("full", "roi"):
         assert e[mode]["network_ms"]["median"] > 0 and e[mode]["fps"] > 0
+
+
+def test_eval_defaults_to_the_configured_model(coco_set, capsys):
+    """`eval` without --model runs the config's detector.model (star), as detect does."""
+    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
+    from recovery.keypoints.model import SHIPPED
+
+    root, _ = coco_set
+    assert main(["eval", "--data", str(root / "val.json"), "--limit", "1", "--json"]) == 0
+    row = _last_json(capsys)
+    assert row["model"].endswith(SHIPPED["star"])
