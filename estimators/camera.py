@@ -143,6 +143,8 @@ class CornerCamera:
     _tl: tuple = field(init=False, repr=False, compare=False)
     _cl: tuple = field(init=False, repr=False, compare=False)
     _dl: tuple = field(init=False, repr=False, compare=False)
+    _dfull: tuple = field(init=False, repr=False, compare=False)
+    _tilt: tuple | None = field(init=False, repr=False, compare=False)
     _kl: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -187,6 +189,13 @@ class CornerCamera:
         simple = self.model == "pinhole" and n_dist <= 5
         object.__setattr__(self, "_dl", tuple(float(v) for v in np.pad(self.dist, (0, 5 - n_dist)))
                            if simple else None)
+        full = np.zeros(14)
+        full[:n_dist] = self.dist
+        object.__setattr__(self, "_dfull", tuple(float(v) for v in full))
+        tilted = self.model == "pinhole" and (full[12] != 0.0 or full[13] != 0.0)
+        object.__setattr__(self, "_tilt", tuple(float(v) for v in
+                                                _tilt_matrix(full[12], full[13]).reshape(-1))
+                           if tilted else None)
         object.__setattr__(self, "_kl", (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]),
                                          float(K[1, 1]), float(K[1, 2])))
 
@@ -298,9 +307,7 @@ class CornerCamera:
             j10 = j01
             j11 = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
         else:
-            dd, Jd = distort_points(np.array([[a, b]]), self.dist, self.model)
-            xd, yd = float(dd[0, 0]), float(dd[0, 1])
-            j00, j01, j10, j11 = (float(v) for v in Jd[0].reshape(-1))
+            xd, yd, j00, j01, j10, j11 = self._distort_one(a, b)
         fx, sk, u0, fy, v0 = self._kl
         u = fx * xd + sk * yd + u0
         v = fy * yd + v0
@@ -312,6 +319,50 @@ class CornerCamera:
             dyd = j10 * da + j11 * db
             out.append((fx * dxd + sk * dyd, fy * dyd))
         return u, v, (out[0][0], out[1][0], out[2][0], out[0][1], out[1][1], out[2][1])
+
+    def _distort_one(self, a: float, b: float
+                     ) -> tuple[float, float, float, float, float, float]:
+        """Scalar :func:`distort_points` for one point: (xd, yd, j00, j01, j10, j11)."""
+        d = self._dfull
+        if self.model == "fisheye":
+            k1, k2, k3, k4 = d[:4]
+            r = math.hypot(a, b)
+            if r < 1e-8:
+                return a, b, 1.0, 0.0, 0.0, 1.0
+            th = math.atan(r)
+            t2 = th * th
+            thd = th * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+            dthd = 1.0 + t2 * (3.0 * k1 + t2 * (5.0 * k2 + t2 * (7.0 * k3 + t2 * 9.0 * k4)))
+            scale = thd / r
+            ds = (dthd / (1.0 + r * r) * r - thd) / (r * r * r)
+            return (a * scale, b * scale, scale + ds * a * a, ds * a * b, ds * a * b,
+                    scale + ds * b * b)
+        k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4, tx, ty = d
+        r2 = a * a + b * b
+        num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        radial = num / den
+        dradial = ((k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)) * den
+                   - num * (k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2))) / (den * den)
+        px_ = s1 + 2.0 * s2 * r2
+        py_ = s3 + 2.0 * s4 * r2
+        xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a) + r2 * (s1 + s2 * r2)
+        yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b + r2 * (s3 + s4 * r2)
+        j00 = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a + 2.0 * a * px_
+        j01 = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b + 2.0 * b * px_
+        j10 = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b + 2.0 * a * py_
+        j11 = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a + 2.0 * b * py_
+        if self._tilt is None:
+            return xd, yd, j00, j01, j10, j11
+        m00, m01, m02, m10, m11, m12, m20, m21, m22 = self._tilt
+        v0 = m00 * xd + m01 * yd + m02
+        v1 = m10 * xd + m11 * yd + m12
+        w = m20 * xd + m21 * yd + m22
+        ox, oy = v0 / w, v1 / w
+        t00, t01 = (m00 - ox * m20) / w, (m01 - ox * m21) / w
+        t10, t11 = (m10 - oy * m20) / w, (m11 - oy * m21) / w
+        return (ox, oy, t00 * j00 + t01 * j10, t00 * j01 + t01 * j11,
+                t10 * j00 + t11 * j10, t10 * j01 + t11 * j11)
 
     def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> BoolArray:
         """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""
