@@ -56,8 +56,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     return p
 
 
-def _frame_record(det, image, roi, scene, args, out, overlay_name: str | None) -> dict:
-    """Detect in one image, print its human lines to ``out``, return its JSON record."""
+def _frame_record(det, image, roi, scene, args, overlay_name: str | None) -> dict:
+    """Detect in one image; its JSON record, with its human-readable lines under "_lines"."""
     import cv2
     import numpy as np
 
@@ -157,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
                     records.append({"image": frame.name, "error": "cannot read image"})
                     status = 1
                     continue
-                rec = _frame_record(det, frame.image, roi, scene, args, out,
+                rec = _frame_record(det, frame.image, roi, scene, args,
                                     f"{Path(frame.name).stem}_overlay.png" if args.overlay
                                     else None)
                 lines = rec.pop("_lines")
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
             for frame in source:
                 if args.max_frames is not None and n >= args.max_frames:
                     break
-                rec = _frame_record(det, frame.image, roi, scene, args, out,
+                rec = _frame_record(det, frame.image, roi, scene, args,
                                     f"frame_{frame.index:06d}_overlay.png" if args.overlay
                                     else None)
                 lines = rec.pop("_lines")
