@@ -243,3 +243,38 @@ def test_source_feeds_the_threaded_runner(clip):
                 time.sleep(0.01)
     assert runner.error is None
     assert stamps == pytest.approx([i / 10.0 for i in range(N_FRAMES)])
+
+
+def test_mcap_storage_and_ros1_bags(frames, tmp_path):
+    """ROS 2 bags in MCAP storage (the default since Iron) and ROS 1 .bag files read alike."""
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag1 import Writer as Writer1
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts, Image, _, Header, Time = _ros_types()
+    with Writer(tmp_path / "mcapbag", version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection("/cam", Image.__msgtype__, typestore=ts)
+        for i, f in enumerate(frames[:2]):
+            msg = Image(header=Header(stamp=Time(sec=10 + i, nanosec=0), frame_id="c"),
+                        height=360, width=640, encoding="bgr8", is_bigendian=0, step=640 * 3,
+                        data=f.reshape(-1))
+            w.write(conn, (10 + i) * 10**9, ts.serialize_cdr(msg, Image.__msgtype__))
+    with RosBag(tmp_path / "mcapbag") as src:  # the only image topic
+        got = list(src)
+    assert [f.t for f in got] == [10.0, 11.0]
+    np.testing.assert_array_equal(got[1].image, frames[1])
+
+    ts1 = get_typestore(Stores.ROS1_NOETIC)
+    Image1, Header1 = ts1.types["sensor_msgs/msg/Image"], ts1.types["std_msgs/msg/Header"]
+    Time1 = ts1.types["builtin_interfaces/msg/Time"]
+    with Writer1(tmp_path / "run.bag") as w:
+        conn = w.add_connection("/cam", Image1.__msgtype__, typestore=ts1)
+        msg = Image1(header=Header1(seq=0, stamp=Time1(sec=5, nanosec=500_000_000),
+                                    frame_id="c"), height=360, width=640, encoding="bgr8",
+                     is_bigendian=0, step=640 * 3, data=frames[0].reshape(-1))
+        w.write(conn, 6 * 10**9, ts1.serialize_ros1(msg, Image1.__msgtype__))
+    with RosBag(tmp_path / "run.bag", "/cam") as src:
+        (one,) = list(src)
+    assert one.t == 5.5
+    np.testing.assert_array_equal(one.image, frames[0])
