@@ -30,7 +30,7 @@ def test_control_runs_at_its_own_rate_and_stops_the_vehicle():
     scene = Scene.from_config(config)
     camera = SimulatedCamera(scene, seed=1)
     frame = camera.capture(scene.ugv_pose(0.3, 2.0, 0.4)).image
-    system = RecoverySystem(config)
+    system = RecoverySystem(config, solver_deadline_s=None)  # no wall-clock deadline in tests
     sent, lock = [], threading.Lock()
     start = time.monotonic()
 
@@ -83,7 +83,7 @@ def test_control_runs_at_its_own_rate_and_stops_the_vehicle():
 
 
 def test_a_failing_camera_stops_the_runner():
-    system = RecoverySystem(load_config())
+    system = RecoverySystem(load_config(), solver_deadline_s=None)
     sent = []
 
     def grab():
