@@ -151,3 +151,20 @@ def test_every_shipped_onnx_file_is_in_the_sums_file():
     for path in model_mod.MODELS_DIR.glob("*.onnx"):
         assert listed.get(path.name) == file_sha256(path), \
             f"{path.name}: run python -m recovery.keypoints.model --write-sums"
+
+
+def test_from_config_passes_providers_and_sha256():
+    """The system builds its detector with KeypointDetector.from_config: [detector] providers and
+    sha256 reach onnxruntime and the integrity check."""
+    import dataclasses
+
+    from recovery.config import load_config
+
+    cfg = load_config().detector
+    assert cfg.model == "star" and cfg.providers == ("CPUExecutionProvider",)
+    det = KeypointDetector.from_config(cfg, validate=False)
+    assert det.info.path == default_model_path("star")
+    with pytest.raises(ModelError, match="not available"):
+        KeypointDetector.from_config(dataclasses.replace(cfg, providers=("NoSuchProvider",)))
+    with pytest.raises(ModelError, match="detector.sha256"):
+        KeypointDetector.from_config(dataclasses.replace(cfg, sha256="0" * 64))
