@@ -133,8 +133,11 @@ def _is_shipped(p: Path) -> bool:
 def verify_model(p: Path, sha256: str | None = None) -> str:
     """Check the file's SHA-256: against ``sha256`` when given, and for a file in the shipped
     models folder against SHA256SUMS (a shipped file must be listed). Returns the sum; raises
-    ModelError on a mismatch."""
-    digest = file_sha256(p)
+    ModelError on a mismatch or an unreadable file."""
+    try:
+        digest = file_sha256(p)
+    except OSError as exc:
+        raise ModelError(f"cannot read ONNX model {p}: {exc.strerror or exc}") from exc
     if sha256:
         want = sha256.strip().lower()
         if digest != want:
