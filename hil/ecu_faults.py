@@ -4,8 +4,9 @@ A :class:`FaultInjector` sits on the ECU's receive path (and gates its transmit 
 silent window). It can drop, delay, duplicate or corrupt received frames, freeze the alive counter
 of a message (a stuck sender: the frame is re-encoded with the same counter and a *valid* CRC, so
 only the counter check can catch it), and make the bus go silent in both directions for given
-time windows. Time is the ECU's ``now`` (s), so injection is deterministic in a stepped
-simulation; randomness takes a seed.
+time windows, or hold every received frame back during a window and release them all at its end
+(the stale burst after an outage). Time is the ECU's ``now`` (s), so injection is deterministic in
+a stepped simulation; randomness takes a seed.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ class FaultPlan:
         delay_s: the hold-back time, s.
         stuck_counter: message names whose alive counter freezes at its first value.
         silent: time windows ``(t0, t1)`` (s, ECU clock) in which nothing is received or sent.
+        hold: time windows ``(t0, t1)`` in which every received frame is queued, to arrive all
+            at once at ``t1`` (a stale burst after an outage).
         ids: arbitration ids affected by drop/duplicate/corrupt/delay (None: all).
         seed: random seed.
     """
@@ -48,6 +51,7 @@ class FaultPlan:
     delay_s: float = 0.0
     stuck_counter: frozenset[str] = field(default_factory=frozenset)
     silent: tuple[tuple[float, float], ...] = ()
+    hold: tuple[tuple[float, float], ...] = ()
     ids: frozenset[int] | None = None
     seed: int = 0
 
@@ -58,9 +62,10 @@ class FaultPlan:
                 raise ValueError(f"FaultPlan.{name}: probability must lie in [0, 1], got {v!r}")
         if not (math.isfinite(self.delay_s) and self.delay_s >= 0):
             raise ValueError(f"FaultPlan.delay_s: must be finite and >= 0, got {self.delay_s!r}")
-        for t0, t1 in self.silent:
-            if not t1 > t0:
-                raise ValueError(f"FaultPlan.silent: window ({t0}, {t1}) must have t1 > t0")
+        for name in ("silent", "hold"):
+            for t0, t1 in getattr(self, name):
+                if not t1 > t0:
+                    raise ValueError(f"FaultPlan.{name}: window ({t0}, {t1}) must have t1 > t0")
         object.__setattr__(self, "stuck_counter", frozenset(self.stuck_counter))
 
 
@@ -73,7 +78,8 @@ class FaultInjector:
         self._held: list[tuple[float, int, can.Message]] = []
         self._seq = itertools.count()
         self._stuck: dict[str, int] = {}
-        #: injected faults by kind ("drop", "duplicate", "corrupt", "delay", "stuck", "silent")
+        #: injected faults by kind ("drop", "duplicate", "corrupt", "delay", "stuck", "silent",
+        #: "hold")
         self.injected: Counter[str] = Counter()
         self.set_plan(plan or FaultPlan())
 
@@ -95,6 +101,11 @@ class FaultInjector:
             if self.silent(now):
                 self.injected["silent"] += 1
                 return []
+            for t0, t1 in plan.hold:
+                if t0 <= now < t1:
+                    self.injected["hold"] += 1
+                    heapq.heappush(self._held, (t1, next(self._seq), msg))
+                    return []
             name = self.protocol.name_of(msg.arbitration_id)
             if name in plan.stuck_counter:
                 msg = self._freeze_counter(name, msg)

@@ -164,6 +164,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         reaction_ms.append((s.last_watchdog_time - s.last_command_time) * 1000.0)
         stop_ms.append((t_stop - s.last_command_time) * 1000.0)
         carrier.cut = False
+        link.request_rearm()   # the watchdog latched (issue 14): the explicit re-arm
     link.close()
     ecu.close()
     for b in (carrier, ugv):

@@ -19,12 +19,17 @@ and decides which commands take effect. What it does, and why:
 * **Second sender.** The last accepted commands are kept by counter for ``history_s``. A frame
   whose counter repeats or lies behind one of them but carries a *different* command cannot come
   from the one sender: a second node sends TRACK_CMD with its own valid counter and CRC.
-  This latches **SECOND_SENDER** at the first such frame.
+  This latches **SECOND_SENDER** at the first such frame. A counter that jumps ahead (beyond
+  ``max_delta``) does not re-synchronise the stream at once: only if the next frame continues
+  from it (a run of lost frames). If the old sequence goes on instead, the jump was a second
+  stream; two such jumps within ``window_s`` latch SECOND_SENDER too.
 * **Confirmation.** A DRIVE command takes effect when the next frame of the stream arrives in
-  sequence (one period later) and nothing contradicted it in between; a frame behind the stream,
-  an E2E error or second-sender evidence discards it. So a second sender, whose frames are always
-  contradicted by the carrier's next frame, never gets one applied. STOP and IDLE take effect at
-  once (when in doubt, stop). ``confirm=False`` applies DRIVE at once too.
+  sequence, at least 3/4 of a period later, and nothing contradicted it in between; a frame behind
+  the stream, an E2E error or second-sender evidence discards it, and a confirming frame that
+  comes too early (a burst, a flood) confirms nothing (the newer frame waits instead). So a
+  second sender, whose frames are always contradicted by the carrier's next frame, never gets
+  one applied, nor does a burst of queued frames. STOP and IDLE take effect at once (when in
+  doubt, stop). ``confirm=False`` applies DRIVE at once too.
 * **Watchdog.** No command applied (or, while latched, no frame accepted) for ``watchdog_s``
   latches **WATCHDOG**. A burst of stale frames queued during an outage therefore cannot clear
   it: nothing but the re-arm does.
@@ -36,6 +41,13 @@ and decides which commands take effect. What it does, and why:
   the carrier's next commands.
 
 While any fault is latched nothing is applied; the vehicle stops.
+
+Limits, honestly: without a secret (AUTOSAR SecOC's MAC) no receiver can tell two senders apart
+by content. A second sender at the nominal rate, in any phase and with any counter offset, never
+gets a command applied and latches at its first or second frame (tests). One that sends faster
+than the nominal rate and times its frames within the last quarter period before the carrier's
+could get one command confirmed before the carrier's next frame latches SECOND_SENDER, i.e.
+one command for at most one period.
 """
 
 from __future__ import annotations
@@ -49,6 +61,9 @@ from recovery.can.protocol import Fault, Rejection, TrackCommand, TrackMode
 
 #: faults this guard latches
 GUARD_FAULTS = Fault.WATCHDOG | Fault.E2E | Fault.RANGE | Fault.SECOND_SENDER
+
+#: a confirming frame must come at least this share of a period after the pending one
+CONFIRM_GAP = 0.75
 
 #: counts kept by the guard (also the UGV_DIAG signals)
 COUNT_KEYS = ("crc", "dlc", "range", "counter", "second_sender", "rearm_refused", "rearms",
@@ -123,8 +138,11 @@ class CommandGuard:
         self._last: int | None = None
         self._repeats = 0
         self._pending: TrackCommand | None = None
+        self._pending_time = 0.0
         self._history: dict[int, tuple[TrackCommand, float]] = {}
         self._errors: deque[float] = deque()
+        self._anomalies: deque[float] = deque()
+        self._candidate: int | None = None   # a jumped-to counter, not yet followed
         self._watch_from: float | None = None
         self._last_good: float | None = None
         self._clean_since: float | None = None
@@ -182,13 +200,22 @@ class CommandGuard:
             return self._reject(now, Rejection.SEQUENCE,
                                 f"counter {counter} behind {self._last} (late or replayed)")
         if delta > p.max_delta:
+            cand = self._candidate
+            if cand is not None and 1 <= (counter - cand) % COUNTER_MODULO <= p.max_delta:
+                # the jump is followed: frames were lost, the stream goes on from here
+                self._candidate = None
+                self._discard()
+                return self._accept(now, cmd, counter, lost=delta - 1)
+            if cand is not None:
+                self._jump_not_followed(now)
+            self._candidate = counter
+            self._history.setdefault(counter, (cmd, now))
             self.counts["counter"] += 1
             self._discard()
-            self._last = counter     # re-synchronise: the next in-order frame is accepted
-            self._repeats = 0
-            self._history[counter] = (cmd, now)
-            return self._reject(now, Rejection.SEQUENCE,
-                                f"counter jumped {delta} to {counter}")
+            return self._reject(now, Rejection.SEQUENCE, f"counter jumped {delta} to {counter}")
+        if self._candidate is not None:   # the old sequence went on: the jump was another stream
+            self._candidate = None
+            self._jump_not_followed(now)
         return self._accept(now, cmd, counter, lost=delta - 1)
 
     def tick(self, now: float) -> None:
@@ -205,6 +232,7 @@ class CommandGuard:
                         f"no command applied for {(now - self._watch_from) * 1000:.0f} ms")
             self._last = None         # the stream restarts after an outage
             self._repeats = 0
+            self._candidate = None
 
     def rearm(self, now: float) -> tuple[bool, str]:
         """Clear the latched faults if the STOP hold is complete; (done, why not)."""
@@ -246,8 +274,12 @@ class CommandGuard:
             applied.append(cmd)
         else:
             if self._pending is not None:
-                applied.append(self._pending)
+                if now - self._pending_time >= CONFIRM_GAP * self.params.period_s:
+                    applied.append(self._pending)
+                else:                    # too early to confirm anything: a burst or flood
+                    self._discard()
             self._pending = cmd
+            self._pending_time = now
             if self._watch_from is None:
                 self._watch_from = now   # the watchdog runs from the first frame
         for c in applied:
@@ -255,6 +287,16 @@ class CommandGuard:
             self.applied_time = now
             self._watch_from = now
         return Verdict(None, f"{lost} lost before" if lost else "", tuple(applied))
+
+    def _jump_not_followed(self, now: float) -> None:
+        self._anomalies.append(now)
+        horizon = now - self.params.window_s
+        while self._anomalies and self._anomalies[0] < horizon:
+            self._anomalies.popleft()
+        if len(self._anomalies) >= 2:
+            self.counts["second_sender"] += 1
+            self._latch(Fault.SECOND_SENDER, now,
+                        "counter jumps the stream did not follow: a second TRACK_CMD sender")
 
     def _second_sender(self, now: float, cmd: TrackCommand, delta: int) -> Verdict:
         self.counts["second_sender"] += 1

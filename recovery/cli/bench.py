@@ -24,6 +24,8 @@ TARGETS: dict[str, tuple[str, str, str]] = {
     "can": ("recovery.benchmarks.can", "CAN link latency, throughput, watchdog", "issue 8"),
     "pipeline": ("recovery.benchmarks.pipeline", "per-stage latency of RecoverySystem.step",
                  "issue 9"),
+    "faults": ("recovery.benchmarks.faults", "seeded fault campaign: CAN link + simulated ECU",
+               "issue 14"),
 }
 
 
