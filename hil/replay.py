@@ -64,7 +64,8 @@ class Recording:
     replay recomputes it from the calibration frames as the live system did).
 
     ``truncated_at``: byte offset where a file whose writer was killed (no footer) stops, None
-    for a finished file; ``lost_bytes``: what lay after it."""
+    for a finished file; ``lost_bytes``: what lay after it. ``calibration_cov``: the 6x6
+    covariance of the recorded calibration, None where unrecorded."""
 
     path: str
     frames: tuple[RecordedFrame, ...]
@@ -72,6 +73,7 @@ class Recording:
     calibration_t: float | None = None
     truncated_at: int | None = None
     lost_bytes: int = 0
+    calibration_cov: np.ndarray | None = None
 
 
 class _Fields:
@@ -155,7 +157,7 @@ def load_recording(path: str | Path) -> Recording:
     topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration")
     scan = scan_recording(path, topics=topics)
     by_t: dict[float, dict[str, Any]] = {}
-    calibration, calibration_t = None, None
+    calibration, calibration_t, calibration_cov = None, None, None
     for msg in scan.messages:
         f = _Fields(f"{path}: {msg.topic} record at byte {msg.offset} (t={msg.t:.3f} s)",
                     msg.record)
@@ -168,6 +170,8 @@ def load_recording(path: str | Path) -> Recording:
                 calibration = Calibration(f.array("T_world_cam", (4, 4)),
                                           f.num("reproj_px", optional=True), n)
                 calibration_t = t
+                if msg.record.get("cov") is not None:
+                    calibration_cov = f.array("cov", (6, 6))
             continue
         g = by_t.setdefault(t, {})
         if msg.topic == "/detection":
@@ -191,7 +195,7 @@ def load_recording(path: str | Path) -> Recording:
     if not frames:
         raise RecordingError(f"{path}: no /detection messages: not a recovery run recording")
     return Recording(str(path), tuple(frames), calibration, calibration_t,
-                     scan.truncated_at, scan.lost_bytes)
+                     scan.truncated_at, scan.lost_bytes, calibration_cov)
 
 
 def override_config(config: Config, overrides: Mapping[str, float] | None) -> Config:
@@ -353,8 +357,9 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
     from recovery.system import RecoverySystem
 
     cfg = override_config(config, overrides)
-    system = RecoverySystem(cfg, calibration=recording.calibration, tracker=tracker,
-                            controller="baseline")
+    cal_cov = recording.calibration_cov if recording.calibration is not None else None
+    system = RecoverySystem(cfg, calibration=recording.calibration, calibration_cov=cal_cov,
+                            tracker=tracker, controller="baseline")
     tap = _OutcomeTap(system.tracker) if system.tracker is not None else None
     if tap is not None:
         system.tracker = tap
@@ -388,7 +393,7 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
             continue
         if f.t > tap.time:
             tap.predict(f.t)
-        e = tap.estimate()
+        e = system.world_estimate(tap.estimate())
         ts.append(f.t)
         est.append(e.state5)
         cov.append(np.asarray(e.cov))

@@ -363,7 +363,8 @@ class Scenario:
             self._calibration_recorded = True
             rec.write("/calibration", t, {"T_world_cam": calibration.T_world_cam,
                                           "reproj_px": calibration.reproj_px,
-                                          "n_frames": calibration.n_frames})
+                                          "n_frames": calibration.n_frames,
+                                          "cov": self.system.calibration_cov})
         if image is not None:
             rec.write_image(t, image)
             size = [int(image.shape[1]), int(image.shape[0])]

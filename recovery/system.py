@@ -116,6 +116,9 @@ class RecoverySystem:
     Args:
         config: the configuration.
         calibration: a saved camera-to-world calibration; None starts in CALIBRATE.
+        calibration_cov: the 6x6 covariance of that calibration
+            (:func:`recovery.calibration_cov.calibration_covariance`); None: not known, the
+            estimates then carry no calibration term. CALIBRATE computes its own.
         tracker: "ekf" or "smoother" (default: ``config.tracker.kind``).
         controller: "mpc" or "baseline".
         detector: a :class:`~recovery.keypoints.detector.KeypointDetector`; None builds one
@@ -135,6 +138,7 @@ class RecoverySystem:
     """
 
     def __init__(self, config: Config, calibration: Calibration | None = None, *,
+                 calibration_cov: np.ndarray | None = None,
                  tracker: str | None = None, controller: str = "mpc", detector: Any = None,
                  calibration_frames: int = 10, use_roi: bool = True,
                  control_period: float = 0.1, actuation_delay: float = 0.0,
@@ -193,8 +197,10 @@ class RecoverySystem:
         self.calibration: Calibration | None = None
         self.scene = Scene.from_config(config)
         self.tracker: Any = None
+        #: 6x6 covariance of the calibration's camera pose, or None (see world_estimate)
+        self.calibration_cov: np.ndarray | None = None
         if calibration is not None:
-            self.set_calibration(calibration)
+            self.set_calibration(calibration, calibration_cov)
 
     # ------------------------------------------------------------------ set-up
     @property
@@ -204,12 +210,18 @@ class RecoverySystem:
             self._detector = KeypointDetector.from_config(self.config.detector)
         return self._detector
 
-    def set_calibration(self, calibration: Calibration) -> None:
-        """Use a camera-to-world calibration: builds the tracker and leaves CALIBRATE."""
+    def set_calibration(self, calibration: Calibration, cov: np.ndarray | None = None) -> None:
+        """Use a camera-to-world calibration (and its 6x6 covariance, if known): builds the
+        tracker and leaves CALIBRATE."""
         from recovery.tracking import make_tracker
 
+        if cov is not None:
+            cov = np.asarray(cov, float)
+            if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
+                raise ValueError(f"calibration covariance must be a finite 6x6, got {cov.shape}")
         with self._lock:
             self.calibration = calibration
+            self.calibration_cov = cov
             self.scene = Scene.from_config(self.config, T_world_cam=calibration.T_world_cam)
             self.tracker = make_tracker(self.tracker_kind, self.scene, self.config)
             log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames)",
@@ -348,7 +360,12 @@ class RecoverySystem:
                             "not used. Check the mount if calibration does not complete.",
                             float(gap.max()), self.calibration_gate_px)
             if len(self._calibration_px) >= self.calibration_frames:
-                self.set_calibration(calibrate(np.stack(self._calibration_px), self.scene))
+                from recovery.calibration_cov import calibration_covariance
+
+                frames = np.stack(self._calibration_px)
+                self.set_calibration(calibrate(frames, self.scene))
+                self.calibration_cov = calibration_covariance(
+                    frames, self.scene)
             return "calibrating", {}, False
         if visible.sum() < 2:
             return "too few corners", {}, False
@@ -370,6 +387,23 @@ class RecoverySystem:
             if self.tracker is not None and self.tracker.initialised:
                 self.tracker.update_control(t, v_left, v_right)
 
+    def world_estimate(self, estimate: Estimate) -> Estimate:
+        """The tracker's estimate with the calibration's uncertainty added to its (x, y, yaw)
+        covariance (:func:`recovery.calibration_cov.world_pose_covariance`): the trackers work
+        in the F^W the calibration defines, so their covariance leaves out how far that F^W
+        may lie from the real one. Unchanged when the calibration's covariance is unknown."""
+        import dataclasses
+
+        from recovery.calibration_cov import world_pose_covariance
+
+        if self.calibration_cov is None:
+            return estimate
+        cov = np.array(estimate.cov, float)
+        cov[:3, :3] += world_pose_covariance(self.scene, self.calibration_cov, estimate.x,
+                                             estimate.y, estimate.yaw)
+        cov.setflags(write=False)
+        return dataclasses.replace(estimate, cov=cov)
+
     # ------------------------------------------------------------------ control
     def control(self, t: float, link_ok: bool = True, ugv_fault: bool = False
                 ) -> tuple[State, Command, Estimate | None, dict]:
@@ -385,7 +419,7 @@ class RecoverySystem:
             raise ValueError(f"control: t must be a time in seconds, got {t!r}") from None
         if not math.isfinite(t):
             raise ValueError(f"control: t must be finite, got {t!r}")
-        estimate = None
+        estimate = track_std = None
         with self._lock:
             if t < self._now:
                 raise ValueError(f"control: t={t} is before the previous control time "
@@ -396,12 +430,21 @@ class RecoverySystem:
             if self.tracker is not None and self.tracker.initialised:
                 if t > self.tracker.time:
                     self.tracker.predict(t)
-                estimate = self.tracker.estimate()
+                own = self.tracker.estimate()
+                track_std = float(own.position_std)
+                estimate = self.world_estimate(own)
         frame = self.controller.frame
         at_staging = docked = entry_fault = False
         position_std = None
         if estimate is not None:
-            position_std = float(estimate.position_std)
+            # The HOLD on position std: during ENTER (and the docked check) the whole, honest
+            # std, calibration included: that is where centimetres matter and where the
+            # calibration's part is small (it vanishes at the docked pose that defines F^W).
+            # Elsewhere the tracker's own std, the measure of a track going stale: the
+            # calibration's part is a fixed offset, metres away tens of cm that shrink as the
+            # UGV comes in, and no reason to stop out there.
+            entering = self.supervisor.state in (State.ENTER, State.DOCKED)
+            position_std = float(estimate.position_std) if entering else track_std
             x, y, yaw = estimate.x, estimate.y, estimate.yaw
             lateral, along, yaw_err = frame.dock_errors(x, y, yaw)
             docked = bool(self.controller.docked)

@@ -1,0 +1,115 @@
+"""How uncertain the camera-to-world calibration is, and what that does to a world-frame pose.
+
+The trackers work in the F^W that the calibration defines; an error in the calibration moves the
+whole F^W, so every tracked pose is off by the same few centimetres for the whole run, and no
+tracker covariance says so (issue 14, finding 9). This module gives that error a covariance:
+
+- :func:`calibration_covariance`: the 6x6 covariance of the calibrated camera pose, as a
+  perturbation ``delta`` = (rotation vector, translation) in the camera frame,
+  ``T_world_cam' = T_world_cam @ exp(delta)``. CALIBRATE solves an unweighted 4-corner PnP on the
+  mean pixels of n frames, so the covariance is the sandwich ``A S A^T`` with
+  ``A = (H^T H)^-1 H^T``, ``H`` the Jacobian of the docked UGV's corner pixels with respect to
+  ``delta`` and ``S`` the covariance of the mean pixels: the frames' own scatter per coordinate
+  (not below the scatter pooled over all 8, nor below ``floor_px``) over n. A bad detection
+  among the frames inflates its coordinate's scatter about as much as it moves the mean.
+- :func:`world_pose_covariance`: the 3x3 covariance of (x, y, yaw) in F^W that a calibration
+  error of that covariance causes for a UGV at (x, y, yaw): the ground-plane pose that
+  reproduces the same corner pixels through the perturbed camera moves by
+  ``J delta``, ``J = -(H_s^T H_s)^-1 H_s^T H_delta``.
+
+Units: m, rad, pixels of the camera model. Derivatives by central differences.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from recovery.geometry import Scene, invert_transform, planar_pose, transform_points, ugv_centre_z
+
+FloatArray = NDArray[np.float64]
+
+_H = 1e-5   # finite-difference step, rad and m
+
+
+def _rotvec(w: FloatArray) -> FloatArray:
+    theta = float(np.linalg.norm(w))
+    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-12:
+        return np.eye(3) + K
+    return np.eye(3) + math.sin(theta) / theta * K + (1 - math.cos(theta)) / theta ** 2 * K @ K
+
+
+def _perturbed_T_cam_world(T_world_cam: FloatArray, delta: FloatArray) -> FloatArray:
+    E = np.eye(4)
+    E[:3, :3] = _rotvec(delta[:3])
+    E[:3, 3] = delta[3:]
+    return invert_transform(T_world_cam @ E)
+
+
+def _pixels(scene: Scene, T_cam_world: FloatArray, T_world_ugv: FloatArray) -> FloatArray:
+    px, _ = scene.camera.project(transform_points(T_cam_world @ T_world_ugv, scene.corners_ugv))
+    return np.asarray(px, float).reshape(-1)
+
+
+def _camera_jacobian(scene: Scene, T_world_ugv: FloatArray) -> FloatArray:
+    """d(corner pixels, 8) / d(delta, 6) at the scene's camera."""
+    T_world_cam = invert_transform(scene.T_cam_world)
+    H = np.empty((8, 6))
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = _H
+        plus = _pixels(scene, _perturbed_T_cam_world(T_world_cam, d), T_world_ugv)
+        minus = _pixels(scene, _perturbed_T_cam_world(T_world_cam, -d), T_world_ugv)
+        H[:, i] = (plus - minus) / (2 * _H)
+    return H
+
+
+def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: float = 0.5
+                           ) -> FloatArray:
+    """6x6 covariance of the calibrated camera pose (see the module docstring).
+
+    Args:
+        corner_pixels: (n, 4, 2) the calibration frames' corners k1..k4 (NaN frames skipped).
+        scene: the *calibrated* scene (its ``T_cam_world`` from the calibration).
+        floor_px: the per-coordinate standard deviation assumed at least (px), so that a few
+            frames that happen to agree do not claim a perfect calibration.
+    """
+    px = np.asarray(corner_pixels, float).reshape(-1, 8)
+    px = px[np.all(np.isfinite(px), axis=1)]
+    n = len(px)
+    if n == 0:
+        raise ValueError("calibration_covariance: no complete calibration frame")
+    # per coordinate, but never below the pooled scatter: 10 frames give a noisy variance
+    # per coordinate (its inverse is biased up by (n-1)/(n-3)), the pooled one is steady, and
+    # a corner with a bad frame keeps its own, larger one
+    var = px.var(axis=0, ddof=1) if n > 1 else np.zeros(8)
+    var = np.maximum(np.maximum(var, var.mean()), floor_px ** 2)
+    S = np.diag(var / n)
+    H = _camera_jacobian(scene, np.eye(4))   # the docked UGV is F^W
+    A = np.linalg.pinv(H)
+    cov = A @ S @ A.T
+    return 0.5 * (cov + cov.T)
+
+
+def world_pose_covariance(scene: Scene, cal_cov: ArrayLike, x: float, y: float, yaw: float
+                          ) -> FloatArray:
+    """3x3 covariance of (x, y, yaw) in F^W due to the calibration's covariance ``cal_cov``."""
+    T = planar_pose(x, y, yaw, float(ugv_centre_z(x, y, scene.frame)))
+    z = float(T[2, 3])
+    Hd = _camera_jacobian(scene, T)
+    Hs = np.empty((8, 3))
+    for i in range(3):
+        d = np.zeros(3)
+        d[i] = _H
+        plus = _pixels(scene, scene.T_cam_world, planar_pose(x + d[0], y + d[1], yaw + d[2], z))
+        minus = _pixels(scene, scene.T_cam_world, planar_pose(x - d[0], y - d[1], yaw - d[2],
+                                                              z))
+        Hs[:, i] = (plus - minus) / (2 * _H)
+    if not (np.all(np.isfinite(Hd)) and np.all(np.isfinite(Hs))):
+        return np.zeros((3, 3))
+    J = -np.linalg.pinv(Hs) @ Hd
+    cov = J @ np.asarray(cal_cov, float) @ J.T
+    return 0.5 * (cov + cov.T)
