@@ -3,7 +3,11 @@
 All solvers take the corner pixels k1..k4 (``(4, 2)``, pixels of the configured camera, lens
 distortion included) and a :class:`recovery.geometry.Scene` (corner model, camera, ``T_cam_world``)
 and return a :class:`PnpResult` with the pose in F^C and F^W, the RMS reprojection error (px) and
-a covariance from the Jacobian at the solution (``sigma_px^2 (J^T J)^-1``).
+a covariance from the Jacobian at the solution, ``k sigma_px^2 (J^T J)^-1``, robust to a bad fit:
+``k = max(1, s^2 / sigma_px^2)`` with ``s^2`` the residual variance a posteriori (sum of squared
+pixel residuals over the residual degrees of freedom, 2 for 4 corners and 6 DoF, 2n - 3 for n
+corners on the ground plane). A fit that an outlier corner bends shows it in its residual, and
+its covariance grows with it instead of claiming the nominal noise (issue 14, finding 9).
 
 - :func:`solve_lm`: 6-DoF. IPPE gives both solutions of the planar ambiguity; the one whose up axis
   agrees with the world's (the UGV drives on the ground) is kept, or the one nearer a prior pose;
@@ -140,6 +144,15 @@ def _covariance_6dof(scene: Scene, T_world_ugv: FloatArray, sigma_px: float) -> 
     return sigma_px**2 * np.linalg.pinv(J.T @ J)
 
 
+def _variance_factor(rms_px: float, n_corners: int, n_params: int, sigma_px: float) -> float:
+    """max(1, s^2 / sigma^2): s^2 the a-posteriori residual variance (see the module docstring)."""
+    dof = 2 * n_corners - n_params
+    if dof <= 0 or not math.isfinite(rms_px) or sigma_px <= 0:
+        return 1.0
+    s2 = n_corners * rms_px ** 2 / dof
+    return max(1.0, s2 / sigma_px ** 2)
+
+
 def _result_6dof(method: str, scene: Scene, T_cam_ugv: FloatArray, px: FloatArray,
                  sigma_px: float, ambiguity: float | None) -> PnpResult:
     T_world_ugv = invert_transform(scene.T_cam_world) @ T_cam_ugv
@@ -147,7 +160,7 @@ def _result_6dof(method: str, scene: Scene, T_cam_ugv: FloatArray, px: FloatArra
     err = _reprojection_rms(scene, T_world_ugv, px, vis)
     if not math.isfinite(err):
         return _failed(method, 4, 6)
-    cov = _covariance_6dof(scene, T_world_ugv, sigma_px)
+    cov = _covariance_6dof(scene, T_world_ugv, sigma_px) * _variance_factor(err, 4, 6, sigma_px)
     idx = [0, 1, 5]
     return PnpResult(True, method, T_cam_ugv, T_world_ugv, _pose_xy_yaw(T_world_ugv), cov,
                      cov[np.ix_(idx, idx)], err, ambiguity, 4)
@@ -332,6 +345,7 @@ def solve_ground(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
         return _failed("ground", int(vis.sum()), 3)
     JtJ = J.T @ J
     cov = sigma_px**2 * (np.linalg.inv(JtJ) if np.linalg.cond(JtJ) < 1e12 else np.linalg.pinv(JtJ))
+    cov = cov * _variance_factor(err, int(vis.sum()), 3, sigma_px)
     return PnpResult(True, "ground", scene.T_cam_world @ T_world_ugv, T_world_ugv,
                      np.array([x, y, yaw]), cov, cov.copy(), err, None, int(vis.sum()))
 
