@@ -211,8 +211,16 @@ class UgvEcu:
         self.tick(now)
 
     def poll(self, now: float) -> int:
-        """Process every frame waiting on the bus (and released delayed ones); returns count."""
+        """Process every frame waiting on the bus (and released delayed ones); returns count.
+
+        Held-back frames released by ``now`` go first: they were due before anything that is
+        waiting on the bus now (an injected delay shorter than a period keeps the order).
+        """
         n = 0
+        if self.faults is not None:
+            for m in self.faults.due(now):
+                self._process(m, now)
+                n += 1
         for _ in range(10000):
             try:
                 msg = self.bus.recv(0)

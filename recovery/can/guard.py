@@ -142,7 +142,8 @@ class CommandGuard:
         self._history: dict[int, tuple[TrackCommand, float]] = {}
         self._errors: deque[float] = deque()
         self._anomalies: deque[float] = deque()
-        self._candidate: int | None = None   # a jumped-to counter, not yet followed
+        # a jumped-to frame, not yet followed: (counter, command, time)
+        self._candidate: tuple[int, TrackCommand, float] | None = None
         self._watch_from: float | None = None
         self._last_good: float | None = None
         self._clean_since: float | None = None
@@ -201,14 +202,17 @@ class CommandGuard:
                                 f"counter {counter} behind {self._last} (late or replayed)")
         if delta > p.max_delta:
             cand = self._candidate
-            if cand is not None and 1 <= (counter - cand) % COUNTER_MODULO <= p.max_delta:
-                # the jump is followed: frames were lost, the stream goes on from here
+            if cand is not None and 1 <= (counter - cand[0]) % COUNTER_MODULO <= p.max_delta:
+                # the jump is followed: frames were lost, the stream goes on from here; the
+                # jumped-to frame waits for confirmation as any other, this one confirms it
                 self._candidate = None
                 self._discard()
+                if cand[1].mode is TrackMode.DRIVE and not self.latched:
+                    self._pending, self._pending_time = cand[1], cand[2]
                 return self._accept(now, cmd, counter, lost=delta - 1)
             if cand is not None:
                 self._jump_not_followed(now)
-            self._candidate = counter
+            self._candidate = (counter, cmd, now)
             self._history.setdefault(counter, (cmd, now))
             self.counts["counter"] += 1
             self._discard()

@@ -123,7 +123,7 @@ def test_a_second_sender_at_the_nominal_rate_never_gets_a_command_applied(
             applied += g.frame(t + phase, _cmd(attacker + k, left, right)).applied
         g.tick(t + phase + 0.0001)
     assert all((c.left, c.right) == (0.3, 0.3) for c in applied)
-    if n - start >= 2:
+    if n - start >= 3:    # latched by the attacker's third frame at the latest
         assert g.faults & (Fault.SECOND_SENDER | Fault.E2E | Fault.WATCHDOG)
 
 
@@ -231,3 +231,21 @@ def test_the_link_never_sends_drive_older_than_its_stale_age(steps):
     finally:
         bus.shutdown()
         sniffer.shutdown()
+
+
+@SETTINGS
+@given(st.integers(0, 15), st.sampled_from([1, 2]), st.integers(25, 45))
+def test_a_run_of_lost_frames_within_the_watchdog_does_not_trip_it(start, lost, at):
+    """Two frames lost in a row: the counter jumps, the next frame continues the jump, the
+    stream re-synchronises and the command in force never gets older than the watchdog."""
+    g = CommandGuard(GuardParams())
+    k = 0
+    for i in range(60):
+        if at <= i < at + lost:
+            k += 1
+            continue
+        g.frame(i * T, _cmd(start + k, 0.2 + 0.001 * i, 0.2))
+        g.tick(i * T + 0.005)
+        k += 1
+    assert g.faults == Fault.NONE
+    assert g.applied is not None and g.applied_time >= 58 * T - 1e-9
