@@ -488,6 +488,10 @@ def _future_stamp(config: Any, seed: int) -> CaseResult:
         w.close()
 
 
+# the perception, clock and recording cases (RecoverySystem, recordings) register themselves
+from recovery.benchmarks import faults_system  # noqa: E402,F401
+
+
 # ============================================================================ the command
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="base seed (default 0)")
@@ -515,8 +519,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     per_case: dict[str, Any] = {}
     runs_total = detected_total = wrong_total = 0
     worst: dict[str, float] = {}
+    all_results: list[CaseResult] = []
     for case in cases:
         results = [case.run(config, args.seed * 1000 + i) for i in range(args.runs)]
+        all_results.extend(results)
         stops = [r.time_to_stop_ms for r in results]
         still = [r.time_to_standstill_ms for r in results if r.time_to_standstill_ms is not None]
         n_inj = sum(r.injected for r in results)
@@ -555,6 +561,10 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     bars = {c.category: c.bar_ms(config) for c in cases}
     ok = (wrong_total == 0 and detected_total == runs_total and
           all(not math.isinf(worst[k]) and worst[k] <= bars[k] for k in worst))
+    losses = [loss for loss in (getattr(r, "recording_loss_s", None) for r in all_results)
+              if loss is not None]
+    figures["recording_loss_max_s"] = round(max(losses), 3) if losses else None
+    ok = ok and all(loss <= 1.0 for loss in losses)
     figures["bars_met"] = ok
     print(f"  wrong commands applied: {wrong_total}; faults detected: "
           f"{detected_total}/{runs_total}; worst time to stop: "
