@@ -73,11 +73,13 @@ class Sample:
     known: tuple[np.ndarray, ...]     # (4,) bool: position known (v > 0 or ugv_gt corner)
 
 
-def samples_from_coco(path: str | Path, check_images: bool = True) -> list[Sample]:
-    """Read a COCO keypoint file into :class:`Sample` records (raises ``CocoError``)."""
+def samples_from_coco(path: str | Path, check_images: bool = True,
+                      images_root: str | Path | None = None) -> list[Sample]:
+    """Read a COCO keypoint file into :class:`Sample` records (raises ``CocoError``);
+    ``images_root`` is searched first for the image files (``recovery.coco``)."""
     from recovery.coco import load_coco_keypoints
 
-    ds = load_coco_keypoints(path, check_images=check_images)
+    ds = load_coco_keypoints(path, check_images=check_images, images_root=images_root)
     out = []
     for im in ds.images:
         cs, hs, ks = [], [], []

@@ -76,6 +76,7 @@ class TrainConfig:
     schedule: str = "steps"
     augment: bool = True
     init: str | None = None
+    images: str | None = None   # folder searched first for the COCO files' images
 
     def __post_init__(self) -> None:
         if isinstance(self.data, (list, tuple)):
@@ -211,9 +212,10 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         if train_samples is None:
             files = cfg.data if isinstance(cfg.data, tuple) else (cfg.data,)
-            train_samples = [s for f in files for s in samples_from_coco(f)]
+            train_samples = [s for f in files
+                             for s in samples_from_coco(f, images_root=cfg.images)]
         if val_samples is None and cfg.val:
-            val_samples = samples_from_coco(cfg.val)
+            val_samples = samples_from_coco(cfg.val, images_root=cfg.images)
         self.train_ds = KeypointDataset(train_samples, cfg.augment_spec(True), cfg.target_spec(),
                                         cfg.seed)
         self.val_ds = KeypointDataset(val_samples, cfg.augment_spec(False), cfg.target_spec(),
