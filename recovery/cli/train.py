@@ -32,6 +32,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--data", required=True, nargs="+",
                    help="training COCO keypoint JSON file(s); several are concatenated")
     p.add_argument("--val", help="validation COCO keypoint JSON (whole frames)")
+    p.add_argument("--images", metavar="ROOT",
+                   help="folder searched first for the images' file_name (then the JSON's "
+                        "folder, its images/ and a CVAT export's root; docs/data.md)")
     p.add_argument("--model", choices=("full", "star"), default="full")
     p.add_argument("--out", required=True, help="output folder (checkpoints, log.csv, log.json)")
     p.add_argument("--epochs", type=int, default=30)
@@ -91,8 +94,15 @@ def run(args: argparse.Namespace) -> int:
         radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
         bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
         val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
-        augment=not args.no_augment, init=args.init)
-    trainer = Trainer(cfg, resume=args.resume)
+        augment=not args.no_augment, init=args.init, images=args.images)
+    from recovery.coco import CocoError
+
+    try:
+        trainer = Trainer(cfg, resume=args.resume)
+    except CocoError as exc:
+        print(f"ugv-recovery train: {exc}\n(`ugv-recovery data check FILE` lists every problem)",
+              file=sys.stderr)
+        return 2
     last = trainer.run(progress=not args.no_progress)
     print(json.dumps(last, sort_keys=True))
     return 0
