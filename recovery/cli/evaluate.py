@@ -27,6 +27,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--data", type=Path, required=True, metavar="COCO_JSON")
+    p.add_argument("--images", type=Path, default=None, metavar="ROOT",
+                   help="folder searched first for the images' file_name (then the JSON's "
+                        "folder, its images/ and a CVAT export's root; docs/data.md)")
     p.add_argument("--model", type=str, default=None,
                    help="ONNX model: a path, or 'full' / 'star' (shipped) (default: the "
                         "config's detector.model, as detect and the system use)")
@@ -66,17 +69,18 @@ def run(args: argparse.Namespace) -> int:
     from recovery.keypoints.model import ModelError
 
     try:
-        from recovery.coco import CocoError, load_coco_keypoints
+        from recovery.coco import CocoError, load_coco_keypoints, to_coco_dict
     except ModuleNotFoundError:
         print("ugv-recovery eval: recovery.coco (the COCO reader) is not built yet",
               file=sys.stderr)
         return 2
     try:
-        dataset = load_coco_keypoints(args.data)
+        dataset = load_coco_keypoints(args.data, images_root=args.images)
     except (CocoError, FileNotFoundError) as exc:
-        print(f"ugv-recovery eval: {exc}", file=sys.stderr)
+        print(f"ugv-recovery eval: {exc}\n(`ugv-recovery data check FILE` lists every problem)",
+              file=sys.stderr)
         return 2
-    gt_json = json.loads(Path(args.data).read_text(encoding="utf-8"))
+    gt_json = to_coco_dict(dataset)   # k1..k4 order and category 1, as the results are
     asm_params = json.loads(args.assembler) if args.assembler else {}
     try:
         from recovery.config import ConfigError, load_config
