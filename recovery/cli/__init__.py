@@ -30,6 +30,7 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "config": ("recovery.cli.config", "print or check a configuration file", "issue 2"),
     "camera": ("recovery.cli.camera", "camera intake: import an OpenCV / ROS calibration",
                "issue 15"),
+    "data": ("recovery.cli.data", "check a COCO keypoint file: what would be dropped", "issue 15"),
 }
 
 
