@@ -9,6 +9,7 @@ arguments. Frames are rendered in parallel processes; each frame's look is a pur
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -21,11 +22,20 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from hil.poses import FrameSample, check_mix, sample_frames
+from hil.poses import FrameSample, UgvPlacement, check_mix, sample_frames
+from hil.render.domains import (
+    BACKDROP_SHARE,
+    Domain,
+    DomainFilter,
+    liveries_for,
+    place_in_view,
+    sample_domain,
+)
+from hil.render.photos import BACKDROP_PHOTOS
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
-from recovery.geometry import CORNER_NAMES, EDGES, Scene, ground_z, invert_transform
+from recovery.geometry import CORNER_NAMES, EDGES, CameraModel, Scene, ground_z, invert_transform
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +44,7 @@ CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle", "keypoints": lis
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
 #: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
-RENDERER_VERSION = 7
+RENDERER_VERSION = 9
 
 
 class DatasetError(ValueError):
@@ -141,6 +151,57 @@ def render_sample(renderer: Renderer, sample: FrameSample, seed: int,
     return renderer.render(poses, spec, velocities=vel, T_cam_world=Tcw)
 
 
+@dataclass(frozen=True)
+class DomainInputs:
+    """A domain-randomised frame's render arguments, its camera and its domain record."""
+
+    poses: list[np.ndarray]
+    spec: SceneSpec
+    velocities: list[np.ndarray]
+    T_cam_world: np.ndarray
+    camera: CameraModel
+    domain: Domain
+
+
+def sample_domain_inputs(scene: Scene, sample: FrameSample, seed: int, filt: DomainFilter
+                         ) -> DomainInputs:
+    """The render arguments of a domain-randomised frame (:mod:`hil.render.domains`), a pure
+    function of (seed, sample.index). On the "carrier" mount the sample's own placements are
+    kept; a free mount re-places the sample's UGVs in its own view (an "edge" sample needs only
+    one corner in view). Placements that find no view are dropped."""
+    rng = frame_rng(seed, sample.index)
+    dom = sample_domain(rng, scene, filt)
+    if dom.camera is None:
+        camera = scene.camera
+        Twc = jitter_camera(invert_transform(scene.T_cam_world), rng)
+        ugvs = list(sample.ugvs)
+    else:
+        camera, Twc = dom.camera, dom.T_world_cam
+        ugvs = []
+        for _ in sample.ugvs:
+            placed = place_in_view(rng, scene, camera, Twc, need=1 if sample.kind == "edge"
+                                   else 3)
+            if placed is not None:
+                x, y, yaw = placed
+                speed = rng.uniform(0.0, 0.6) if rng.random() < 0.5 else 0.0
+                ugvs.append(UgvPlacement(x, y, yaw, -speed * np.sin(yaw), speed * np.cos(yaw)))
+    height = float(Twc[2, 3] - ground_z(scene.ugv, scene.frame))
+    spec = random_scene(rng, [(u.x, u.y) for u in ugvs],
+                        camera_xy=(float(Twc[0, 3]), float(Twc[1, 3])),
+                        kind=dom.ground, occlude=sample.occluded and bool(ugvs),
+                        negative=not ugvs, seed=int(rng.integers(0, 2**31 - 1)),
+                        camera_height=height)
+    backdrop = BACKDROP_PHOTOS[int(rng.integers(len(BACKDROP_PHOTOS)))] \
+        if rng.random() < BACKDROP_SHARE else ""
+    spec = dataclasses.replace(spec, liveries=liveries_for(rng, dom.appearance, len(ugvs)),
+                               backdrop=backdrop, backdrop_seed=int(rng.integers(0, 2**31 - 1)),
+                               show_frame=spec.show_frame if dom.camera is None
+                               else bool(rng.random() < 0.5))
+    poses = [scene.ugv_pose(u.x, u.y, u.yaw) for u in ugvs]
+    vel = [np.array([u.vx, u.vy, 0.0]) for u in ugvs]
+    return DomainInputs(poses, spec, vel, invert_transform(Twc), camera, dom)
+
+
 def _clip_polygon(poly: np.ndarray, w: float, h: float) -> np.ndarray:
     """Sutherland-Hodgman clip of a polygon (n, 2) to [0, w] x [0, h]."""
     pts = [tuple(p) for p in poly]
@@ -226,6 +287,8 @@ class WriteOptions:
     jpeg_quality: int = 95
     camera_jitter: bool = True
     mix: dict[str, float] | None = None
+    #: domain randomisation (:mod:`hil.render.domains`); None = the configured camera only
+    domains: DomainFilter | None = None
 
     def manifest(self) -> dict:
         out = {"format_version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION,
@@ -234,6 +297,8 @@ class WriteOptions:
                "jpeg_quality": self.jpeg_quality, "camera_jitter": self.camera_jitter}
         if self.mix is not None:  # absent for the default mix (older renders stay resumable)
             out["mix"] = self.mix
+        if self.domains is not None:
+            out["domains"] = self.domains.manifest()
         return out
 
 
@@ -281,11 +346,27 @@ def _worker_init(config_path: str | None) -> None:
     _WORKER["renderer"] = Renderer(scene)
 
 
+def _renderer_for(camera: CameraModel) -> Renderer:
+    """The worker's renderer for ``camera`` (the configured one, or a domain's own lens)."""
+    base: Renderer = _WORKER["renderer"]
+    if camera is base.scene.camera:
+        return base
+    return Renderer(dataclasses.replace(base.scene, camera=camera))
+
+
 def _worker_job(job: tuple) -> int:
     sample, seed, split, out, opts = job
     renderer: Renderer = _WORKER["renderer"]
     image_id = sample.index + 1
-    frame = render_sample(renderer, sample, seed, camera_jitter=opts.camera_jitter)
+    domain = None
+    if opts.domains is None:
+        frame = render_sample(renderer, sample, seed, camera_jitter=opts.camera_jitter)
+    else:
+        inputs = sample_domain_inputs(renderer.scene, sample, seed, opts.domains)
+        renderer = _renderer_for(inputs.camera)
+        frame = renderer.render(inputs.poses, inputs.spec, velocities=inputs.velocities,
+                                T_cam_world=inputs.T_cam_world)
+        domain = inputs.domain.record()
     rel = f"images/{split}/{image_id:06d}.{opts.image_format}"
     path = Path(out) / rel
     params = [cv2.IMWRITE_JPEG_QUALITY, opts.jpeg_quality] if opts.image_format == "jpg" else \
@@ -300,6 +381,8 @@ def _worker_job(job: tuple) -> int:
     image["ugv_gt"]["camera"] = _camera_record(renderer.scene)
     image["ugv_gt"]["sample"] = {"kind": sample.kind, "group": sample.group,
                                  "occluded": sample.occluded}
+    if domain is not None:
+        image["ugv_gt"]["domain"] = domain
     rec = Path(out) / WORK_DIR / "records" / f"{image_id:06d}.json"
     tmp = rec.with_suffix(".tmp")
     tmp.write_text(json.dumps({"split": split, "image": image, "annotations": anns}),
@@ -318,13 +401,15 @@ def _camera_record(scene: Scene) -> dict:
 def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, float] | None = None,
                   force: bool = False, workers: int = 2, config_path: str | None = None,
                   image_format: str = "jpg", jpeg_quality: int = 95, camera_jitter: bool = True,
-                  progress: bool = True, mix: dict[str, float] | None = None) -> dict[str, Path]:
+                  progress: bool = True, mix: dict[str, float] | None = None,
+                  domains: DomainFilter | None = None) -> dict[str, Path]:
     """Render ``n`` frames into ``out`` as COCO keypoint files; returns {split: json path}.
 
     Resumes a previous run with the same arguments; a non-empty ``out`` that is not such a run
     is a :class:`DatasetError` unless ``force``. ``workers`` processes render in parallel
     (1 = in this process). ``mix``: frame-kind shares for :func:`hil.poses.sample_frames`
-    (None: its default mix).
+    (None: its default mix). ``domains``: draw every frame's appearance, ground and camera
+    mount from :mod:`hil.render.domains` within this filter (None: the configured camera).
     """
     if n <= 0:
         raise DatasetError(f"--n must be > 0, got {n}")
@@ -338,7 +423,8 @@ def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, floa
     except ValueError as exc:
         raise DatasetError(f"mix: {exc}") from None
     opts = WriteOptions(n=n, seed=seed, splits=dict(splits), image_format=image_format,
-                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter, mix=mix)
+                        jpeg_quality=jpeg_quality, camera_jitter=camera_jitter, mix=mix,
+                        domains=domains)
     out = Path(out)
     resuming = _prepare_out(out, opts, force)
     from recovery.config import load_config

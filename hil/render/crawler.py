@@ -8,6 +8,14 @@ the ground at z = -H/2.
 Front (+Y): a sensor head with a lens on top, two headlights and a grille on the front face.
 Rear (-Y): a hatch with a carry handle, a mast with a beacon and a whip antenna, tail lights and a
 connector panel on the rear face. Lid seams and bolts on the top; road wheels on the tracks.
+
+Appearance families (:data:`APPEARANCE_FAMILIES`), one block of livery indices each
+(:func:`livery_index`): "classic" (the painted liveries above), "paper" (the paper's real UGV:
+dark body, red-and-white diagonal reflective tape along the top edges, two white target discs,
+small black boxes on top, no mast), "random" (any colour, random tape, decals and payloads: domain
+randomisation) and "bright" (saturated colours with racing stripes; held out of training by the
+transfer protocol). Every family keeps the front (+Y) different from the rear: the payload or
+sensor sits at the front.
 """
 
 from __future__ import annotations
@@ -25,6 +33,25 @@ from hil.render.noise import periodic_noise
 LIVERY_COLOURS = ((55, 95, 90), (50, 80, 55), (115, 160, 190), (38, 38, 40), (110, 112, 108),
                   (30, 120, 215), (110, 65, 35), (185, 188, 185))
 PX_PER_M = 500.0
+#: Appearance families; livery indices ``FAMILY_STRIDE * i + k`` belong to family i.
+APPEARANCE_FAMILIES = ("classic", "paper", "random", "bright")
+FAMILY_STRIDE = 1000
+
+
+def livery_index(family: str, k: int) -> int:
+    """Livery index of variant ``k`` (0 <= k < FAMILY_STRIDE) of appearance ``family``."""
+    if family not in APPEARANCE_FAMILIES:
+        raise ValueError(f"unknown appearance family {family!r}; expected one of "
+                         f"{APPEARANCE_FAMILIES}")
+    return APPEARANCE_FAMILIES.index(family) * FAMILY_STRIDE + int(k) % FAMILY_STRIDE
+
+
+def family_of(index: int) -> str:
+    """The appearance family of livery ``index``."""
+    i = int(index) // FAMILY_STRIDE
+    if not 0 <= i < len(APPEARANCE_FAMILIES):
+        raise ValueError(f"livery index {index} is outside every appearance family")
+    return APPEARANCE_FAMILIES[i]
 
 
 @dataclass(frozen=True)
@@ -161,10 +188,146 @@ def _track_texture(profile: np.ndarray) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def _diagonal_tape(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, period: int,
+                   colours: tuple[tuple[float, float, float], tuple[float, float, float]],
+                   angle_sign: int) -> None:
+    """Fill the rectangle [x0, x1) x [y0, y1) of ``img`` with diagonal stripes of two colours
+    (reflective warning tape), ``period`` px per stripe pair."""
+    if x1 <= x0 or y1 <= y0:
+        return
+    yy, xx = np.mgrid[y0:y1, x0:x1]
+    phase = ((xx + angle_sign * yy) % period) < period / 2
+    img[y0:y1, x0:x1][phase] = colours[0]
+    img[y0:y1, x0:x1][~phase] = colours[1]
+
+
+def _target_disc(img: np.ndarray, c: tuple[int, int], r: int, rng: np.random.Generator) -> None:
+    """A white circular marker with black rings and a centre mark (the real UGV's top discs)."""
+    white = tuple(float(v) for v in rng.uniform(215, 250, 3))
+    cv2.circle(img, c, r, white, -1, cv2.LINE_AA)
+    ink = (20.0, 20.0, 20.0)
+    cv2.circle(img, c, max(int(r * 0.55), 2), ink, max(r // 8, 1), cv2.LINE_AA)
+    if rng.random() < 0.6:
+        accent = [(40.0, 40.0, 200.0), (160.0, 80.0, 30.0), ink][int(rng.integers(3))]
+        cv2.circle(img, c, max(int(r * 0.3), 2), accent, -1, cv2.LINE_AA)
+    if rng.random() < 0.5:
+        cv2.line(img, (c[0] - r, c[1]), (c[0] + r, c[1]), ink, 1, cv2.LINE_AA)
+        cv2.line(img, (c[0], c[1] - r), (c[0], c[1] + r), ink, 1, cv2.LINE_AA)
+
+
+def _tape_colours(rng: np.random.Generator, family: str):
+    if family == "paper":
+        return (30.0, 30.0, float(rng.uniform(190, 235))), tuple(
+            float(v) for v in rng.uniform(205, 245, 3))
+    pairs = [((30, 30, 220), (235, 235, 235)), ((20, 20, 20), (40, 210, 240)),
+             ((235, 235, 235), (30, 30, 30)), ((30, 160, 240), (40, 40, 40))]
+    a, b = pairs[int(rng.integers(len(pairs)))]
+    return tuple(float(v) for v in a), tuple(float(v) for v in b)
+
+
+def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float, L: float
+                        ) -> np.ndarray:
+    """Top face of the paper / random / bright families (texture x = UGV x, up = front)."""
+    w, h = int(W * PX_PER_M), int(L * PX_PER_M)
+    img = _paint(rng, w, h, colour)
+
+    def row(yr: float) -> int:   # UGV y (m) -> texture row
+        return int(round((L / 2 - yr) * PX_PER_M))
+
+    def col(xr: float) -> int:   # UGV x (m) -> texture column
+        return int(round((xr + W / 2) * PX_PER_M))
+
+    tape = family == "paper" or (family == "random" and rng.random() < 0.6)
+    if tape:
+        colours = _tape_colours(rng, family)
+        tw = int(rng.uniform(0.03, 0.05) * PX_PER_M)
+        period = int(rng.uniform(0.04, 0.08) * PX_PER_M)
+        full = rng.random() < 0.5
+        seg = int(rng.uniform(0.1, 0.25) * PX_PER_M)
+        for x0 in (0, w - tw):            # along both long edges
+            sign = 1 if x0 == 0 else -1
+            if full:
+                _diagonal_tape(img, x0, 0, x0 + tw, h, period, colours, sign)
+            else:                         # corner pieces, as on the paper's UGV
+                _diagonal_tape(img, x0, 0, x0 + tw, seg, period, colours, sign)
+                _diagonal_tape(img, x0, h - seg, x0 + tw, h, period, colours, -sign)
+        if rng.random() < 0.3:            # and the short edges
+            for y0 in (0, h - tw):
+                _diagonal_tape(img, tw, y0, w - tw, y0 + tw, period, colours, 1)
+    if family in ("paper", "random") and (family == "paper" or rng.random() < 0.5):
+        r = int(rng.uniform(0.04, 0.065) * PX_PER_M)
+        xd = rng.uniform(0.07, 0.12)
+        yd = rng.uniform(-0.12, 0.02)    # discs in the rear half, payload at the front
+        for xs in (-xd, xd):
+            _target_disc(img, (col(xs), row(yd)), r, rng)
+    if family == "bright":
+        stripe = (235.0, 235.0, 235.0) if rng.random() < 0.7 else (25.0, 25.0, 25.0)
+        sw = int(rng.uniform(0.04, 0.09) * PX_PER_M)
+        gap = int(rng.uniform(0.01, 0.03) * PX_PER_M)
+        for xc in (w // 2 - gap - sw, w // 2 + gap):
+            cv2.rectangle(img, (xc, 0), (xc + sw, h - 1), stripe, -1)
+        cv2.circle(img, (col(0.0), row(-0.15)), int(0.07 * PX_PER_M), stripe, -1, cv2.LINE_AA)
+    if family == "random":
+        for _ in range(int(rng.integers(0, 7))):
+            c = tuple(float(v) for v in rng.uniform(0, 255, 3))
+            p = (int(rng.uniform(0, w)), int(rng.uniform(0, h)))
+            if rng.random() < 0.5:
+                q = (p[0] + int(rng.uniform(10, 80)), p[1] + int(rng.uniform(5, 60)))
+                cv2.rectangle(img, p, q, c, -1, cv2.LINE_AA)
+            else:
+                cv2.circle(img, p, int(rng.uniform(5, 30)), c, -1, cv2.LINE_AA)
+    # Mud and dust: a few soft light blotches.
+    if rng.random() < 0.4:
+        dust = np.clip(periodic_noise(rng, (h, w), 2.0) - 0.6, 0, None)[..., None]
+        img = img * (1 - 0.5 * dust) + np.array([120, 135, 150], np.float32) * 0.5 * dust
+    if family != "paper":  # a painted front edge keeps the front apart from the rear
+        cv2.rectangle(img, (0, 0), (w - 1, int(0.02 * PX_PER_M)),
+                      tuple(float(c) * 0.5 for c in colour), -1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _family_side_texture(rng: np.random.Generator, family: str, colour, length: float,
+                         Hd: float) -> np.ndarray:
+    w, h = int(length * PX_PER_M), int(Hd * PX_PER_M)
+    img = _paint(rng, w, h, tuple(float(c) * 0.9 for c in colour))
+    if family in ("paper", "random") and rng.random() < 0.6:
+        colours = _tape_colours(rng, family)
+        tw = max(int(rng.uniform(0.015, 0.03) * PX_PER_M), 3)
+        _diagonal_tape(img, 0, 0, w, tw, int(0.06 * PX_PER_M), colours, 1)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+#: Body colours (BGR) of the paper's UGV: black, dark grey, dark olive grey.
+PAPER_BODY = ((28, 28, 30), (42, 44, 46), (52, 60, 58), (36, 44, 40), (60, 62, 64))
+#: Saturated body colours (BGR) of the "bright" family: yellow, red, blue, orange, lime.
+BRIGHT_BODY = ((20, 200, 240), (30, 30, 200), (190, 90, 20), (20, 120, 240), (40, 200, 120))
+
+
+def _family_colour(rng: np.random.Generator, family: str) -> tuple[float, float, float]:
+    if family == "paper":
+        base = np.asarray(PAPER_BODY[int(rng.integers(len(PAPER_BODY)))], float)
+        return tuple(float(c) for c in np.clip(base * rng.uniform(0.8, 1.3), 10, 255))
+    if family == "bright":
+        base = np.asarray(BRIGHT_BODY[int(rng.integers(len(BRIGHT_BODY)))], float)
+        return tuple(float(c) for c in np.clip(base * rng.uniform(0.8, 1.1)
+                                              + rng.normal(0, 8, 3), 10, 250))
+    hsv = np.uint8([[[rng.integers(0, 180), rng.integers(0, 256), rng.integers(20, 240)]]])
+    return tuple(float(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0])
+
+
 @lru_cache(maxsize=32)
 def livery(index: int, W: float = 0.48, L: float = 0.72, deck_h: float = 0.085) -> Livery:
-    """Deterministic livery ``index`` (any int; the colour cycles through LIVERY_COLOURS)."""
+    """Deterministic livery ``index`` (see :func:`livery_index`; in the classic family the
+    colour cycles through LIVERY_COLOURS)."""
     rng = np.random.default_rng([int(index), 0x06A7])
+    family = family_of(index)
+    if family != "classic":
+        colour = _family_colour(rng, family)
+        tex = {"top": _family_top_texture(rng, family, colour, W, L),
+               "front": _family_side_texture(rng, family, colour, W, deck_h),
+               "rear": _family_side_texture(rng, family, colour, W, deck_h),
+               "side": _family_side_texture(rng, family, colour, L, deck_h)}
+        return Livery(index=int(index), body=colour, textures=tex)
     colour = tuple(float(c) for c in np.clip(
         np.asarray(LIVERY_COLOURS[index % len(LIVERY_COLOURS)], float) * rng.uniform(0.85, 1.15)
         + rng.normal(0, 6, 3), 10, 245))
@@ -193,12 +356,53 @@ class CrawlerShape:
     mast_h: float
     beacon: bool
     antenna_side: int
-    antenna_len: float
+    antenna_len: float          # 0: no antenna
+    hatch: bool = True
+    mast: bool = True
+    #: small boxes on the top: (x0, x1, y0, y1, height) m in F^R and a BGR colour
+    payloads: tuple[tuple[tuple[float, ...], tuple[float, float, float]], ...] = ()
+
+
+def _payloads(rng: np.random.Generator, family: str, W: float = 0.48, L: float = 0.72
+              ) -> tuple[tuple[tuple[float, ...], tuple[float, float, float]], ...]:
+    """1-4 small boxes on the front half of the top (the paper's UGV carries small black
+    boxes and sensors there; other families get random colours)."""
+    out = []
+    for _ in range(int(rng.integers(1, 5))):
+        sx, sy = rng.uniform(0.03, 0.12), rng.uniform(0.03, 0.09)
+        x = rng.uniform(-W / 2 + 0.05 + sx / 2, W / 2 - 0.05 - sx / 2)
+        y = rng.uniform(0.02, L / 2 - 0.04 - sy / 2)
+        hgt = rng.uniform(0.015, 0.07)
+        if family == "paper":
+            c = tuple(float(v) for v in rng.uniform(14, 45) * np.ones(3))
+            if rng.random() < 0.2:
+                c = (30.0, 30.0, float(rng.uniform(170, 230)))   # a red button / light
+        else:
+            c = tuple(float(v) for v in rng.uniform(15, 230, 3))
+        out.append(((x - sx / 2, x + sx / 2, y - sy / 2, y + sy / 2, hgt), c))
+    return tuple(out)
 
 
 @lru_cache(maxsize=64)
 def crawler_shape(livery_index: int) -> CrawlerShape:
     """Deterministic shape variant of livery ``livery_index``; index 0 is the nominal shape."""
+    family = family_of(livery_index)
+    if family != "classic":
+        rng = np.random.default_rng([int(livery_index), 0x5A9F])
+        side = 1 if rng.random() < 0.5 else -1
+        tall = family != "paper"
+        return CrawlerShape(
+            deck_h=float(rng.uniform(0.06, 0.1)), track_w=float(rng.uniform(0.06, 0.09)),
+            head_half_w=float(rng.uniform(0.03, 0.1)), head_depth=float(rng.uniform(0.03, 0.08)),
+            head_h=float(rng.uniform(0.02, 0.07)), head_dx=float(rng.uniform(-0.1, 0.1)),
+            hatch_half_w=float(rng.uniform(0.1, 0.15)), hatch_len=float(rng.uniform(0.15, 0.22)),
+            handle=bool(tall and rng.random() < 0.3), mast_side=side,
+            mast_h=float(rng.uniform(0.1, 0.3)), beacon=bool(rng.random() < 0.5),
+            antenna_side=-side,
+            antenna_len=float(rng.uniform(0.2, 0.5)) if rng.random() < (0.1 if not tall else 0.4)
+            else 0.0,
+            hatch=bool(tall and rng.random() < 0.4), mast=bool(tall and rng.random() < 0.4),
+            payloads=_payloads(rng, family))
     if livery_index == 0:
         return CrawlerShape(0.085, 0.074, 0.09, 0.08, 0.065, 0.0, 0.13, 0.2, True, 1, 0.2, True,
                             -1, 0.42)
@@ -261,9 +465,13 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     body = lv.body
     # Rear hatch (flat, lies on the deck: drawn before the tall details).
     hw, hl = sh.hatch_half_w, sh.hatch_len
-    hatch = box(-hw, hw, -L / 2 + 0.05, -L / 2 + 0.05 + hl, h2, h2 + 0.012,
-                tuple(float(c) * 0.85 for c in body), skip=("bottom",), tag="hatch")
-    parts.append(Part(tuple(hatch), "hatch", layer=3))
+    if sh.hatch:
+        hatch = box(-hw, hw, -L / 2 + 0.05, -L / 2 + 0.05 + hl, h2, h2 + 0.012,
+                    tuple(float(c) * 0.85 for c in body), skip=("bottom",), tag="hatch")
+        parts.append(Part(tuple(hatch), "hatch", layer=3))
+    for (x0, x1, y0, y1, hgt), colour in sh.payloads:
+        payload = box(x0, x1, y0, y1, h2, h2 + hgt, colour, skip=("bottom",), tag="payload")
+        parts.append(Part(tuple(payload), "payload", layer=4))
     # Details on top, sorted by distance at draw time.
     lens_tex = np.full((40, 90, 3), 45, np.uint8)
     cv2.circle(lens_tex, (45, 20), 14, (15, 15, 15), -1, cv2.LINE_AA)
@@ -284,6 +492,8 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
         bar = box(-0.075, 0.075, yh - 0.011, yh + 0.011, h2 + 0.05, h2 + 0.066, (30, 30, 30),
                   skip=("bottom",), tag="handle")
         parts.append(Part(tuple(bar), "handle", layer=4))
+    if not sh.mast:
+        return tuple(parts)
     mx, my = sh.mast_side * (W / 2 - 0.07), -L / 2 + 0.06
     mast = box(mx - 0.018, mx + 0.018, my - 0.018, my + 0.018, h2, h2 + sh.mast_h, dark,
                skip=("bottom",), tag="mast")
@@ -295,8 +505,10 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     return tuple(parts)
 
 
-def antenna_segment(W: float, L: float, H: float, livery_index: int = 0) -> np.ndarray:
-    """The whip antenna at a rear corner as a (2, 3) segment in F^R (m)."""
+def antenna_segment(W: float, L: float, H: float, livery_index: int = 0) -> np.ndarray | None:
+    """The whip antenna at a rear corner as a (2, 3) segment in F^R (m), or None (no antenna)."""
     sh = crawler_shape(livery_index)
+    if sh.antenna_len <= 0:
+        return None
     x, y = sh.antenna_side * (W / 2 - 0.05), -L / 2 + 0.04
     return np.array([[x, y, H / 2], [x, y, H / 2 + sh.antenna_len]])

@@ -29,6 +29,7 @@ from hil.render.crawler import antenna_segment, crawler_parts
 from hil.render.mesh import Part
 from hil.render.objects import distractor_parts, hanging_frame_parts
 from hil.render.photometric import PhotometricChain, line_kernel
+from hil.render.photos import photo
 from hil.render.raster import (
     NEAR,
     SHIFT,
@@ -90,12 +91,29 @@ NEAREST_FROM_M = 5.0
 AO_DARK = 0.5
 
 
+def backdrop_image(name: str, seed: int, size: tuple[int, int]) -> np.ndarray:
+    """What is seen above the horizon: a random crop of the photograph ``name``
+    (:mod:`hil.render.photos`), tinted and resized to ``size`` = (width, height) px."""
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xBD])
+    img = photo(name)
+    h, w = img.shape[:2]
+    cw = int(w * rng.uniform(0.4, 1.0))
+    ch = max(int(cw * size[1] / max(size[0], 1)), 8)
+    ch = min(ch, h)
+    x0 = int(rng.integers(0, w - cw + 1))
+    y0 = int(rng.integers(0, h - ch + 1))
+    crop = img[y0:y0 + ch, x0:x0 + cw].astype(np.float32) * rng.uniform(0.7, 1.2, 3)
+    return cv2.resize(np.clip(crop, 0, 255).astype(np.uint8), size,
+                      interpolation=cv2.INTER_LINEAR)
+
+
 @dataclass(frozen=True)
 class _FarMaps:
     """Row bands (row0, row1, float32 weights) of the far-field blur, haze and sky blends."""
 
     blur: tuple[int, int, np.ndarray] | None
     haze: tuple[int, int, np.ndarray] | None
+    sky: tuple[int, int, np.ndarray] | None = None
     nearest_rows: int = 0
     blur_full_rows: int = 0
 
@@ -205,7 +223,8 @@ class Renderer:
             r0, r1, w = blur
             done = np.nonzero(w.min(axis=1) < 0.999)[0]
             full = int(done[0]) if len(done) else r1 - r0
-        maps = _FarMaps(blur=blur, haze=_band(haze_c, step, wc, hc), nearest_rows=split,
+        maps = _FarMaps(blur=blur, haze=_band(haze_c, step, wc, hc),
+                        sky=_band(sky_c, step, wc, hc), nearest_rows=split,
                         blur_full_rows=full)
         if len(self._far_cache) > 8:
             self._far_cache.clear()
@@ -274,6 +293,11 @@ class Renderer:
             fog = np.empty_like(band)
             fog[...] = np.clip(col, 0, 255).astype(np.uint8)
             band[...] = cv2.blendLinear(band, fog, 1.0 - w, w)
+        if spec.backdrop and far.sky is not None:
+            r0, r1, w = far.sky
+            band = ground[r0:r1]
+            scenery = backdrop_image(spec.backdrop, spec.backdrop_seed, (wc, r1 - r0))
+            band[...] = cv2.blendLinear(band, scenery, 1.0 - w, w)
         return ground
 
     # ------------------------------------------------------------------ objects

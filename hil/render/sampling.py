@@ -14,7 +14,7 @@ import numpy as np
 
 from hil.render.objects import DISTRACTOR_KINDS, Distractor
 from hil.render.spec import Light, Marking, Photometric, SceneSpec
-from hil.render.textures import SCENE_KINDS
+from hil.render.textures import GROUND_KINDS, SCENE_KINDS
 
 TEXTURE_VARIANTS = 6
 LIVERIES = 24
@@ -236,8 +236,8 @@ def random_scene(rng: np.random.Generator, ugv_xy: Sequence[tuple[float, float]]
     ``negative`` adds more distractors (including crawler-coloured blocks).
     """
     kind = kind or SCENE_KINDS[int(rng.integers(len(SCENE_KINDS)))]
-    if kind not in SCENE_KINDS:
-        raise ValueError(f"unknown scene kind {kind!r}; expected one of {SCENE_KINDS}")
+    if kind not in GROUND_KINDS:
+        raise ValueError(f"unknown scene kind {kind!r}; expected one of {GROUND_KINDS}")
     liveries = tuple(int(v) for v in rng.integers(0, LIVERIES, max(1, len(ugv_xy))))
     from hil.render.crawler import LIVERY_COLOURS  # body colours for look-alike blocks
     body = LIVERY_COLOURS[liveries[0] % len(LIVERY_COLOURS)]

@@ -77,3 +77,6 @@ class SceneSpec:
     ugv_tint: tuple[float, float, float] = (1.0, 1.0, 1.0)
     photometric: Photometric = field(default_factory=Photometric)
     seed: int = 0
+    #: photograph seen above the horizon (a backdrop key of hil.render.photos; "" = sky haze)
+    backdrop: str = ""
+    backdrop_seed: int = 0

@@ -19,6 +19,9 @@ from hil.render.noise import periodic_noise, wrap_offsets
 
 #: The scene kinds of the paper's capture (ground types).
 SCENE_KINDS = ("grass", "mud", "asphalt", "stone", "concrete", "sports_hall")
+#: Every ground kind the renderer draws: the procedural ones and "photo", a tinted photograph
+#: (:mod:`hil.render.photos`, needs scikit-image) used by the domain randomisation.
+GROUND_KINDS = SCENE_KINDS + ("photo",)
 TILE = 512
 
 
@@ -265,22 +268,36 @@ def _sports_hall(rng: np.random.Generator) -> tuple[np.ndarray, float]:
     return np.clip(img, 0, 255).astype(np.uint8), float(rng.uniform(2.0, 3.0))
 
 
+def _photo(rng: np.random.Generator) -> tuple[np.ndarray, float]:
+    """A real photograph of grass, gravel or brick (greyscale), seamless by mirroring, tinted
+    towards a random natural ground colour (green, earth, grey, red brick)."""
+    from hil.render.photos import GROUND_PHOTOS, photo, seamless_tile
+    name = GROUND_PHOTOS[int(rng.integers(len(GROUND_PHOTOS)))]
+    grey = seamless_tile(photo(name), TILE).astype(np.float32).mean(axis=2, keepdims=True)
+    tints = {"grass": [[60, 140, 90], [50, 110, 120], [70, 120, 110]],
+             "gravel": [[120, 125, 130], [95, 115, 140], [140, 140, 135]],
+             "brick": [[70, 90, 150], [110, 115, 120], [60, 100, 140]]}[name]
+    tint = np.asarray(tints[int(rng.integers(len(tints)))], np.float32) * rng.uniform(0.75, 1.2)
+    img = grey / max(float(grey.mean()), 1.0) * tint
+    return np.clip(img, 0, 255).astype(np.uint8), float(rng.uniform(1.5, 4.0))
+
+
 _GENERATORS = {"grass": _grass, "mud": _mud, "asphalt": _asphalt, "stone": _stone,
-               "concrete": _concrete, "sports_hall": _sports_hall}
+               "concrete": _concrete, "sports_hall": _sports_hall, "photo": _photo}
 
 
 @lru_cache(maxsize=64)
 def ground_texture(kind: str, variant: int = 0) -> GroundTexture:
-    """The (cached) texture of a scene ``kind`` (one of :data:`SCENE_KINDS`) and ``variant``."""
+    """The (cached) texture of a ground ``kind`` (one of :data:`GROUND_KINDS`) and ``variant``."""
     if kind not in _GENERATORS:
-        raise ValueError(f"unknown scene kind {kind!r}; expected one of {SCENE_KINDS}")
-    seed = [SCENE_KINDS.index(kind), int(variant), 0x6E0D]
+        raise ValueError(f"unknown scene kind {kind!r}; expected one of {GROUND_KINDS}")
+    seed = [GROUND_KINDS.index(kind), int(variant), 0x6E0D]
     rng = np.random.default_rng(seed)
     detail, metres = _GENERATORS[kind](rng)
     detail = np.ascontiguousarray(detail)
     macro_n = 128
     amp = {"grass": 0.25, "mud": 0.28, "asphalt": 0.14, "stone": 0.13, "concrete": 0.15,
-           "sports_hall": 0.07}[kind]
+           "sports_hall": 0.07, "photo": 0.12}[kind]
     lum = periodic_noise(rng, macro_n, 2.4)
     chroma = periodic_noise(rng, (macro_n, macro_n), 3.0)
     macro = np.empty((macro_n, macro_n, 3), np.float32)

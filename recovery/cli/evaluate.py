@@ -3,7 +3,11 @@
 Runs the ONNX detector on every image of a COCO keypoint file and prints params (M), GFLOPs
 (multiply-adds counted from the ONNX graph at the model's input size), Precision, Recall, IoU,
 Dist (px) and FPS on this machine (detector calls: preprocess + network + assembly), plus the
-COCO OKS keypoint AP as a second opinion. The last line is one JSON object with the keys
+COCO OKS keypoint AP as a second opinion. Then the transfer protocol's rows
+(recovery.keypoints.breakdown): the metrics per domain of a domain-randomised render
+(appearance, ground, mount), recall per quad size band and per camera distance, and how many
+UGVs have all four corners within 8 px of their label (the real-frame bar). The last line is
+one JSON object with the keys
 params_m, gflops, precision, recall, iou, dist_px, fps (and more).
 
 --roi-jitter PX evaluates ROI mode with the region taken from the ground truth shifted by up to
@@ -62,8 +66,28 @@ def _clean(v):
     return v
 
 
+def _print_breakdown(rows: dict, pct) -> None:
+    """The transfer protocol's rows (recovery.keypoints.breakdown) as Markdown tables."""
+    for axis, values in rows["by_domain"].items():
+        print(f"| {axis} | images | UGVs | P % | R % | IoU % | Dist px |")
+        print("|---|---|---|---|---|---|---|")
+        for value, m in values.items():
+            dist = "n/a" if m["dist_px"] is None else f"{m['dist_px']:.2f}"
+            print(f"| {value} | {m['n_images']} | {m['n_gt']} | {pct(m['precision'])} | "
+                  f"{pct(m['recall'])} | {pct(m['iou'])} | {dist} |")
+    for title, key in (("quad size (sqrt area px)", "by_size"), ("distance", "by_distance")):
+        if rows[key]:
+            print(f"recall by {title}: " + ", ".join(
+                f"{name} {pct(r['recall']).strip()} % ({r['tp']}/{r['n_gt']})"
+                for name, r in rows[key].items()))
+    cc = rows["corner_check"]
+    print(f"UGVs with all corners within {cc['tol_px']:.0f} px: {cc['found']}/{cc['n_gt']}; "
+          f"detections matching no UGV: {cc['false_ugvs']}")
+
+
 def run(args: argparse.Namespace) -> int:
     from recovery.keypoints.assembly import QuadAssembler
+    from recovery.keypoints.breakdown import breakdown
     from recovery.keypoints.detector import KeypointDetector
     from recovery.keypoints.evaluation import evaluate, tune_assembler
     from recovery.keypoints.model import ModelError
@@ -134,6 +158,9 @@ def run(args: argparse.Namespace) -> int:
           f"{m.dist_px:.2f} | {res.fps:.2f} | {pct(res.oks.get('AP'))} |")
     print(f"TP {m.tp}  FP {m.fp}  FN {m.fn}; per-stage mean ms: "
           + ", ".join(f"{k} {v:.1f}" for k, v in res.timings_ms.items()))
+    rows = breakdown(res.records)
+    row.update(rows)
+    _print_breakdown(rows, pct)
     if args.tune:
         best, best_m, trials = tune_assembler(res.cache, det.info.stride, start=asm_params)
         print(f"tuned assembly ({len(trials)} trials): {best}")

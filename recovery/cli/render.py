@@ -35,6 +35,15 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                         help="frame-kind shares (kinds random, edge, negative, multi, dock; "
                              "drives fill the rest; default random:0.3,edge:0.09,negative:0.08,"
                              "multi:0.03)")
+    parser.add_argument("--domains", action="store_true",
+                        help="domain randomisation: every frame draws a UGV appearance family, a "
+                             "ground kind and a camera mount family (hand-held, low, high "
+                             "cameras with random lens and barrel distortion, or the carrier's)")
+    parser.add_argument("--hold-out", metavar="AXIS:VALUE,...",
+                        help="with --domains: values left out (e.g. appearance:bright,ground:mud,"
+                             "mount:low, the transfer protocol's hold-out)")
+    parser.add_argument("--only", metavar="AXIS:VALUE,...",
+                        help="with --domains: draw only these values (a held-out domain's set)")
     parser.add_argument("--config", help="configuration TOML (default: shipped defaults)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.set_defaults(func=run)
@@ -50,8 +59,16 @@ def run(args: argparse.Namespace) -> int:
         preview_rendered,
         write_dataset,
     )
+    from hil.render.domains import DomainError, DomainFilter, parse_domain_list
 
     try:
+        domains = None
+        if args.domains:
+            domains = DomainFilter(
+                only=parse_domain_list(args.only or "", "--only"),
+                hold_out=parse_domain_list(args.hold_out or "", "--hold-out"))
+        elif args.only or args.hold_out:
+            raise DatasetError("--only and --hold-out need --domains")
         if args.out is None:
             if args.preview is None:
                 raise DatasetError("--out DIR is required (or --preview SHEET alone)")
@@ -65,12 +82,13 @@ def run(args: argparse.Namespace) -> int:
                               image_format=args.format, jpeg_quality=args.jpeg_quality,
                               camera_jitter=not args.no_camera_jitter,
                               progress=not args.no_progress,
-                              mix=None if args.mix is None else parse_mix(args.mix))
+                              mix=None if args.mix is None else parse_mix(args.mix),
+                              domains=domains)
         for split, p in paths.items():
             print(f"{split}: {p}")
         if args.preview:
             print(f"contact sheet: {preview_from_dataset(args.out, args.preview, seed=args.seed)}")
-    except DatasetError as exc:
+    except (DatasetError, DomainError) as exc:
         print(f"ugv-recovery render: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -11,11 +11,12 @@ from __future__ import annotations
 import itertools
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from recovery.keypoints.assembly import QuadAssembler
+from recovery.keypoints.breakdown import ImageRecord
 from recovery.keypoints.metrics import MetricsAccumulator, PaperMetrics, detection_to_coco
 from recovery.keypoints.preprocess import Letterbox, grid_to_input, letterbox_geometry
 
@@ -31,6 +32,17 @@ class GroundTruth:
     quads: list[np.ndarray]
     keypoints: list[np.ndarray]
     valid: list[np.ndarray]
+
+
+def camera_distances(image) -> list[float]:
+    """Per annotated UGV of a ``CocoImage``, its distance from the camera (m) from the
+    ``ugv_gt`` record (``T_cam_ugv``), NaN where the file does not say (e.g. real frames)."""
+    by_ann = {}
+    for u in (image.extra or {}).get("ugvs", []):
+        T = u.get("T_cam_ugv")
+        if u.get("annotation_id") is not None and T is not None:
+            by_ann[u["annotation_id"]] = float(np.linalg.norm(np.asarray(T, float)[:3, 3]))
+    return [by_ann.get(u.annotation_id, float("nan")) for u in image.ugvs]
 
 
 def ground_truth(image) -> GroundTruth:
@@ -70,6 +82,8 @@ class EvalResult:
     timings_ms: dict[str, float]
     roi_used: int
     cache: list[tuple[np.ndarray, np.ndarray, Letterbox, GroundTruth]] | None
+    #: one per image, for :func:`recovery.keypoints.breakdown.breakdown`
+    records: list[ImageRecord] = field(default_factory=list)
 
     @property
     def fps(self) -> float:
@@ -98,6 +112,7 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
     latency: list[float] = []
     sums: dict[str, float] = {}
     cache = [] if keep_maps else None
+    records: list[ImageRecord] = []
     roi_used = 0
     images = dataset.images[skip:skip + limit] if limit else dataset.images[skip:]
     it = images
@@ -124,7 +139,12 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
             h, w = image.shape[:2]
             lb = letterbox_geometry(w, h, *detector.input_size)
             cache.append((res.heatmaps, res.pafs, lb, gt))
-        acc.add([u.corners for u in res.ugvs], gt.quads, gt.keypoints, gt.valid, gt.image_size)
+        preds = [u.corners for u in res.ugvs]
+        match = acc.add(preds, gt.quads, gt.keypoints, gt.valid, gt.image_size)
+        records.append(ImageRecord(domain=(im.extra or {}).get("domain"), pred_corners=preds,
+                                   gt_quads=gt.quads, gt_keypoints=gt.keypoints,
+                                   gt_valid=gt.valid, image_size=gt.image_size,
+                                   distances_m=camera_distances(im), match=match))
         results += [detection_to_coco(im.image_id, u.corners, u.present, u.score)
                     for u in res.ugvs]
     oks = {}
@@ -133,7 +153,7 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
     n = max(len(images), 1)
     return EvalResult(metrics=acc.result(), oks=oks, latency_ms=latency,
                       timings_ms={k: v / n for k, v in sums.items()}, roi_used=roi_used,
-                      cache=cache)
+                      cache=cache, records=records)
 
 
 def score_assembler(assembler: QuadAssembler, cache, stride: int) -> PaperMetrics:

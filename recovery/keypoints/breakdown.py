@@ -1,0 +1,133 @@
+"""The transfer protocol's breakdown of an evaluation: rows per domain, size band and distance.
+
+:func:`recovery.keypoints.evaluation.evaluate` keeps one :class:`ImageRecord` per image; this
+module groups them:
+
+- per domain axis value (``ugv_gt.domain`` of a domain-randomised render: appearance, ground,
+  mount), the paper's P / R / IoU / Dist of those images;
+- per quad size band (sqrt of the true quad's area in pixels: <20, 20-45, 45-70, >70) and per
+  camera distance band (m, from ``ugv_gt``'s ``T_cam_ugv``), the recall of the UGVs in it
+  (a false detection belongs to no UGV, so these rows have no precision);
+- the real-frame check: the share of UGVs whose best-overlapping detection has all four
+  corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from recovery.keypoints.metrics import ImageMatch, MetricsAccumulator, quad_iou
+
+#: Quad size bands (sqrt of area, px): (name, low, high).
+SIZE_BANDS = (("<20", 0.0, 20.0), ("20-45", 20.0, 45.0), ("45-70", 45.0, 70.0),
+              (">70", 70.0, float("inf")))
+#: Camera-to-UGV distance bands (m).
+DISTANCE_BANDS = (("<2 m", 0.0, 2.0), ("2-4 m", 2.0, 4.0), ("4-6 m", 4.0, 6.0),
+                  (">6 m", 6.0, float("inf")))
+#: The real-frame bar: every corner within this many pixels of the hand label.
+CORNER_TOL_PX = 8.0
+
+
+@dataclass(frozen=True)
+class ImageRecord:
+    """What the breakdown needs of one evaluated image (original pixels)."""
+
+    domain: dict | None
+    pred_corners: list[np.ndarray]
+    gt_quads: list[np.ndarray]
+    gt_keypoints: list[np.ndarray]
+    gt_valid: list[np.ndarray]
+    image_size: tuple[int, int]
+    distances_m: list[float]
+    match: ImageMatch = field(repr=False)
+
+
+def quad_size_px(quad: np.ndarray) -> float:
+    """sqrt of the area (px^2) of a (4, 2) quad; NaN when a corner is missing."""
+    q = np.asarray(quad, dtype=float)
+    if not np.all(np.isfinite(q)):
+        return float("nan")
+    x, y = q[:, 0], q[:, 1]
+    return float(np.sqrt(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2))
+
+
+def _band(value: float, bands) -> str | None:
+    for name, lo, hi in bands:
+        if lo <= value < hi:
+            return name
+    return None
+
+
+def _recall_rows(records: list[ImageRecord], key) -> dict[str, dict]:
+    rows: dict[str, dict] = {}
+    for rec in records:
+        matched = {j for _, j, _ in rec.match.tp}
+        for j, quad in enumerate(rec.gt_quads):
+            name = key(rec, j, quad)
+            if name is None:
+                continue
+            r = rows.setdefault(name, {"n_gt": 0, "tp": 0})
+            r["n_gt"] += 1
+            r["tp"] += j in matched
+    for r in rows.values():
+        r["recall"] = r["tp"] / r["n_gt"] if r["n_gt"] else float("nan")
+    return rows
+
+
+def by_size(records: list[ImageRecord]) -> dict[str, dict]:
+    """Recall per quad size band, in :data:`SIZE_BANDS` order."""
+    rows = _recall_rows(records, lambda rec, j, q: _band(quad_size_px(q), SIZE_BANDS))
+    return {name: rows[name] for name, _, _ in SIZE_BANDS if name in rows}
+
+
+def by_distance(records: list[ImageRecord]) -> dict[str, dict]:
+    """Recall per camera distance band (UGVs with a known distance only)."""
+    rows = _recall_rows(records, lambda rec, j, q: _band(rec.distances_m[j], DISTANCE_BANDS)
+                        if j < len(rec.distances_m) and np.isfinite(rec.distances_m[j])
+                        else None)
+    return {name: rows[name] for name, _, _ in DISTANCE_BANDS if name in rows}
+
+
+def by_domain(records: list[ImageRecord]) -> dict[str, dict[str, dict]]:
+    """{axis: {value: the paper's metrics of the images of that value}} (rendered domains)."""
+    accs: dict[str, dict[str, MetricsAccumulator]] = {}
+    for rec in records:
+        for axis, value in (rec.domain or {}).items():
+            acc = accs.setdefault(axis, {}).setdefault(str(value), MetricsAccumulator())
+            acc.add(rec.pred_corners, rec.gt_quads, rec.gt_keypoints, rec.gt_valid,
+                    rec.image_size)
+    return {axis: {v: a.result().as_dict() for v, a in sorted(vals.items())}
+            for axis, vals in sorted(accs.items())}
+
+
+def corner_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> dict:
+    """Per UGV, the detection that overlaps it most: are all its labelled corners within
+    ``tol_px``? Returns the share found, the worst corner error per UGV (px, inf when nothing
+    overlaps) and the number of detections that match no UGV (false UGVs)."""
+    worst: list[float] = []
+    false_ugvs = 0
+    for rec in records:
+        false_ugvs += len(rec.match.fp)
+        for quad, kp, valid in zip(rec.gt_quads, rec.gt_keypoints, rec.gt_valid, strict=True):
+            best, best_iou = None, 0.0
+            for p in rec.pred_corners:
+                iou = quad_iou(p, quad, rec.image_size) if np.all(np.isfinite(p)) else 0.0
+                if iou > best_iou:
+                    best, best_iou = p, iou
+            if best is None:
+                worst.append(float("inf"))
+                continue
+            err = np.hypot(*(np.asarray(best, float) - np.asarray(kp, float)).T)
+            worst.append(float(np.max(err[np.asarray(valid, bool)])))
+    found = sum(w <= tol_px for w in worst)
+    return {"n_gt": len(worst), "found": found,
+            "share": found / len(worst) if worst else float("nan"),
+            "worst_corner_px": worst, "false_ugvs": false_ugvs, "tol_px": tol_px}
+
+
+def breakdown(records: list[ImageRecord]) -> dict:
+    """All rows of the protocol for one evaluated set."""
+    return {"by_domain": by_domain(records), "by_size": by_size(records),
+            "by_distance": by_distance(records), "corner_check": corner_check(records)}

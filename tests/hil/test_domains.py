@@ -1,0 +1,160 @@
+"""Domain randomisation: appearance families, free camera mounts, the domain filter, photos."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from hil.dataset import sample_domain_inputs, write_dataset
+from hil.poses import sample_frames
+from hil.render.crawler import (
+    APPEARANCE_FAMILIES,
+    antenna_segment,
+    crawler_parts,
+    family_of,
+    livery,
+    livery_index,
+)
+from hil.render.domains import (
+    MOUNT_FAMILIES,
+    DomainError,
+    DomainFilter,
+    parse_domain_list,
+    place_in_view,
+    random_lens,
+    sample_domain,
+)
+from hil.render.photos import PHOTOS
+from recovery.config import load_config
+from recovery.geometry import Scene, invert_transform, transform_points
+
+
+@pytest.fixture(scope="module")
+def scene() -> Scene:
+    return Scene.from_config(load_config())
+
+
+def test_livery_index_round_trips_the_family():
+    for fam in APPEARANCE_FAMILIES:
+        for k in (0, 7, 999):
+            assert family_of(livery_index(fam, k)) == fam
+    with pytest.raises(ValueError, match="appearance family"):
+        livery_index("camo", 0)
+    with pytest.raises(ValueError, match="outside"):
+        family_of(10**6)
+
+
+def test_paper_family_is_dark_with_red_and_white_tape():
+    lv = livery(livery_index("paper", 3))
+    top = lv.textures["top"].astype(float)
+    assert max(lv.body) < 100                      # black / dark grey body
+    b, g, r = top[..., 0], top[..., 1], top[..., 2]
+    red = (r > 150) & (g < 80) & (b < 80)
+    white = (r > 190) & (g > 190) & (b > 190)
+    assert red.mean() > 0.01 and white.mean() > 0.01   # tape and discs
+    parts = crawler_parts(0.48, 0.72, 0.23, livery_index("paper", 3), False)
+    names = {p.name for p in parts}
+    assert "payload" in names and "mast" not in names
+
+
+def test_families_differ_and_keep_an_antenna_optional():
+    bodies = {fam: livery(livery_index(fam, 5)).body for fam in APPEARANCE_FAMILIES}
+    assert len(set(bodies.values())) == len(APPEARANCE_FAMILIES)
+    segs = [antenna_segment(0.48, 0.72, 0.23, livery_index("paper", k)) for k in range(40)]
+    assert any(s is None for s in segs)
+    assert antenna_segment(0.48, 0.72, 0.23, 0) is not None   # the classic nominal crawler
+
+
+def test_domain_filter_checks_axes_and_values():
+    f = DomainFilter(hold_out=parse_domain_list("appearance:bright,mount:low", "--hold-out"))
+    assert "bright" not in f.allowed("appearance") and "low" not in f.allowed("mount")
+    assert DomainFilter(only={"ground": ("mud",)}).allowed("ground") == ("mud",)
+    with pytest.raises(DomainError, match="unknown domain axis"):
+        DomainFilter(only={"weather": ("rain",)})
+    with pytest.raises(DomainError, match="unknown ground"):
+        DomainFilter(only={"ground": ("lava",)})
+    with pytest.raises(DomainError, match="leaves no mount"):
+        DomainFilter(only={"mount": ("low",)}, hold_out={"mount": ("low",)})
+    with pytest.raises(DomainError, match="AXIS:VALUE"):
+        parse_domain_list("bright", "--only")
+
+
+def test_random_lens_is_monotonic_barrel_within_the_fov_range():
+    rng = np.random.default_rng(0)
+    fam = MOUNT_FAMILIES["handheld"]
+    for _ in range(50):
+        cam = random_lens(rng, fam, 640, 360)
+        hfov = 2 * np.degrees(np.arctan(320 / cam.K[0, 0]))
+        assert 49.9 <= hfov <= 120.1
+        k1 = cam.distortion[0]
+        assert k1 <= 0
+        # the image corner's radius is reached, and the distorted radius grows with the
+        # undistorted one all the way there (so every pixel has one ray)
+        r_d = np.hypot(max(cam.K[0, 2], 640 - cam.K[0, 2]) / cam.K[0, 0],
+                       max(cam.K[1, 2], 360 - cam.K[1, 2]) / cam.K[1, 1])
+        r = np.linspace(0, 2.0 * r_d, 2000)
+        f = r * (1 + k1 * r**2)
+        reach = np.nonzero(f >= r_d)[0]
+        assert len(reach), "the image corner is beyond the lens model's reach"
+        assert np.all(np.diff(f[:reach[0] + 1]) > 0)
+
+
+def test_free_mount_places_the_ugv_in_view(scene):
+    rng = np.random.default_rng(3)
+    filt = DomainFilter(only={"mount": ("handheld",)})
+    found = 0
+    for _ in range(20):
+        dom = sample_domain(rng, scene, filt)
+        assert dom.camera is not None
+        height = dom.T_world_cam[2, 3] + 0.165       # above the ground (z = -0.165 m)
+        assert 0.5 - 1e-9 <= height <= 1.6 + 1e-9
+        placed = place_in_view(rng, scene, dom.camera, dom.T_world_cam)
+        if placed is None:
+            continue
+        found += 1
+        T = scene.ugv_pose(*placed)
+        pc = transform_points(invert_transform(dom.T_world_cam) @ T, scene.corners_ugv)
+        px, front = dom.camera.project(pc)
+        assert np.count_nonzero(front & dom.camera.in_image(px)) >= 3
+    assert found >= 15
+
+
+def test_domain_inputs_are_deterministic_and_follow_the_filter(scene):
+    samples = sample_frames(30, 4, scene)
+    filt = DomainFilter(only={"appearance": ("paper",), "ground": ("asphalt",)})
+    a = [sample_domain_inputs(scene, s, 9, filt) for s in samples]
+    b = [sample_domain_inputs(scene, s, 9, filt) for s in samples]
+    for x, y in zip(a, b, strict=True):
+        assert x.domain.record() == y.domain.record()
+        assert np.array_equal(x.T_cam_world, y.T_cam_world)
+        assert x.spec == y.spec
+        assert x.spec.kind == "asphalt"
+        assert all(family_of(lv) == "paper" for lv in x.spec.liveries)
+
+
+def test_domain_dataset_records_the_domain(tmp_path):
+    paths = write_dataset(tmp_path / "d", 12, seed=2, splits={"test": 1.0}, workers=1,
+                          progress=False,
+                          domains=DomainFilter(only={"mount": ("high",),
+                                                     "appearance": ("random",)}))
+    data = json.loads(paths["test"].read_text())
+    doms = [im["ugv_gt"]["domain"] for im in data["images"]]
+    assert {d["mount"] for d in doms} == {"high"}
+    assert {d["appearance"] for d in doms} == {"random"}
+    # each frame records its own (random) lens
+    fxs = {im["ugv_gt"]["camera"]["fx"] for im in data["images"]}
+    assert len(fxs) > 6
+
+
+def test_photos_load_and_have_a_licence():
+    from hil.render.photos import photo, seamless_tile
+    for name, src in PHOTOS.items():
+        assert src.licence in ("CC0", "public domain")
+        img = photo(name)
+        assert img.ndim == 3 and img.shape[2] == 3
+    tile = seamless_tile(photo("grass"), 256)
+    # mirrored tiling: the left and right columns (and top/bottom rows) match
+    assert np.abs(tile[:, 0].astype(int) - tile[:, -1].astype(int)).mean() < 12
+    assert np.abs(tile[0].astype(int) - tile[-1].astype(int)).mean() < 12

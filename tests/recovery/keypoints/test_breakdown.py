@@ -1,0 +1,80 @@
+"""The transfer protocol's rows: per domain, per size band, per distance, the corner check."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from recovery.keypoints.breakdown import (
+    ImageRecord,
+    breakdown,
+    by_size,
+    corner_check,
+    quad_size_px,
+)
+from recovery.keypoints.metrics import match_image
+
+REAL = Path(__file__).resolve().parents[2] / "data" / "real_ugv" / "labels.json"
+
+
+def _square(x: float, y: float, side: float) -> np.ndarray:
+    return np.array([[x, y], [x + side, y], [x + side, y + side], [x, y + side]], float)
+
+
+def _record(preds, gts, domain=None, distances=None) -> ImageRecord:
+    size = (640, 360)
+    return ImageRecord(domain=domain, pred_corners=preds, gt_quads=gts,
+                       gt_keypoints=[g.copy() for g in gts],
+                       gt_valid=[np.ones(4, bool) for _ in gts], image_size=size,
+                       distances_m=distances or [float("nan")] * len(gts),
+                       match=match_image(preds, gts, size))
+
+
+def test_quad_size_is_sqrt_area():
+    assert quad_size_px(_square(0, 0, 30)) == pytest.approx(30.0)
+    assert np.isnan(quad_size_px(np.array([[0, 0], [1, 0], [np.nan, 1], [0, 1]], float)))
+
+
+def test_rows_count_hits_and_misses_per_band_and_domain():
+    small, big = _square(10, 10, 15), _square(200, 100, 80)
+    recs = [
+        _record([big + 0.5], [small, big], {"appearance": "paper"}, [7.0, 1.5]),  # small missed
+        _record([], [_square(300, 200, 50)], {"appearance": "bright"}, [3.0]),    # missed
+        _record([_square(400, 50, 30)], [], {"appearance": "bright"}),            # false UGV
+    ]
+    rows = breakdown(recs)
+    assert rows["by_size"]["<20"] == {"n_gt": 1, "tp": 0, "recall": 0.0}
+    assert rows["by_size"][">70"]["recall"] == 1.0
+    assert rows["by_size"]["45-70"]["recall"] == 0.0
+    assert rows["by_distance"]["<2 m"]["tp"] == 1 and rows["by_distance"][">6 m"]["tp"] == 0
+    paper, bright = rows["by_domain"]["appearance"]["paper"], \
+        rows["by_domain"]["appearance"]["bright"]
+    assert paper["recall"] == 0.5 and paper["precision"] == 1.0
+    assert bright["recall"] == 0.0 and bright["fp"] == 1
+    cc = rows["corner_check"]
+    assert cc["found"] == 1 and cc["false_ugvs"] == 1 and cc["n_gt"] == 3
+
+
+def test_corner_check_uses_the_worst_corner():
+    gt = _square(100, 100, 60)
+    pred = gt.copy()
+    pred[2] += (9.0, 0.0)   # one corner 9 px off: IoU still high, the bar not met
+    cc = corner_check([_record([pred], [gt])])
+    assert cc["found"] == 0 and cc["worst_corner_px"][0] == pytest.approx(9.0)
+    assert corner_check([_record([gt + 3.0], [gt])])["found"] == 1
+    assert by_size([_record([], [gt])])["45-70"]["n_gt"] == 1
+
+
+def test_eval_of_the_authors_model_finds_the_real_ugvs(capsys):
+    """The authors' real-trained model (shipped as an anchor) finds the UGV in the hand-labelled
+    real frames: P 100 %, at least 3 of 4 by the paper's IoU, Dist below 5 px."""
+    from recovery.cli import main
+    assert main(["eval", "--data", str(REAL), "--model", "star-authors", "--json"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["precision"] == 1.0 and row["tp"] >= 3
+    assert row["dist_px"] < 5.0
+    assert row["corner_check"]["false_ugvs"] == 0
+    assert set(row["by_size"]) <= {"<20", "20-45", "45-70", ">70"}
