@@ -58,7 +58,7 @@ def test_the_loader_accepts_exactly_the_bounded_values(watchdog, stale, speed):
     data["can"]["command_stale_s"] = stale
     data["limits"]["track_speed_max"] = speed
     data["limits"]["approach_speed"] = min(data["limits"]["approach_speed"], speed)
-    ok = (0.04 <= watchdog <= 0.5 and 0 < stale <= 0.5 and 0 < speed <= 1.0
+    ok = (0.04 <= watchdog <= 0.5 and 0.02 <= stale <= 0.5 and 0 < speed <= 1.0
           and data["limits"]["approach_speed"] > 0)
     if ok:
         c = config_from_dict(data)
