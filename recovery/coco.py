@@ -481,18 +481,19 @@ def _read(path: Path, images_root, check_images: bool, read_images: bool,
             if not isinstance(ann, dict):
                 fail("bad_annotation_entry", f"{name}: annotation entry is not an object: "
                                              f"{ann!r}")
-            raw_id = ann.get("id")
-            try:
-                aid = _int_id(raw_id, "annotation id", f"{name}: annotation {raw_id!r}")
-            except CocoError as exc:
-                fail("bad_annotation_entry", str(exc))
-            where = f"{name}: annotation {aid}"
             is_ugv = ann.get("category_id") == cat_id
             n_ugv += is_ugv
             n_other += not is_ugv
             iid = ann.get("image_id")
-            ids = {"annotation_id": aid, "image_id": iid if isinstance(iid, int) else None,
+            ids = {"image_id": iid if isinstance(iid, int) else None,
                    "annotations": int(is_ugv and order is not None)}
+            raw_id = ann.get("id")
+            try:
+                aid = _int_id(raw_id, "annotation id", f"{name}: annotation {raw_id!r}")
+            except CocoError as exc:
+                fail("bad_annotation_entry", str(exc), **ids)
+            where = f"{name}: annotation {aid}"
+            ids["annotation_id"] = aid
             if aid in ann_ids:
                 fail("duplicate_annotation_id", f"{where}: duplicate annotation id", **ids)
             ann_ids.add(aid)
