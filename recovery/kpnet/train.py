@@ -6,6 +6,22 @@ per-epoch seeded permutation that cycles through the set; the background-samplin
 per epoch (5 % + 2 % per epoch by default). Validation runs on whole frames at the input size
 (no augmentation): the loss with every pixel counted and a quick corner metric (per-channel
 argmax + weighted centroid; no PAF assembly), on the first ``val_limit`` validation frames.
+
+Devices and precision (:func:`choose_precision`): ``device`` cpu, cuda or auto (cuda when
+available); ``precision`` auto picks bf16 autocast on a CPU with AMX (faster there) and fp32 on
+one without (bf16 is about 1.7x slower there), bf16 on a CUDA device that supports it, else fp16
+with a GradScaler; channels_last unless disabled. The choice and its reason are logged and kept
+in the checkpoint (``precision``, and one ``segments`` entry per start or resume). Checkpoints
+hold CPU tensors only, so a run moves between CPU and CUDA machines. With ``ddp`` the run is one
+process of a torchrun job (:mod:`recovery.kpnet.distributed`).
+
+Resume (``Trainer(cfg, resume=path)``): the model, optimizer, schedule state, epoch, batch within
+the epoch, elapsed time, log and best score come from the checkpoint; everything else from
+``cfg``, so a resume may read other ``data``/``val`` files and take another ``epochs`` or
+``time_limit_min`` (a total for the whole run, the checkpoint's minutes counted in). The
+architecture, the optimizer kind and, mid-epoch, the batch must match.
+:func:`config_for_resume` builds that ``cfg`` from the checkpoint's own with some fields
+replaced (what ``ugv-recovery train --resume`` does with the options given on its command line).
 """
 
 from __future__ import annotations
@@ -15,8 +31,9 @@ import csv
 import json
 import logging
 import math
+import platform
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +42,7 @@ from torch.utils.data import DataLoader
 
 from recovery.kpnet.augment import AugmentSpec
 from recovery.kpnet.dataset import KeypointDataset, Sample, samples_from_coco
+from recovery.kpnet.distributed import DistEnv, Sync, init_process_group, shard_steps
 from recovery.kpnet.loss import background_fraction, kpnet_loss
 from recovery.kpnet.model import KPNetSpec, UGVKPNet, spec_for
 from recovery.kpnet.targets import TargetSpec
@@ -33,7 +51,14 @@ log = logging.getLogger(__name__)
 
 LOG_FIELDS = ("epoch", "steps", "samples_seen", "lr", "bg_fraction", "train_loss", "train_hm",
               "train_paf", "val_loss", "val_hm", "val_paf", "val_median_err_px",
-              "val_mean_err_px", "val_recall_8px", "val_false_peaks", "elapsed_min")
+              "val_mean_err_px", "val_recall_8px", "val_false_peaks", "elapsed_min",
+              "precision", "device", "world_size")
+
+PRECISIONS = ("auto", "bf16", "fp16", "fp32")
+DEVICES = ("auto", "cpu", "cuda")
+#: TrainConfig fields that describe the machine, not the recipe: on resume they come from the
+#: new command line (its defaults when not given), never from the checkpoint.
+MACHINE_FIELDS = ("device", "precision", "bf16", "channels_last", "ddp", "threads", "workers")
 
 
 @dataclass
@@ -77,6 +102,9 @@ class TrainConfig:
     augment: bool = True
     init: str | None = None
     images: str | None = None   # folder searched first for the COCO files' images
+    precision: str = "auto"     # auto | bf16 | fp16 | fp32 (choose_precision)
+    device: str = "auto"        # auto | cpu | cuda | cuda:N
+    ddp: bool = False           # one process of a torchrun job
 
     def __post_init__(self) -> None:
         if isinstance(self.data, (list, tuple)):
@@ -91,6 +119,15 @@ class TrainConfig:
             raise ValueError("schedule 'time' needs time_limit_min")
         if self.epochs < 1 or self.batch < 1:
             raise ValueError("epochs and batch must be >= 1")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
+        if not (self.device in DEVICES or str(self.device).startswith("cuda:")):
+            raise ValueError(f"device must be one of {DEVICES} (or cuda:N), got {self.device!r}")
+        if not self.bf16:  # the older switch (--no-bf16) means fp32
+            if self.precision in ("bf16", "fp16"):
+                raise ValueError(f"bf16=False (--no-bf16) contradicts precision "
+                                 f"{self.precision!r}")
+            self.precision = "fp32"
         self.input_hw = tuple(int(v) for v in self.input_hw)  # type: ignore[assignment]
         if self.crop is not None:
             self.crop = tuple(int(v) for v in self.crop)  # type: ignore[assignment]
@@ -124,8 +161,150 @@ class TrainConfig:
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 
-def _autocast(enabled: bool):
-    return torch.autocast("cpu", dtype=torch.bfloat16) if enabled else contextlib.nullcontext()
+# ---------------------------------------------------------------------- devices and precision
+@dataclass(frozen=True)
+class Precision:
+    """How a run computes: device, autocast dtype ("bf16", "fp16" or "fp32" = no autocast),
+    memory format, and why that was chosen (logged and kept in the checkpoint)."""
+
+    device: str
+    autocast: str
+    channels_last: bool
+    reason: str
+
+    @property
+    def device_type(self) -> str:
+        return torch.device(self.device).type
+
+    @property
+    def grad_scaler(self) -> bool:
+        """fp16 needs loss scaling; bf16 has fp32's range and does not."""
+        return self.autocast == "fp16"
+
+    def context(self):
+        if self.autocast == "fp32":
+            return contextlib.nullcontext()
+        dtype = torch.bfloat16 if self.autocast == "bf16" else torch.float16
+        return torch.autocast(self.device_type, dtype=dtype)
+
+    def label(self) -> str:
+        mode = "fp32" if self.autocast == "fp32" else f"{self.autocast} autocast"
+        return f"{mode}{' + channels_last' if self.channels_last else ''} on {self.device}"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def cpu_has_amx(cpuinfo: str | None = None) -> tuple[bool | None, str]:
+    """Whether the CPU has AMX for bf16, and how that was found.
+
+    Reads the ``flags`` line of ``cpuinfo`` (default: /proc/cpuinfo) for ``amx_bf16``; without
+    one, asks torch (``torch.cpu._is_amx_tile_supported``, where this torch has it). Returns
+    (None, why) when neither tells.
+    """
+    if cpuinfo is None:
+        try:
+            cpuinfo = Path("/proc/cpuinfo").read_text()
+        except OSError:
+            cpuinfo = ""
+    for line in cpuinfo.splitlines():
+        if line.lower().startswith("flags") and ":" in line:
+            return "amx_bf16" in line.split(":", 1)[1].split(), "amx_bf16 in /proc/cpuinfo flags"
+    probe = getattr(getattr(torch, "cpu", None), "_is_amx_tile_supported", None)
+    if probe is not None:
+        try:
+            return bool(probe()), "torch.cpu._is_amx_tile_supported()"
+        except Exception:  # noqa: BLE001 - a private probe; any failure means "unknown"
+            pass
+    return None, "no /proc/cpuinfo flags and no torch AMX probe"
+
+
+def cpu_name() -> str:
+    """The CPU's model name (for the record)."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name") and ":" in line:
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def resolve_device(name: str) -> str:
+    """"auto" -> "cuda" when torch sees a GPU, else "cpu"; "cuda" without a GPU raises."""
+    if name == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r} asked for, but torch sees no CUDA device "
+                         f"(torch {torch.__version__}, built for CUDA: {torch.version.cuda})")
+    if name not in ("cpu", "cuda") and not name.startswith("cuda:"):
+        raise ValueError(f"device must be cpu, cuda, cuda:N or auto, got {name!r}")
+    return name
+
+
+def choose_precision(request: str, device: str, channels_last: bool = True,
+                     amx: tuple[bool | None, str] | None = None,
+                     cuda_bf16: bool | None = None) -> Precision:
+    """The autocast dtype for ``request`` (auto | bf16 | fp16 | fp32) on ``device``.
+
+    CPU, auto: bf16 where the CPU has AMX (``amx``, default :func:`cpu_has_amx`; bf16 autocast
+    trained 1.6x faster than fp32 there), else fp32 (without AMX bf16 ran 1.7x slower than
+    fp32 + channels_last: DESIGN.md). fp16 is refused on the CPU. CUDA, auto: bf16 where the
+    GPU supports it (``cuda_bf16``, default ``torch.cuda.is_bf16_supported()``), else fp16
+    (with a GradScaler).
+    """
+    if request not in PRECISIONS:
+        raise ValueError(f"precision must be one of {PRECISIONS}, got {request!r}")
+    kind = torch.device(device).type
+    if kind == "cpu":
+        if request == "fp16":
+            raise ValueError("fp16 autocast is for CUDA devices; on the CPU use bf16 or fp32")
+        has, how = amx if amx is not None else cpu_has_amx()
+        cpu = f"CPU {cpu_name()!r}"
+        if request == "auto":
+            if has:
+                return Precision(device, "bf16", channels_last,
+                                 f"auto: the {cpu} has AMX ({how}); bf16 autocast trained "
+                                 f"1.6x faster than fp32 on such a CPU")
+            why = "has no AMX" if has is False else "may lack AMX (unknown)"
+            return Precision(device, "fp32", channels_last,
+                             f"auto: the {cpu} {why} ({how}); there bf16 autocast ran 1.7x "
+                             f"slower than fp32 + channels_last")
+        note = ""
+        if request == "bf16" and has is False:
+            note = "; this CPU has no AMX, where bf16 ran 1.7x slower than fp32"
+        return Precision(device, request, channels_last,
+                         f"asked for ({request}) on the {cpu}{note}")
+    if kind != "cuda":
+        raise ValueError(f"device type {kind!r} is not supported (cpu or cuda)")
+    if cuda_bf16 is None:
+        cuda_bf16 = bool(torch.cuda.is_bf16_supported())
+    gpu = "the GPU"
+    if torch.cuda.is_available():
+        gpu = f"GPU {torch.cuda.get_device_name(torch.device(device))!r}"
+    if request == "auto":
+        if cuda_bf16:
+            return Precision(device, "bf16", channels_last,
+                             f"auto: {gpu} supports bf16 (no loss scaling needed)")
+        return Precision(device, "fp16", channels_last,
+                         f"auto: {gpu} has no bf16; fp16 autocast with a GradScaler")
+    if request == "bf16" and not cuda_bf16:
+        raise ValueError(f"{gpu} does not support bf16: use --precision fp16 or auto")
+    return Precision(device, request, channels_last, f"asked for ({request}) on {gpu}"
+                     + ("; fp16 with a GradScaler" if request == "fp16" else ""))
+
+
+def _to_cpu(obj):
+    """A copy of a (nested) state dict with every tensor on the CPU."""
+    if isinstance(obj, torch.Tensor):
+        return obj.detach().cpu()
+    if isinstance(obj, dict):
+        return {k: _to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_to_cpu(v) for v in obj]
+    if isinstance(obj, tuple):
+        return tuple(_to_cpu(v) for v in obj)
+    return obj
 
 
 def decode_peaks(hm: np.ndarray, threshold: float = 0.3, floor: float = 0.1) -> np.ndarray:
@@ -152,28 +331,34 @@ def decode_peaks(hm: np.ndarray, threshold: float = 0.3, floor: float = 0.1) -> 
 
 
 @torch.no_grad()
-def validate(model: UGVKPNet, ds: KeypointDataset, limit: int, bf16: bool,
-             channels_last: bool, batch: int = 4) -> dict[str, float]:
-    """Whole-frame validation: loss (all pixels), corner errors of labelled visible corners."""
+def validate(model: UGVKPNet, ds: KeypointDataset, limit: int, precision: Precision | bool,
+             channels_last: bool = True, batch: int = 4) -> dict[str, float]:
+    """Whole-frame validation: loss (all pixels), corner errors of labelled visible corners.
+
+    ``precision``: a :class:`Precision`, or a bool (bf16 autocast on the CPU, or fp32); the
+    batches go to the model's device."""
+    if not isinstance(precision, Precision):
+        precision = Precision("cpu", "bf16" if precision else "fp32", channels_last, "")
+    dev = next(model.parameters()).device
     model.eval()
     n = min(limit, len(ds))
     losses, hms, pafs, errs = [], [], [], []
     n_gt = n_hit = false_peaks = 0
     for start in range(0, n, batch):
         items = [ds.load(i) for i in range(start, min(start + batch, n))]
-        x = torch.from_numpy(np.stack([it[0] for it in items]))
-        hm_t = torch.from_numpy(np.stack([it[1] for it in items]))
-        paf_t = torch.from_numpy(np.stack([it[2] for it in items]))
+        x = torch.from_numpy(np.stack([it[0] for it in items])).to(dev)
+        hm_t = torch.from_numpy(np.stack([it[1] for it in items])).to(dev)
+        paf_t = torch.from_numpy(np.stack([it[2] for it in items])).to(dev)
         if channels_last:
-            x = x.to(memory_format=torch.channels_last)
-        with _autocast(bf16):
+            x = x.contiguous(memory_format=torch.channels_last)
+        with precision.context():
             outs = model(x)
         outs = [(h.float(), p.float()) for h, p in outs]
         loss, parts = kpnet_loss(outs, hm_t, paf_t, 1.0)
         losses.append(float(loss))
         hms.append(parts["hm"])
         pafs.append(parts["paf"])
-        pred_hm = outs[-1][0].numpy()
+        pred_hm = outs[-1][0].cpu().numpy()
         for k, it in enumerate(items):
             a = it[3]["affine"]
             s = ds.samples[it[3]["index"]]
@@ -206,10 +391,28 @@ class Trainer:
     def __init__(self, cfg: TrainConfig, train_samples: list[Sample] | None = None,
                  val_samples: list[Sample] | None = None, resume: str | None = None) -> None:
         self.cfg = cfg
+        self.dist_env = DistEnv.from_env() if cfg.ddp else None
+        if cfg.ddp and self.dist_env is None:
+            raise ValueError("ddp needs the torchrun environment (RANK, WORLD_SIZE, LOCAL_RANK):"
+                             " launch with torchrun --nproc_per_node N ...")
+        device = resolve_device(cfg.device)
+        if self.dist_env is not None and device == "cuda":
+            device = f"cuda:{self.dist_env.local_rank}"
+        if device.startswith("cuda:"):
+            torch.cuda.set_device(torch.device(device))
+        self.device = torch.device(device)
+        self.prec = choose_precision(cfg.precision, device, cfg.channels_last)
+        if self.dist_env is not None:
+            init_process_group(self.dist_env, device)
+        self.sync = Sync(self.dist_env, self.device)
+        if cfg.batch % self.sync.world_size:
+            raise ValueError(f"batch {cfg.batch} (the global batch) is not a multiple of the "
+                             f"{self.sync.world_size} processes")
         torch.set_num_threads(cfg.threads)
         torch.manual_seed(cfg.seed)
         self.out = Path(cfg.out)
-        self.out.mkdir(parents=True, exist_ok=True)
+        if self.sync.is_main:
+            self.out.mkdir(parents=True, exist_ok=True)
         if train_samples is None:
             files = cfg.data if isinstance(cfg.data, tuple) else (cfg.data,)
             train_samples = [s for f in files
@@ -221,9 +424,16 @@ class Trainer:
         self.val_ds = KeypointDataset(val_samples, cfg.augment_spec(False), cfg.target_spec(),
                                       cfg.seed) if val_samples else None
         self.spec = cfg.spec()
-        self.model = UGVKPNet(self.spec)
+        self.model = UGVKPNet(self.spec).to(self.device)
         if cfg.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
+        self.net: torch.nn.Module = self.model
+        if self.sync.active:
+            from torch.nn.parallel import DistributedDataParallel
+
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.net = DistributedDataParallel(self.model, device_ids=ids)
+        self.scaler = torch.amp.GradScaler("cuda") if self.prec.grad_scaler else None
         if cfg.optimizer == "adamw":
             self.opt: torch.optim.Optimizer = torch.optim.AdamW(
                 self.model.parameters(), lr=cfg.base_lr, weight_decay=cfg.wd)
@@ -243,12 +453,34 @@ class Trainer:
         self.best = math.inf
         self.epoch_loss: list[float] = []
         self.epoch_parts: list[tuple[float, float]] = []
+        self.segments: list[dict] = []
         if resume and cfg.init:
             raise ValueError("give either resume (continue a run) or init (start from weights)")
         if resume:
             self._load(resume)
         elif cfg.init:
             self._init_weights(cfg.init)
+        self.segments.append(self._segment(resume))
+        if self.sync.is_main:
+            log.info("precision: %s (%s)%s", self.prec.label(), self.prec.reason,
+                     f"; {self.sync.world_size} processes (DDP, {self.sync.world_size} x batch "
+                     f"{cfg.batch // self.sync.world_size})" if self.sync.active else "")
+
+    def _segment(self, resume: str | None) -> dict:
+        """The record of this start (or resume): where it began, on what, how it computes."""
+        cfg = self.cfg
+        files = cfg.data if isinstance(cfg.data, tuple) else (cfg.data,)
+        name = cpu_name()
+        if self.device.type == "cuda":
+            name = torch.cuda.get_device_name(self.device)
+        return {"from_epoch": self.epoch, "from_batch": self.next_batch, "from_step": self.step,
+                "from_elapsed_min": round(self.elapsed / 60, 2),
+                "precision": self.prec.autocast, "channels_last": self.prec.channels_last,
+                "device": str(self.device), "device_name": name,
+                "world_size": self.sync.world_size, "reason": self.prec.reason,
+                "data": list(files), "val": cfg.val, "time_limit_min": cfg.time_limit_min,
+                "resumed_from": resume, "init": cfg.init,
+                "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
     # ------------------------------------------------------------------ schedule / data
     def lr_at(self, step: int) -> float:
@@ -283,35 +515,73 @@ class Trainer:
 
     # ------------------------------------------------------------------ checkpoints
     def _state(self) -> dict:
-        return {"model": self.model.state_dict(), "optimizer": self.opt.state_dict(),
+        """The checkpoint: CPU tensors only (it resumes on a CPU or a CUDA machine alike)."""
+        return {"model": _to_cpu(self.model.state_dict()),
+                "optimizer": _to_cpu(self.opt.state_dict()),
                 "plateau": self.plateau.state_dict(), "spec": self.spec.to_dict(),
                 "config": asdict(self.cfg), "target": asdict(self.cfg.target_spec()),
                 "epoch": self.epoch, "next_batch": self.next_batch, "step": self.step,
                 "elapsed_s": self.elapsed, "history": self.history, "best": self.best,
                 "epoch_loss": self.epoch_loss, "epoch_parts": self.epoch_parts,
-                "torch_rng": torch.get_rng_state()}
+                "torch_rng": torch.get_rng_state(), "precision": self.prec.to_dict(),
+                "segments": self.segments,
+                "scaler": self.scaler.state_dict() if self.scaler is not None else None}
 
     def save(self, name: str = "last.pt") -> Path:
+        """Write ``out/name`` atomically (rank 0 only; other ranks return the path)."""
         path = self.out / name
+        if not self.sync.is_main:
+            return path
         tmp = path.with_suffix(".tmp")
         torch.save(self._state(), tmp)
         tmp.replace(path)
         return path
 
     def _load(self, path: str) -> None:
+        """Continue the run of checkpoint ``path`` (map_location="cpu": a checkpoint of a CUDA
+        run resumes on the CPU, and a CPU one on CUDA, the tensors moving to this device)."""
         ck = torch.load(path, map_location="cpu", weights_only=False)
         if KPNetSpec.from_dict(ck["spec"]) != self.spec:
             raise ValueError(f"checkpoint {path} has another architecture than this config")
+        old = ck.get("config", {})
+        if old.get("optimizer", self.cfg.optimizer) != self.cfg.optimizer:
+            raise ValueError(f"checkpoint {path} was trained with {old['optimizer']}, not "
+                             f"{self.cfg.optimizer}: start a new run with init instead")
+        if ck["next_batch"] and old.get("batch", self.cfg.batch) != self.cfg.batch:
+            raise ValueError(f"checkpoint {path} stopped mid-epoch with batch {old['batch']}; "
+                             f"resume with that batch, not {self.cfg.batch}")
         self.model.load_state_dict(ck["model"])
         self.opt.load_state_dict(ck["optimizer"])
         self.plateau.load_state_dict(ck["plateau"])
+        if self.scaler is not None and ck.get("scaler"):
+            self.scaler.load_state_dict(ck["scaler"])
         self.epoch, self.next_batch, self.step = ck["epoch"], ck["next_batch"], ck["step"]
         self.elapsed, self.history, self.best = ck["elapsed_s"], ck["history"], ck["best"]
         self.epoch_loss = list(ck.get("epoch_loss", []))
         self.epoch_parts = [tuple(p) for p in ck.get("epoch_parts", [])]
+        self.segments = [dict(seg) for seg in ck.get("segments") or [_legacy_segment(ck)]]
         torch.set_rng_state(ck["torch_rng"])
+        if not self.sync.is_main:
+            return
         log.info("resumed %s at epoch %d batch %d (%.1f min trained)", path, self.epoch,
                  self.next_batch, self.elapsed / 60)
+        old_data = old.get("data")
+        old_data = list(old_data) if isinstance(old_data, (list, tuple)) else [old_data]
+        new_data = list(self.cfg.data) if isinstance(self.cfg.data, tuple) else [self.cfg.data]
+        if old_data != new_data or old.get("val") != self.cfg.val:
+            log.info("resume reads other files: data %s (was %s), val %s (was %s)", new_data,
+                     old_data, self.cfg.val, old.get("val"))
+        if self.cfg.time_limit_min:
+            left = self.cfg.time_limit_min - self.elapsed / 60
+            log.info("time limit %.1f min for the whole run: %.1f min left",
+                     self.cfg.time_limit_min, left)
+            if left <= 0:
+                log.warning("the time limit is already reached: give a larger time_limit_min "
+                            "(--time-limit-min is the total, the %.1f trained minutes included)",
+                            self.elapsed / 60)
+        if self.epoch >= self.cfg.epochs:
+            log.warning("the checkpoint is at epoch %d of epochs=%d: nothing to train (give more"
+                        " --epochs)", self.epoch, self.cfg.epochs)
 
     def _init_weights(self, path: str) -> None:
         """Start from the model weights of checkpoint ``path`` (a fine-tune): the optimizer,
@@ -320,8 +590,9 @@ class Trainer:
         if KPNetSpec.from_dict(ck["spec"]) != self.spec:
             raise ValueError(f"checkpoint {path} has another architecture than this config")
         self.model.load_state_dict(ck["model"])
-        log.info("initialised from the weights of %s (%.1f min trained there)", path,
-                 ck.get("elapsed_s", 0.0) / 60)
+        if self.sync.is_main:
+            log.info("initialised from the weights of %s (%.1f min trained there)", path,
+                     ck.get("elapsed_s", 0.0) / 60)
 
     def _write_log(self) -> None:
         with open(self.out / "log.csv", "w", newline="") as f:
@@ -330,93 +601,120 @@ class Trainer:
             for row in self.history:
                 w.writerow(row)
         (self.out / "log.json").write_text(json.dumps(
-            {"config": asdict(self.cfg), "spec": self.spec.to_dict(), "epochs": self.history},
-            indent=1))
+            {"config": asdict(self.cfg), "spec": self.spec.to_dict(),
+             "precision": self.prec.to_dict(), "segments": self.segments,
+             "epochs": self.history}, indent=1))
 
     # ------------------------------------------------------------------ loop
     def run(self, progress: bool = True) -> dict:
         from tqdm import tqdm
 
         cfg = self.cfg
+        sync = self.sync
         limit_s = cfg.time_limit_min * 60 if cfg.time_limit_min else math.inf
         t_start = time.monotonic() - self.elapsed
-        stop = False
+        stop = self.elapsed > limit_s
+        cuda = self.device.type == "cuda"
         while self.epoch < cfg.epochs and not stop:
             self.train_ds.set_epoch(self.epoch)
             idx = self.epoch_indices(self.epoch)[self.next_batch * cfg.batch:
                                                  self.steps_per_epoch * cfg.batch]
+            if sync.active:  # this rank's slice of every global batch
+                idx = shard_steps(idx, cfg.batch, sync.rank, sync.world_size)
             loader = DataLoader(torch.utils.data.Subset(self.train_ds, idx.tolist()),
-                                batch_size=cfg.batch, shuffle=False, num_workers=cfg.workers,
-                                drop_last=True)
+                                batch_size=cfg.batch // sync.world_size, shuffle=False,
+                                num_workers=cfg.workers, drop_last=True, pin_memory=cuda)
             bg = background_fraction(self.epoch, cfg.bg_start, cfg.bg_step)
-            gen = torch.Generator().manual_seed(cfg.seed * 1000003 + self.epoch * 7877
-                                                + self.next_batch)
-            bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{cfg.epochs}", disable=not progress,
-                       initial=self.next_batch, total=self.steps_per_epoch, dynamic_ncols=True)
-            self.model.train()
+            gen = torch.Generator(device=self.device).manual_seed(
+                cfg.seed * 1000003 + self.epoch * 7877 + self.next_batch + 7919 * sync.rank)
+            bar = tqdm(loader, desc=f"epoch {self.epoch + 1}/{cfg.epochs}",
+                       disable=not (progress and sync.is_main), initial=self.next_batch,
+                       total=self.steps_per_epoch, dynamic_ncols=True)
+            self.net.train()
             for x, hm_t, paf_t in bar:
                 for g in self.opt.param_groups:
                     g["lr"] = self.lr_at(self.step)
+                x = x.to(self.device, non_blocking=cuda)
+                hm_t = hm_t.to(self.device, non_blocking=cuda)
+                paf_t = paf_t.to(self.device, non_blocking=cuda)
                 if cfg.channels_last:
-                    x = x.to(memory_format=torch.channels_last)
-                with _autocast(cfg.bf16):
-                    outs = self.model(x)
+                    x = x.contiguous(memory_format=torch.channels_last)
+                with self.prec.context():
+                    outs = self.net(x)
                 loss, parts = kpnet_loss(outs, hm_t, paf_t, bg, w_paf=cfg.w_paf, generator=gen)
                 if not torch.isfinite(loss):
                     raise FloatingPointError(f"loss is {float(loss)} at step {self.step}")
                 self.opt.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.model.parameters(), 5.0)
-                self.opt.step()
+                if self.scaler is not None:  # fp16: scaled backward, unscale before clipping
+                    self.scaler.scale(loss).backward()
+                    self.scaler.unscale_(self.opt)
+                    torch.nn.utils.clip_grad_norm_(self.model.parameters(), 5.0)
+                    self.scaler.step(self.opt)
+                    self.scaler.update()
+                else:
+                    loss.backward()
+                    torch.nn.utils.clip_grad_norm_(self.model.parameters(), 5.0)
+                    self.opt.step()
                 self.step += 1
                 self.next_batch += 1
-                self.epoch_loss.append(float(loss.detach()))
-                self.epoch_parts.append((parts["hm"], parts["paf"]))
-                bar.set_postfix(loss=f"{self.epoch_loss[-1]:.4f}", hm=f"{parts['hm']:.4f}",
-                                paf=f"{parts['paf']:.4f}")
-                self.elapsed = time.monotonic() - t_start
+                # losses averaged over the ranks; the clock is rank 0's (one schedule for all)
+                l_all, hm_all, paf_all, self.elapsed = sync.step_stats(
+                    float(loss.detach()), parts["hm"], parts["paf"], time.monotonic() - t_start)
+                self.epoch_loss.append(l_all)
+                self.epoch_parts.append((hm_all, paf_all))
+                bar.set_postfix(loss=f"{l_all:.4f}", hm=f"{hm_all:.4f}", paf=f"{paf_all:.4f}")
                 if self.elapsed > limit_s:
                     stop = True
                     break
             bar.close()
-            if stop and self.next_batch < self.steps_per_epoch:
+            if stop and self.next_batch < self.steps_per_epoch and sync.is_main:
                 log.info("time limit reached in epoch %d at batch %d: closing the epoch early",
                          self.epoch + 1, self.next_batch)
             self._end_epoch(bg)
-        self.elapsed = time.monotonic() - t_start
+        self.elapsed = sync.broadcast_float(time.monotonic() - t_start)
         self.save()
+        sync.barrier()
         return self.history[-1] if self.history else {}
 
     def _end_epoch(self, bg: float) -> None:
+        sync = self.sync
+        sync.sync_buffers(self.model)
+        diverged = sync.max_divergence(self.model)
+        if diverged != 0.0:
+            raise RuntimeError(f"DDP ranks hold different weights after epoch {self.epoch + 1} "
+                               f"(max difference {diverged:.3g})")
         row: dict = {"epoch": self.epoch + 1, "steps": self.step,
                      "samples_seen": self.step * self.cfg.batch,
                      "lr": self.opt.param_groups[0]["lr"], "bg_fraction": bg,
                      "train_loss": float(np.mean(self.epoch_loss)) if self.epoch_loss else None}
-        if self.val_ds is not None:
-            v = validate(self.model, self.val_ds, self.cfg.val_limit, self.cfg.bf16,
-                         self.cfg.channels_last)
-            row.update(v)
-            if self.cfg.optimizer == "sgd":
-                self.plateau.step(v["val_loss"])
-        elif self.cfg.optimizer == "sgd":
-            self.plateau.step(row["train_loss"])
+        key = row["train_loss"]  # the same on every rank (step_stats averages over the ranks)
+        if self.val_ds is not None:  # rank 0 validates and tells the others its loss
+            if sync.is_main:
+                row.update(validate(self.model, self.val_ds, self.cfg.val_limit, self.prec,
+                                    self.cfg.channels_last))
+            key = sync.broadcast_float(row.get("val_loss"))
+        if self.cfg.optimizer == "sgd" and key is not None:
+            self.plateau.step(key)
         row["elapsed_min"] = round(self.elapsed / 60, 2)
         if self.epoch_parts:
             row["train_hm"] = float(np.mean([p[0] for p in self.epoch_parts]))
             row["train_paf"] = float(np.mean([p[1] for p in self.epoch_parts]))
+        row.update(precision=self.prec.autocast, device=self.device.type,
+                   world_size=sync.world_size)
         self.history.append(row)
         self.epoch += 1
         self.next_batch = 0
         self.epoch_loss = []
         self.epoch_parts = []
-        self._write_log()
+        if sync.is_main:
+            self._write_log()
         self.save()
-        key = row.get("val_loss", row["train_loss"])
         if key is not None and key < self.best:
             self.best = key
             self.save("best.pt")
-        log.info("epoch %d: %s", row["epoch"], json.dumps(
-            {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
+        if sync.is_main:
+            log.info("epoch %d: %s", row["epoch"], json.dumps(
+                {k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}))
 
 
 def load_checkpoint_model(path: str | Path) -> tuple[UGVKPNet, dict]:
@@ -428,3 +726,63 @@ def load_checkpoint_model(path: str | Path) -> tuple[UGVKPNet, dict]:
     model.load_state_dict(ck["model"])
     model = model.to(memory_format=torch.contiguous_format).eval()
     return model, ck
+
+
+def _legacy_segment(ck: dict) -> dict:
+    """The segment record of a checkpoint written before segments were kept (inferred)."""
+    cfg = ck.get("config", {})
+    data = cfg.get("data")
+    return {"from_epoch": 0, "from_batch": 0, "from_step": 0, "from_elapsed_min": 0.0,
+            "precision": "bf16" if cfg.get("bf16", True) else "fp32",
+            "channels_last": cfg.get("channels_last", True), "device": "cpu",
+            "device_name": None, "world_size": 1,
+            "reason": "not recorded (a checkpoint of older code): inferred from its bf16 switch",
+            "data": list(data) if isinstance(data, (list, tuple)) else [data],
+            "val": cfg.get("val"), "time_limit_min": cfg.get("time_limit_min"),
+            "resumed_from": None, "init": cfg.get("init"), "started_utc": None}
+
+
+def checkpoint_precision(ck: dict) -> dict:
+    """How a checkpoint's run computed: {"precision", "device", "world_size", "reason",
+    "history": [{"from_epoch", "precision", "device", "world_size"}, ...]} (the last start or
+    resume first; inferred from the bf16 switch for checkpoints of older code)."""
+    segs = ck.get("segments") or [_legacy_segment(ck)]
+    last = segs[-1]
+    return {"precision": last["precision"], "device": last["device"],
+            "world_size": last["world_size"], "reason": last["reason"],
+            "history": [{k: seg.get(k) for k in ("from_epoch", "precision", "device",
+                                                 "world_size")} for seg in segs]}
+
+
+def checkpoint_config(path: str | Path) -> dict:
+    """The TrainConfig fields saved in checkpoint ``path`` (as a dict)."""
+    ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    if "config" not in ck:
+        raise ValueError(f"{path} is not a training checkpoint (no 'config')")
+    return dict(ck["config"])
+
+
+def config_for_resume(path: str | Path, given: TrainConfig,
+                      replace: set[str] | frozenset[str] = frozenset()) -> TrainConfig:
+    """The config that resumes checkpoint ``path``: the checkpoint's own, except
+
+    - the fields named in ``replace`` (the options given on the command line: other --data,
+      --val, --epochs, --time-limit-min, --lr, ...) and the :data:`MACHINE_FIELDS` (device,
+      precision, threads, ...), which come from ``given``;
+    - fields the checkpoint's code did not have, which come from ``given``;
+    - ``out``: ``given.out`` when replaced, else the checkpoint's folder;
+    - ``init``: dropped (a resume continues the run; the run's init stays in its segments).
+    """
+    known = {f.name for f in fields(TrainConfig)}
+    unknown = set(replace) - known
+    if unknown:
+        raise ValueError(f"not TrainConfig fields: {sorted(unknown)}")
+    old = {k: v for k, v in checkpoint_config(path).items() if k in known}
+    merged = asdict(given)
+    for k, v in old.items():
+        if k not in replace and k not in MACHINE_FIELDS:
+            merged[k] = v
+    if "out" not in replace:
+        merged["out"] = str(Path(path).parent)
+    merged["init"] = None
+    return TrainConfig(**merged)
