@@ -293,3 +293,14 @@ def test_real_labels_load_and_check_clean() -> None:
     rep = check_coco_keypoints(REAL)
     assert rep.ok and rep.usable_annotations == 4
     assert rep.category["order"] == ["k1", "k2", "k3", "k4"]
+
+
+def test_docs_list_the_aliases() -> None:
+    """docs/data.md's alias table is KEYPOINT_ALIASES."""
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "data.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in doc.splitlines():
+        if line.startswith("| k") and "`" in line:
+            corner, names = line.strip("|").split("|")[:2]
+            rows[corner.split()[0]] = tuple(names.replace("`", " ").split())
+    assert rows == KEYPOINT_ALIASES
