@@ -227,9 +227,11 @@ class Scenario:
         camera = None
         if p.perception == "rendered":
             camera = SimulatedCamera(true_scene, seed=p.seed, kind=p.kind)
+        # synthetic corners carry no systematic error: the calibration's covariance has none
+        bias = {"calibration_bias_px": 0.0} if p.perception == "synthetic" else {}
         system = RecoverySystem(c, tracker=p.tracker, controller=p.controller,
                                 detector=self.detector, control_period=1.0 / p.camera_rate_hz,
-                                actuation_delay=0.05, solver_deadline_s=None)
+                                actuation_delay=0.05, solver_deadline_s=None, **bias)
         if p.calibration == "mount":
             system.set_calibration(Calibration(invert_transform(mount_scene.T_cam_world), 0.0, 0))
         self.system = system

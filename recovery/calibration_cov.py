@@ -10,7 +10,10 @@ tracker covariance says so (issue 14, finding 9). This module gives that error a
   mean pixels of n frames, so the covariance is the sandwich ``A S A^T`` with
   ``A = (H^T H)^-1 H^T``, ``H`` the Jacobian of the docked UGV's corner pixels with respect to
   ``delta`` and ``S`` the covariance of the mean pixels: the frames' own scatter per coordinate
-  (not below the scatter pooled over all 8, nor below ``floor_px``) over n. A bad detection
+  (not below the scatter pooled over all 8, nor below ``floor_px``) over n, plus ``bias_px^2``
+  for the detector's systematic error, which is the same in every frame of the static scene and
+  does not average out (the shipped detector on rendered frames scatters 0.05-0.7 px between
+  frames, yet its calibrations are off by what 1 px per coordinate explains). A bad detection
   among the frames inflates its coordinate's scatter about as much as it moves the mean.
 - :func:`world_pose_covariance`: the 3x3 covariance of (x, y, yaw) in F^W that a calibration
   error of that covariance causes for a UGV at (x, y, yaw): the ground-plane pose that
@@ -67,8 +70,8 @@ def _camera_jacobian(scene: Scene, T_world_ugv: FloatArray) -> FloatArray:
     return H
 
 
-def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: float = 0.5
-                           ) -> FloatArray:
+def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: float = 0.5,
+                           bias_px: float = 0.0) -> FloatArray:
     """6x6 covariance of the calibrated camera pose (see the module docstring).
 
     Args:
@@ -76,6 +79,9 @@ def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: flo
         scene: the *calibrated* scene (its ``T_cam_world`` from the calibration).
         floor_px: the per-coordinate standard deviation assumed at least (px), so that a few
             frames that happen to agree do not claim a perfect calibration.
+        bias_px: standard deviation of the detector's systematic per-coordinate error (px):
+            the part of a corner's error that is the same in every frame of a static scene, so
+            averaging frames does not shrink it.
     """
     px = np.asarray(corner_pixels, float).reshape(-1, 8)
     px = px[np.all(np.isfinite(px), axis=1)]
@@ -87,7 +93,7 @@ def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: flo
     # a corner with a bad frame keeps its own, larger one
     var = px.var(axis=0, ddof=1) if n > 1 else np.zeros(8)
     var = np.maximum(np.maximum(var, var.mean()), floor_px ** 2)
-    S = np.diag(var / n)
+    S = np.diag(var / n + bias_px ** 2)
     H = _camera_jacobian(scene, np.eye(4))   # the docked UGV is F^W
     A = np.linalg.pinv(H)
     cov = A @ S @ A.T

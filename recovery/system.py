@@ -135,6 +135,11 @@ class RecoverySystem:
         max_future_s: a frame stamped more than this after the control clock is dropped (s).
         max_dropped_frames: this many frames in a row dropped for their stamp (or as too old)
             make the supervisor HOLD.
+        calibration_bias_px: the detector's systematic corner error (px, per coordinate) that
+            averaging the static CALIBRATE frames does not remove; it enters the calibration's
+            covariance. 1.0 px: measured on rendered runs with the shipped detector (the
+            calibration error's Mahalanobis distance, replay NEES); 0 for unbiased corners
+            (the simulation's synthetic perception).
     """
 
     def __init__(self, config: Config, calibration: Calibration | None = None, *,
@@ -144,7 +149,7 @@ class RecoverySystem:
                  control_period: float = 0.1, actuation_delay: float = 0.0,
                  solver_deadline_s: float | None = 0.05,
                  calibration_gate_px: float = 40.0, max_future_s: float = 0.5,
-                 max_dropped_frames: int = 5) -> None:
+                 max_dropped_frames: int = 5, calibration_bias_px: float = 1.0) -> None:
         from guidance.factory import make_controller
 
         self.config = config
@@ -164,6 +169,10 @@ class RecoverySystem:
             raise ValueError(f"max_dropped_frames must be >= 1, got {max_dropped_frames}")
         self.max_future_s = float(max_future_s)
         self.max_dropped_frames = int(max_dropped_frames)
+        if not (math.isfinite(calibration_bias_px) and calibration_bias_px >= 0):
+            raise ValueError(f"calibration_bias_px must be finite and >= 0, got "
+                             f"{calibration_bias_px}")
+        self.calibration_bias_px = float(calibration_bias_px)
         self.controller_kind = controller
         self.calibration_frames = calibration_frames
         self.use_roi = use_roi
@@ -365,7 +374,7 @@ class RecoverySystem:
                 frames = np.stack(self._calibration_px)
                 self.set_calibration(calibrate(frames, self.scene))
                 self.calibration_cov = calibration_covariance(
-                    frames, self.scene)
+                    frames, self.scene, bias_px=self.calibration_bias_px)
             return "calibrating", {}, False
         if visible.sum() < 2:
             return "too few corners", {}, False
