@@ -304,3 +304,16 @@ def test_docs_list_the_aliases() -> None:
             corner, names = line.strip("|").split("|")[:2]
             rows[corner.split()[0]] = tuple(names.replace("`", " ").split())
     assert rows == KEYPOINT_ALIASES
+
+
+def test_several_four_point_categories(tmp_path: Path) -> None:
+    path = write_cvat_export(tmp_path)
+    d = json.loads(path.read_text())
+    d["categories"].append({"id": 2, "name": "marker", "keypoints": ["a", "b", "c", "d"]})
+    path.write_text(json.dumps(d))
+    ds = load_coco_keypoints(path)                       # the only one whose names map
+    np.testing.assert_allclose(ds.images[0].ugvs[0].keypoints, CORNERS)
+    d["categories"].append({"id": 3, "name": "other", "keypoints": ["k1", "k2", "k3", "k4"]})
+    path.write_text(json.dumps(d))
+    with pytest.raises(CocoError, match="several 4-keypoint categories"):
+        load_coco_keypoints(path)
