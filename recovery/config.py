@@ -3,9 +3,9 @@
 A configuration file is complete: every section and key of ``recovery/data/default.toml`` must be
 present (``ugv-recovery config`` prints the defaults to start from), except the few optional keys
 that have a default in their dataclass (``camera.model``, ``detector.providers``,
-``detector.sha256``), so older files keep loading. An unknown key, a missing key,
-a value of the wrong type or a physically impossible value raises :class:`ConfigError` with the
-dotted key in the message (``camera.fx: must be > 0, got -1``).
+``detector.sha256``, ``detector.zoom_*``), so older files keep loading. An unknown key, a
+missing key, a value of the wrong type or a physically impossible value raises
+:class:`ConfigError` with the dotted key in the message (``camera.fx: must be > 0, got -1``).
 
 Units are SI (metres, seconds) except where a key says otherwise (``_deg``, ``_px``, ``_hz``).
 """
@@ -91,7 +91,9 @@ class DetectorConfig:
     """Keypoint detector run time: model ("full" / "star" / a path; empty = shipped full),
     threads, input sizes (px); optional: onnxruntime execution providers in priority order
     (empty = CPU) and the model file's expected SHA-256 (empty = not checked, except the shipped
-    models, which are always checked)."""
+    models, which are always checked); the two-pass zoom of small UGVs in full-frame mode
+    (``zoom_small_px``: sqrt-area threshold in original px, 0 = off; ``zoom_factor``: upsampling
+    of the second pass, > 1; ``zoom_max_passes``: crops per frame; recovery.keypoints.zoom)."""
 
     model: str
     threads: int
@@ -101,6 +103,9 @@ class DetectorConfig:
     roi_input_height: int
     providers: tuple[str, ...] = ()
     sha256: str = ""
+    zoom_small_px: float = 0.0
+    zoom_factor: float = 2.0
+    zoom_max_passes: int = 3
 
 
 @dataclass(frozen=True)
@@ -318,6 +323,11 @@ def _check_physics(c: Config) -> None:
     _require(d.sha256 == "" or (len(d.sha256) == 64
                                 and all(ch in "0123456789abcdefABCDEF" for ch in d.sha256)),
              "detector.sha256", "must be empty or 64 hex digits", d.sha256)
+    _require(d.zoom_small_px >= 0, "detector.zoom_small_px", "must be >= 0 (0 = off)",
+             d.zoom_small_px)
+    _require(1 < d.zoom_factor <= 8, "detector.zoom_factor", "must lie in (1, 8]", d.zoom_factor)
+    _require(d.zoom_max_passes >= 1, "detector.zoom_max_passes", "must be >= 1",
+             d.zoom_max_passes)
     n = c.noise
     for name in ("corner_sigma_px", "accel_sigma", "yaw_accel_sigma", "slip_sigma",
                  "max_measurement_age_s"):

@@ -4,10 +4,15 @@ Per call: check the BGR uint8 image -> letterbox to the network input (full fram
 default; or a crop around a predicted region scaled to the smaller ROI input, 192 x 320 by default)
 -> ``session.run`` -> :class:`~recovery.keypoints.assembly.QuadAssembler` on the output grid -> map
 the corners back to the ORIGINAL image's pixels. No torch at run time.
+
+Full-frame mode can take a second look at small, far UGVs (two-pass zoom, off by default,
+:mod:`recovery.keypoints.zoom`): candidates under ``zoom_small_px`` are re-detected on a crop
+around them upsampled by ``zoom_factor`` (at most ``zoom_max_passes`` crops per frame).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -25,6 +30,14 @@ from recovery.keypoints.model import (
 )
 from recovery.keypoints.preprocess import Letterbox, check_image, grid_to_input, letterbox, roi_box
 from recovery.keypoints.types import DetectionResult, UgvDetection
+from recovery.keypoints.zoom import (
+    ZoomSettings,
+    merge_duplicates,
+    pick_replacement,
+    present_points,
+    same_ugv,
+    select_candidates,
+)
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +71,16 @@ class KeypointDetector:
             this onnxruntime build lacks raises ModelError.
         sha256: the model file's expected SHA-256 (hex); shipped models are always checked
             against recovery/data/models/SHA256SUMS.
+        zoom_small_px: two-pass zoom in full-frame mode (0 = off): after the full-frame pass,
+            each UGV whose quad is under this size (sqrt of its area, original px), or a partial
+            one (2-3 corners) whose corners span less, is detected again on a crop around it
+            (the ROI crop rule, ``roi_box``, with the same margins) at ``zoom_factor`` times the
+            full-frame input scale; the second pass's detection of that UGV (not cut by the crop
+            edge) replaces it when it is complete or scores higher; duplicates merge. At most
+            ``zoom_max_passes`` crops per frame, best-scoring candidates first. ROI calls that
+            are accepted are not zoomed (a fallback to full frame is). Timings of the passes:
+            "zoom_preprocess", "zoom_network", "zoom_assembly" (present whenever zoom is on);
+            counts in ``zoom_stats``.
     """
 
     def __init__(self, model_path: str | Path | None = None, threads: int = 2,
@@ -67,7 +90,8 @@ class KeypointDetector:
                  roi_min_margin_px: float = 16.0, roi_min_corners: int = 3,
                  roi_border_px: float = 4.0, roi_multiple: int = 32,
                  validate: bool = True, providers: tuple[str, ...] | list[str] | None = None,
-                 sha256: str | None = None) -> None:
+                 sha256: str | None = None, zoom_small_px: float = 0.0,
+                 zoom_factor: float = 2.0, zoom_max_passes: int = 3) -> None:
         self.session, self.info = open_session(model_path, threads, providers=providers,
                                                sha256=sha256)
         s = self.info.stride
@@ -96,6 +120,12 @@ class KeypointDetector:
             raise ValueError(f"roi_multiple {roi_multiple} must be a multiple of the stride {s}")
         self.roi_multiple = int(roi_multiple)
         self.threads = int(threads)
+        self.zoom = ZoomSettings(float(zoom_small_px), float(zoom_factor), zoom_max_passes)
+        #: running counts of the zoom: frames (full-frame calls with zoom on), candidates,
+        #: passes (crops run), replaced (candidates replaced), capped (candidates left unlooked
+        #: at by the pass cap), merged (detections dropped as duplicates)
+        self.zoom_stats = dict.fromkeys(("frames", "candidates", "passes", "replaced", "capped",
+                                         "merged"), 0)
         if validate:
             h, w = self.input_size
             self.run_network(np.zeros((1, 3, h, w), dtype=np.float32))
@@ -107,6 +137,9 @@ class KeypointDetector:
         c = detector_config
         kwargs.setdefault("providers", getattr(c, "providers", None) or None)
         kwargs.setdefault("sha256", getattr(c, "sha256", "") or None)
+        for name in ("zoom_small_px", "zoom_factor", "zoom_max_passes"):
+            if hasattr(c, name):
+                kwargs.setdefault(name, getattr(c, name))
         return cls(model_path=c.model or None, threads=c.threads,
                    input_size=(c.input_height, c.input_width),
                    roi_input_size=(c.roi_input_height, c.roi_input_width), **kwargs)
@@ -150,6 +183,8 @@ class KeypointDetector:
                     return result
                 rejected_ms = sum(result.timings_ms.values())
         result = self._run(image, None, self.input_size, return_maps)
+        if self.zoom.enabled:
+            result = self._zoom(image, result, full_scale)
         if rejected_ms is not None:
             result.timings_ms["roi_rejected"] = rejected_ms
         return result
@@ -175,14 +210,62 @@ class KeypointDetector:
         return UgvDetection(corners=corners, present=det.present, inferred=det.inferred,
                             scores=det.scores, score=det.score)
 
+    def _zoom(self, image: np.ndarray, result: DetectionResult, full_scale: float
+              ) -> DetectionResult:
+        """The second passes on the small candidates of a full-frame result (class doc)."""
+        t_start = time.perf_counter()
+        h, w = image.shape[:2]
+        ugvs = list(result.ugvs)
+        zoomed = [False] * len(ugvs)
+        stats = self.zoom_stats
+        stats["frames"] += 1
+        times = {"zoom_preprocess": 0.0, "zoom_network": 0.0, "zoom_assembly": 0.0}
+        candidates = select_candidates(ugvs, self.zoom.small_px)
+        stats["candidates"] += len(candidates)
+        passes = 0
+        for n, i in enumerate(candidates):
+            if any(zoomed[k] and same_ugv(ugvs[k], ugvs[i]) for k in range(len(ugvs))):
+                continue  # already seen by an earlier pass: merged below
+            if passes >= self.zoom.max_passes:
+                stats["capped"] += len(candidates) - n
+                break
+            plan = roi_box(present_points(ugvs[i]), w, h, self.roi_input_size[1],
+                           self.roi_input_size[0], full_scale * self.zoom.factor,
+                           self.info.stride, self.roi_margin, self.roi_min_margin_px,
+                           full_input=self.input_size if self.info.dynamic_hw else None,
+                           multiple=self.roi_multiple)
+            if plan is None:
+                continue
+            box, size = plan
+            second = self._run(image, box, size, False)
+            passes += 1
+            for k in ("preprocess", "network", "assembly"):
+                times["zoom_" + k] += second.timings_ms[k]
+            whole = [z for z in second.ugvs if not self._cut(z, box, w, h)]
+            better = pick_replacement(ugvs[i], whole)
+            if better is not None:
+                ugvs[i], zoomed[i] = better, True
+                stats["replaced"] += 1
+        stats["passes"] += passes
+        merged = merge_duplicates(ugvs, zoomed) if any(zoomed) else ugvs
+        stats["merged"] += len(ugvs) - len(merged)
+        spent = 1e3 * (time.perf_counter() - t_start)
+        times["zoom_assembly"] += max(spent - sum(times.values()), 0.0)  # selection and merge
+        return dataclasses.replace(result, ugvs=tuple(merged),
+                                   timings_ms={**result.timings_ms, **times})
+
+    def _cut(self, det: UgvDetection, box: tuple[int, int, int, int], w: int, h: int) -> bool:
+        """A seen corner within ``roi_border_px`` of a crop edge that is not an image edge."""
+        x0, y0, x1, y1 = box
+        seen = det.corners[det.visible_mask()]
+        b = self.roi_border_px
+        cut = ((x0 > 0) & (seen[:, 0] < x0 + b)) | ((y0 > 0) & (seen[:, 1] < y0 + b)) \
+            | ((x1 < w) & (seen[:, 0] > x1 - 1 - b)) | ((y1 < h) & (seen[:, 1] > y1 - 1 - b))
+        return bool(cut.any())
+
     def _roi_accepted(self, result: DetectionResult, box: tuple[int, int, int, int],
                       w: int, h: int) -> bool:
         best = result.best
         if best is None or best.visible_mask().sum() < self.roi_min_corners:
             return False
-        x0, y0, x1, y1 = box
-        seen = best.corners[best.visible_mask()]
-        b = self.roi_border_px
-        cut = ((x0 > 0) & (seen[:, 0] < x0 + b)) | ((y0 > 0) & (seen[:, 1] < y0 + b)) \
-            | ((x1 < w) & (seen[:, 0] > x1 - 1 - b)) | ((y1 < h) & (seen[:, 1] > y1 - 1 - b))
-        return not bool(cut.any())
+        return not self._cut(best, box, w, h)

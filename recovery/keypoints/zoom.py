@@ -1,0 +1,136 @@
+"""Two-pass zoom for small, far UGVs (full-frame mode): which candidates get a second look, which
+second-look detection replaces them, and how duplicates merge. Pure numpy on
+:class:`~recovery.keypoints.types.UgvDetection` in ORIGINAL-image pixels; the detector runs the
+crops (its ROI crop machinery, ``preprocess.roi_box`` + ``letterbox(crop=...)``).
+
+At stride 8 a UGV under ~20 px (sqrt of its quad's area) spans 2-3 output cells: its corner
+peaks merge or drop below the threshold, and IoU > 0.8 needs sub-pixel corners. Re-running the
+network on a crop around such a candidate, upsampled by ``factor``, gives it 2x the cells.
+
+    select_candidates -> (per candidate, at most ``max_passes``: crop, network, assembly)
+    -> pick_replacement -> merge_duplicates
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from recovery.keypoints.types import UgvDetection
+
+
+@dataclass(frozen=True)
+class ZoomSettings:
+    """small_px: candidates whose quad is smaller than this (sqrt of the area, original px), or
+    partial candidates (2-3 corners) whose corners span less than this (larger side of their
+    box), get a second pass; 0 = off. factor: upsampling of the second pass relative to the
+    full-frame input scale (> 1). max_passes: at most this many second passes per frame."""
+
+    small_px: float = 0.0
+    factor: float = 2.0
+    max_passes: int = 3
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.small_px) and self.small_px >= 0):
+            raise ValueError(f"zoom_small_px must be >= 0 (0 = off), got {self.small_px}")
+        if not (np.isfinite(self.factor) and 1.0 < self.factor <= 8.0):
+            raise ValueError(f"zoom_factor must lie in (1, 8], got {self.factor}")
+        if int(self.max_passes) != self.max_passes or self.max_passes < 1:
+            raise ValueError(f"zoom_max_passes must be an integer >= 1, got {self.max_passes}")
+
+    @property
+    def enabled(self) -> bool:
+        return self.small_px > 0
+
+
+def present_points(det: UgvDetection) -> np.ndarray:
+    """(n, 2) the present corners (seen or inferred), original px."""
+    return det.corners[det.present]
+
+
+def quad_size_px(det: UgvDetection) -> float:
+    """sqrt of the area of a 4-corner detection (px); NaN with fewer corners."""
+    if det.n_present < 4:
+        return float("nan")
+    x, y = det.corners[:, 0], det.corners[:, 1]
+    return float(np.sqrt(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2))
+
+
+def span_px(det: UgvDetection) -> float:
+    """Larger side of the box of the present corners (px)."""
+    p = present_points(det)
+    return float(np.max(p.max(axis=0) - p.min(axis=0))) if len(p) else float("nan")
+
+
+def is_small(det: UgvDetection, small_px: float) -> bool:
+    """A zoom candidate: a complete quad under ``small_px`` (sqrt area), or a partial one (2-3
+    corners) whose corners span less than ``small_px``."""
+    if det.n_present >= 4:
+        return quad_size_px(det) < small_px
+    return det.n_present >= 2 and span_px(det) < small_px
+
+
+def select_candidates(ugvs: tuple[UgvDetection, ...] | list[UgvDetection],
+                      small_px: float) -> list[int]:
+    """Indices of the zoom candidates, best score first (the pass cap keeps the likeliest)."""
+    idx = [i for i, u in enumerate(ugvs) if is_small(u, small_px)]
+    return sorted(idx, key=lambda i: -ugvs[i].score)
+
+
+def _box(det: UgvDetection, pad_frac: float, pad_min_px: float) -> np.ndarray:
+    p = present_points(det)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    pad = max(pad_frac * float(np.max(hi - lo)), pad_min_px)
+    return np.concatenate([lo - pad, hi + pad])
+
+
+def covers(outer: UgvDetection, inner: UgvDetection, pad_frac: float = 0.25,
+           pad_min_px: float = 3.0, min_span_ratio: float = 1 / 3) -> bool:
+    """All present corners of ``inner`` lie in the box of ``outer``'s corners grown by
+    ``pad_frac`` of its larger side (at least ``pad_min_px``), and ``inner`` spans at least
+    ``min_span_ratio`` of ``outer``: the same UGV, or a piece of it (not a far UGV that happens
+    to lie inside a near one's box)."""
+    p = present_points(inner)
+    if not len(p) or span_px(inner) < min_span_ratio * span_px(outer):
+        return False
+    b = _box(outer, pad_frac, pad_min_px)
+    return bool(np.all((p >= b[:2]) & (p <= b[2:])))
+
+
+def same_ugv(a: UgvDetection, b: UgvDetection) -> bool:
+    """One covers the other (a partial piece inside a complete quad, or two looks of one UGV)."""
+    return covers(a, b) or covers(b, a)
+
+
+def priority(det: UgvDetection) -> tuple[bool, float]:
+    """Complete first, then score."""
+    return det.n_present >= 4, det.score
+
+
+def pick_replacement(candidate: UgvDetection, zoomed: list[UgvDetection]) -> UgvDetection | None:
+    """The second-pass detection that replaces ``candidate``: of those that are the same UGV
+    (:func:`same_ugv`), the best by :func:`priority`, if it is complete or scores higher than
+    the candidate; else None (the candidate stays)."""
+    same = [z for z in zoomed if same_ugv(z, candidate)]
+    if not same:
+        return None
+    best = max(same, key=priority)
+    if best.n_present >= 4 or best.score > candidate.score:
+        return best
+    return None
+
+
+def merge_duplicates(ugvs: list[UgvDetection], zoomed: list[bool]) -> list[UgvDetection]:
+    """Drop detections that are the same UGV (:func:`same_ugv`) as a better one (complete first,
+    then the second-pass one, then score), where one of the two came from a second pass
+    (full-frame detections among themselves are left as the assembler made them).
+    Returns the kept detections, best score first."""
+    order = sorted(range(len(ugvs)),
+                   key=lambda i: (ugvs[i].n_present >= 4, zoomed[i], ugvs[i].score), reverse=True)
+    kept: list[int] = []
+    for i in order:
+        if any((zoomed[i] or zoomed[k]) and same_ugv(ugvs[k], ugvs[i]) for k in kept):
+            continue
+        kept.append(i)
+    return sorted((ugvs[i] for i in kept), key=lambda d: -d.score)
