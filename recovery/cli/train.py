@@ -4,6 +4,20 @@ Default recipe (fast on CPUs): AdamW lr 2e-3, cosine, bf16 autocast, channels_la
 crops around the UGV. ``--optimizer sgd`` gives the paper's: SGD lr 0.5, momentum 0.9, weight
 decay 1e-4, lr halved when the validation loss plateaus for 5 epochs (batch 24, 400 epochs on
 whole frames in the paper: add ``--batch 24 --epochs 400 --crop none``).
+
+Devices: ``--device auto`` (CUDA when torch sees a GPU, else the CPU); ``--precision auto``
+picks bf16 autocast on a CPU with AMX and fp32 on one without (bf16 is 1.7x slower there), bf16
+on a GPU that has it, else fp16 with loss scaling; the choice and why are logged and kept in the
+checkpoint and the exported ONNX (train_config). Several processes (DistributedDataParallel;
+``--batch`` is the global batch, split over the processes)::
+
+    torchrun --nproc_per_node 2 -m recovery.kpnet.train_ddp --data ... --out ...
+
+Resume: ``ugv-recovery train --resume OUT/last.pt [--data ...] [--time-limit-min M] ...``
+continues the run (model, optimizer, epoch, elapsed time) with the checkpoint's recipe; the
+options given replace the checkpoint's (other data or validation files, more epochs, a new
+total time limit, another lr); --device, --precision, --threads and --workers are this
+machine's; --out defaults to the checkpoint's folder.
 """
 
 from __future__ import annotations
@@ -29,14 +43,16 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                help_text: str) -> argparse.ArgumentParser:
     p = sub.add_parser(name, help=help_text, description=__doc__,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", required=True, nargs="+",
-                   help="training COCO keypoint JSON file(s); several are concatenated")
+    p.add_argument("--data", nargs="+",
+                   help="training COCO keypoint JSON file(s); several are concatenated "
+                        "(required, except with --resume: then the checkpoint's by default)")
     p.add_argument("--val", help="validation COCO keypoint JSON (whole frames)")
     p.add_argument("--images", metavar="ROOT",
                    help="folder searched first for the images' file_name (then the JSON's "
                         "folder, its images/ and a CVAT export's root; docs/data.md)")
     p.add_argument("--model", choices=("full", "star"), default="full")
-    p.add_argument("--out", required=True, help="output folder (checkpoints, log.csv, log.json)")
+    p.add_argument("--out", help="output folder (checkpoints, log.csv, log.json); required, "
+                                 "except with --resume (default: the checkpoint's folder)")
     p.add_argument("--epochs", type=int, default=30)
     p.add_argument("--epoch-size", type=int, help="samples per epoch (default: the whole set)")
     p.add_argument("--batch", type=int, default=16)
@@ -46,7 +62,15 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--optimizer", choices=("adamw", "sgd"), default="adamw")
     p.add_argument("--lr", type=float, help="base lr (adamw 2e-3, sgd 0.5)")
     p.add_argument("--weight-decay", type=float, help="adamw 1e-2, sgd 1e-4 (authors: 4e-4)")
-    p.add_argument("--no-bf16", action="store_true", help="train in fp32")
+    p.add_argument("--no-bf16", action="store_true", help="train in fp32 (= --precision fp32)")
+    p.add_argument("--precision", choices=("auto", "bf16", "fp16", "fp32"), default="auto",
+                   help="autocast dtype; auto: bf16 on a CPU with AMX, fp32 without; on CUDA "
+                        "bf16 where supported, else fp16 (GradScaler)")
+    p.add_argument("--device", default="auto",
+                   help="cpu, cuda, cuda:N or auto (cuda when available)")
+    p.add_argument("--ddp", action="store_true",
+                   help="one process of a torchrun job (DistributedDataParallel; reads RANK, "
+                        "WORLD_SIZE, LOCAL_RANK; nccl on CUDA, gloo on the CPU)")
     p.add_argument("--no-channels-last", action="store_true")
     p.add_argument("--target", choices=("circle", "gaussian"), default="circle",
                    help="heatmap target: circle masks (paper) or Gaussians (authors' code)")
@@ -74,7 +98,50 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                         "and schedule (the architecture options must match it)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+    _record_given(p)
     return p
+
+
+def _record_given(p: argparse.ArgumentParser) -> None:
+    """Make ``p`` note in ``args._given`` which options the command line gave (a resume keeps
+    the checkpoint's value of the others): a second parse with every default suppressed."""
+    parse = p.parse_known_args
+
+    def parse_known_args(args=None, namespace=None):
+        ns, rest = parse(args, namespace)
+        saved = [(a, a.default) for a in p._actions]
+        try:
+            for a, _ in saved:
+                a.default = argparse.SUPPRESS
+            given, _ = parse(args, None)
+        finally:
+            for a, d in saved:
+                a.default = d
+        dests = {a.dest for a in p._actions}
+        ns._given = {k for k in vars(given) if k in dests}
+        return ns, rest
+
+    p.parse_known_args = parse_known_args  # type: ignore[method-assign]
+
+
+#: option dest -> TrainConfig field, where they differ
+_FIELD_OF = {"no_bf16": "bf16", "no_channels_last": "channels_last", "input": "input_hw",
+             "target": "target_kind", "no_isb": "isb", "no_mc": "mc", "no_ra": "ra",
+             "no_augment": "augment"}
+
+
+def _given_fields(args: argparse.Namespace) -> set[str]:
+    """TrainConfig fields set on the command line (``args._given`` from the parser; a
+    namespace made otherwise counts every option as given, i.e. replaces the whole recipe)."""
+    from dataclasses import fields
+
+    from recovery.kpnet.train import TrainConfig
+
+    known = {f.name for f in fields(TrainConfig)}
+    given = getattr(args, "_given", None)
+    if given is None:
+        given = set(vars(args))
+    return {_FIELD_OF.get(d, d) for d in given} & known
 
 
 def run(args: argparse.Namespace) -> int:
@@ -94,7 +161,16 @@ def run(args: argparse.Namespace) -> int:
         radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
         bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
         val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
-        augment=not args.no_augment, init=args.init, images=args.images)
+        augment=not args.no_augment, init=args.init, images=args.images,
+        precision=args.precision, device=args.device, ddp=args.ddp)
+    arg_err = _check_args(args)
+    if arg_err:
+        print(f"ugv-recovery train: {arg_err}", file=sys.stderr)
+        return 2
+    if args.resume:
+        from recovery.kpnet.train import config_for_resume
+
+        cfg = config_for_resume(args.resume, cfg, _given_fields(args))
     from recovery.coco import CocoError
 
     try:
@@ -103,6 +179,30 @@ def run(args: argparse.Namespace) -> int:
         print(f"ugv-recovery train: {exc}\n(`ugv-recovery data check FILE` lists every problem)",
               file=sys.stderr)
         return 2
-    last = trainer.run(progress=not args.no_progress)
-    print(json.dumps(last, sort_keys=True))
+    try:
+        last = trainer.run(progress=not args.no_progress)
+    finally:
+        if args.ddp:
+            from recovery.kpnet.distributed import shutdown
+
+            shutdown()
+    if trainer.sync.is_main:
+        print(json.dumps(last, sort_keys=True))
     return 0
+
+
+def _check_args(args: argparse.Namespace) -> str | None:
+    """Why the command line cannot run (None when it can): missing --data/--out, or --ddp
+    outside torchrun, or torchrun's several processes without --ddp."""
+    import os
+
+    if not args.resume and (not args.data or not args.out):
+        return "--data and --out are required (except with --resume)"
+    world = os.environ.get("WORLD_SIZE")
+    if args.ddp and world is None:
+        return ("--ddp runs under torchrun (RANK, WORLD_SIZE, LOCAL_RANK not set): "
+                "torchrun --nproc_per_node N -m recovery.kpnet.train_ddp ...")
+    if not args.ddp and world not in (None, "1"):
+        return (f"running as one of {world} torchrun processes without --ddp: each would train "
+                f"alone and write the same files; add --ddp")
+    return None

@@ -104,17 +104,20 @@ def export_onnx(model: UGVKPNet | torch.nn.Module, out: str | Path,
 def export_checkpoint(ckpt: str | Path, out: str | Path, opset: int = 17, dynamic: bool = True,
                       input_hw: tuple[int, int] | None = None) -> dict[str, float]:
     """Export a training checkpoint (``last.pt`` / ``best.pt``) with its training metadata."""
-    from recovery.kpnet.train import load_checkpoint_model
+    from recovery.kpnet.train import checkpoint_precision, load_checkpoint_model
 
     model, ck = load_checkpoint_model(ckpt)
     cfg = ck.get("config", {})
     hw = input_hw or tuple(cfg.get("input_hw", (360, 640)))
     hist = ck.get("history") or [{}]
+    prec = checkpoint_precision(ck)  # precision, device, world_size (+ per start / resume)
     meta = {"target": json.dumps(ck.get("target", {})),
             "epochs_trained": str(ck.get("epoch", "")),
             "train_minutes": f"{ck.get('elapsed_s', 0.0) / 60:.1f}",
-            "train_config": json.dumps({k: cfg.get(k) for k in (
+            "train_config": json.dumps({**{k: cfg.get(k) for k in (
                 "data", "optimizer", "batch", "crop", "seed", "epoch_size", "bg_start",
-                "bg_step")}),
+                "bg_step")}, "precision": prec["precision"], "device": prec["device"],
+                "world_size": prec["world_size"], "precision_reason": prec["reason"],
+                "precision_history": prec["history"]}),
             "last_val": json.dumps({k: v for k, v in hist[-1].items() if k.startswith("val")})}
     return export_onnx(model, out, hw, opset, dynamic, meta)
