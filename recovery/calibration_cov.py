@@ -52,22 +52,37 @@ def _perturbed_T_cam_world(T_world_cam: FloatArray, delta: FloatArray) -> FloatA
     return invert_transform(T_world_cam @ E)
 
 
-def _pixels(scene: Scene, T_cam_world: FloatArray, T_world_ugv: FloatArray) -> FloatArray:
-    px, _ = scene.camera.project(transform_points(T_cam_world @ T_world_ugv, scene.corners_ugv))
-    return np.asarray(px, float).reshape(-1)
+def _pixels_many(scene: Scene, T_cam_ugvs: list[FloatArray]) -> FloatArray:
+    """Corner pixels (k, 8) for k poses of the UGV in the camera frame, one projection call."""
+    pts = np.concatenate([transform_points(T, scene.corners_ugv) for T in T_cam_ugvs])
+    px, _ = scene.camera.project(pts)
+    return np.asarray(px, float).reshape(len(T_cam_ugvs), 8)
+
+
+_PERTURBED: dict[bytes, list[FloatArray]] = {}
+
+
+def _perturbed_cameras(T_cam_world: FloatArray) -> list[FloatArray]:
+    """The 12 T_cam_world of +-_H along each delta component (cached per camera)."""
+    key = np.asarray(T_cam_world, float).tobytes()
+    if key not in _PERTURBED:
+        if len(_PERTURBED) > 16:
+            _PERTURBED.clear()
+        T_world_cam = invert_transform(T_cam_world)
+        cams = []
+        for i in range(6):
+            d = np.zeros(6)
+            d[i] = _H
+            cams += [_perturbed_T_cam_world(T_world_cam, d),
+                     _perturbed_T_cam_world(T_world_cam, -d)]
+        _PERTURBED[key] = cams
+    return _PERTURBED[key]
 
 
 def _camera_jacobian(scene: Scene, T_world_ugv: FloatArray) -> FloatArray:
     """d(corner pixels, 8) / d(delta, 6) at the scene's camera."""
-    T_world_cam = invert_transform(scene.T_cam_world)
-    H = np.empty((8, 6))
-    for i in range(6):
-        d = np.zeros(6)
-        d[i] = _H
-        plus = _pixels(scene, _perturbed_T_cam_world(T_world_cam, d), T_world_ugv)
-        minus = _pixels(scene, _perturbed_T_cam_world(T_world_cam, -d), T_world_ugv)
-        H[:, i] = (plus - minus) / (2 * _H)
-    return H
+    px = _pixels_many(scene, [T @ T_world_ugv for T in _perturbed_cameras(scene.T_cam_world)])
+    return ((px[0::2] - px[1::2]) / (2 * _H)).T
 
 
 def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: float = 0.5,
@@ -106,14 +121,14 @@ def world_pose_covariance(scene: Scene, cal_cov: ArrayLike, x: float, y: float, 
     T = planar_pose(x, y, yaw, float(ugv_centre_z(x, y, scene.frame)))
     z = float(T[2, 3])
     Hd = _camera_jacobian(scene, T)
-    Hs = np.empty((8, 3))
+    poses = []
     for i in range(3):
         d = np.zeros(3)
         d[i] = _H
-        plus = _pixels(scene, scene.T_cam_world, planar_pose(x + d[0], y + d[1], yaw + d[2], z))
-        minus = _pixels(scene, scene.T_cam_world, planar_pose(x - d[0], y - d[1], yaw - d[2],
-                                                              z))
-        Hs[:, i] = (plus - minus) / (2 * _H)
+        poses += [scene.T_cam_world @ planar_pose(x + d[0], y + d[1], yaw + d[2], z),
+                  scene.T_cam_world @ planar_pose(x - d[0], y - d[1], yaw - d[2], z)]
+    px = _pixels_many(scene, poses)
+    Hs = ((px[0::2] - px[1::2]) / (2 * _H)).T
     if not (np.all(np.isfinite(Hd)) and np.all(np.isfinite(Hs))):
         return np.zeros((3, 3))
     J = -np.linalg.pinv(Hs) @ Hd
