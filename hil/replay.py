@@ -65,7 +65,8 @@ class Recording:
 
     ``truncated_at``: byte offset where a file whose writer was killed (no footer) stops, None
     for a finished file; ``lost_bytes``: what lay after it. ``calibration_cov``: the 6x6
-    covariance of the recorded calibration, None where unrecorded."""
+    covariance of the recorded calibration, None where unrecorded; ``calibration_bias_px``: the
+    detector bias the live system assumed for it (a recomputed calibration uses it too)."""
 
     path: str
     frames: tuple[RecordedFrame, ...]
@@ -74,6 +75,7 @@ class Recording:
     truncated_at: int | None = None
     lost_bytes: int = 0
     calibration_cov: np.ndarray | None = None
+    calibration_bias_px: float | None = None
 
 
 class _Fields:
@@ -157,7 +159,7 @@ def load_recording(path: str | Path) -> Recording:
     topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration")
     scan = scan_recording(path, topics=topics)
     by_t: dict[float, dict[str, Any]] = {}
-    calibration, calibration_t, calibration_cov = None, None, None
+    calibration, calibration_t, calibration_cov, bias_px = None, None, None, None
     for msg in scan.messages:
         f = _Fields(f"{path}: {msg.topic} record at byte {msg.offset} (t={msg.t:.3f} s)",
                     msg.record)
@@ -172,6 +174,8 @@ def load_recording(path: str | Path) -> Recording:
                 calibration_t = t
                 if msg.record.get("cov") is not None:
                     calibration_cov = f.array("cov", (6, 6))
+                if msg.record.get("bias_px") is not None:
+                    bias_px = f.num("bias_px")
             continue
         g = by_t.setdefault(t, {})
         if msg.topic == "/detection":
@@ -195,7 +199,7 @@ def load_recording(path: str | Path) -> Recording:
     if not frames:
         raise RecordingError(f"{path}: no /detection messages: not a recovery run recording")
     return Recording(str(path), tuple(frames), calibration, calibration_t,
-                     scan.truncated_at, scan.lost_bytes, calibration_cov)
+                     scan.truncated_at, scan.lost_bytes, calibration_cov, bias_px)
 
 
 def override_config(config: Config, overrides: Mapping[str, float] | None) -> Config:
@@ -358,8 +362,10 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
 
     cfg = override_config(config, overrides)
     cal_cov = recording.calibration_cov if recording.calibration is not None else None
+    bias = ({} if recording.calibration_bias_px is None
+            else {"calibration_bias_px": recording.calibration_bias_px})
     system = RecoverySystem(cfg, calibration=recording.calibration, calibration_cov=cal_cov,
-                            tracker=tracker, controller="baseline")
+                            tracker=tracker, controller="baseline", **bias)
     tap = _OutcomeTap(system.tracker) if system.tracker is not None else None
     if tap is not None:
         system.tracker = tap

@@ -366,7 +366,8 @@ class Scenario:
             rec.write("/calibration", t, {"T_world_cam": calibration.T_world_cam,
                                           "reproj_px": calibration.reproj_px,
                                           "n_frames": calibration.n_frames,
-                                          "cov": self.system.calibration_cov})
+                                          "cov": self.system.calibration_cov,
+                                          "bias_px": self.system.calibration_bias_px})
         if image is not None:
             rec.write_image(t, image)
             size = [int(image.shape[1]), int(image.shape[0])]
