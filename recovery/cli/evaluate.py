@@ -13,6 +13,9 @@ params_m, gflops, precision, recall, iou, dist_px, fps (and more).
 --roi-jitter PX evaluates ROI mode with the region taken from the ground truth shifted by up to
 PX pixels (what a tracker's prediction would give). --tune searches the assembly thresholds on
 cached network outputs of this set and reports the best ones (use a validation split).
+--zoom JSON sets the two-pass zoom of small UGVs (the config's ``[detector]`` zoom keys, e.g.
+'{"zoom_small_px": 30, "zoom_factor": 2}'; default: the config's, off when shipped); the zoom's
+passes per frame and per-stage times are printed with the timings.
 """
 
 from __future__ import annotations
@@ -47,6 +50,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--oks-sigma", type=float, default=0.05, help="OKS sigma per corner")
     p.add_argument("--assembler", type=str, default=None, metavar="JSON",
                    help='assembly thresholds as JSON, e.g. \'{"peak_threshold": 0.2}\'')
+    p.add_argument("--zoom", type=str, default=None, metavar="JSON",
+                   help='two-pass zoom, the [detector] zoom keys as JSON, e.g. '
+                        '\'{"zoom_small_px": 30}\' (default: the config\'s)')
     p.add_argument("--tune", action="store_true", help="tune the assembly thresholds on this set")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
     p.set_defaults(func=run)
@@ -91,6 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from recovery.keypoints.detector import KeypointDetector
     from recovery.keypoints.evaluation import evaluate, tune_assembler
     from recovery.keypoints.model import ModelError
+    from recovery.keypoints.zoom import ZoomSettings
 
     try:
         from recovery.coco import CocoError, load_coco_keypoints, to_coco_dict
@@ -114,9 +121,19 @@ def run(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             print(f"ugv-recovery eval: {exc}", file=sys.stderr)
             return 2
+        zoom = {k: getattr(cfg, k) for k in ("zoom_small_px", "zoom_factor", "zoom_max_passes")}
+        try:
+            extra = json.loads(args.zoom) if args.zoom else {}
+            if not isinstance(extra, dict) or set(extra) - set(zoom):
+                raise ValueError(f"expected a JSON object with the keys {sorted(zoom)}")
+            zoom.update(extra)
+            ZoomSettings(zoom["zoom_small_px"], zoom["zoom_factor"], zoom["zoom_max_passes"])
+        except (TypeError, ValueError) as exc:
+            print(f"ugv-recovery eval: --zoom: {exc}", file=sys.stderr)
+            return 2
         det = KeypointDetector(args.model or (cfg.model or None), threads=args.threads,
                                providers=cfg.providers or None,
-                               sha256=None if args.model else (cfg.sha256 or None))
+                               sha256=None if args.model else (cfg.sha256 or None), **zoom)
     except ModelError as exc:
         print(f"ugv-recovery eval: {exc}", file=sys.stderr)
         return 2
@@ -143,6 +160,8 @@ def run(args: argparse.Namespace) -> int:
         "oks_ap75": res.oks.get("AP75"), "oks_ar": res.oks.get("AR"),
         "roi_used": res.roi_used, "timings_ms": res.timings_ms,
         "assembler": det.assembler.params(),
+        "zoom": {"small_px": det.zoom.small_px, "factor": det.zoom.factor,
+                 "max_passes": det.zoom.max_passes, **det.zoom_stats},
     }
 
     def pct(v):
@@ -158,6 +177,12 @@ def run(args: argparse.Namespace) -> int:
           f"{m.dist_px:.2f} | {res.fps:.2f} | {pct(res.oks.get('AP'))} |")
     print(f"TP {m.tp}  FP {m.fp}  FN {m.fn}; per-stage mean ms: "
           + ", ".join(f"{k} {v:.1f}" for k, v in res.timings_ms.items()))
+    if det.zoom.enabled:
+        zs, n_img = det.zoom_stats, max(m.n_images, 1)
+        print(f"zoom (< {det.zoom.small_px:g} px, x{det.zoom.factor:g}, <= "
+              f"{det.zoom.max_passes} passes): {zs['candidates'] / n_img:.2f} candidates and "
+              f"{zs['passes'] / n_img:.2f} passes per frame, {zs['replaced']} replaced, "
+              f"{zs['merged']} merged, {zs['capped']} left by the cap")
     rows = breakdown(res.records)
     row.update(rows)
     _print_breakdown(rows, pct)
