@@ -198,6 +198,8 @@ def _check_args(args: argparse.Namespace) -> str | None:
 
     if not args.resume and (not args.data or not args.out):
         return "--data and --out are required (except with --resume)"
+    if args.resume and args.init:
+        return "give either --resume (continue a run) or --init (start from its weights)"
     world = os.environ.get("WORLD_SIZE")
     if args.ddp and world is None:
         return ("--ddp runs under torchrun (RANK, WORLD_SIZE, LOCAL_RANK not set): "

@@ -242,3 +242,4 @@ def test_cli_resume_keeps_the_recipe_and_takes_the_options_given(tiny_coco, tmp_
     assert c["data"] == (str(other),) and c["time_limit_min"] == 60.0
     assert [s["data"] for s in ck["segments"]] == [[str(tiny_coco)], [str(other)]]
     assert main(["train", "--out", str(run)]) == 2  # --data is needed without --resume
+    assert main(["train", "--resume", str(run / "last.pt"), "--init", str(run / "last.pt")]) == 2
