@@ -31,6 +31,8 @@ SUBCOMMANDS: dict[str, tuple[str, str, str]] = {
     "camera": ("recovery.cli.camera", "camera intake: import an OpenCV / ROS calibration",
                "issue 15"),
     "data": ("recovery.cli.data", "check a COCO keypoint file: what would be dropped", "issue 15"),
+    "finetune": ("recovery.cli.finetune", "fine-tune UGV-KPNet on a few real labelled frames "
+                 "(needs the train extra)", "issue 13"),
 }
 
 

@@ -17,6 +17,8 @@ Modules, one job each:
 - ``loss``: MSE with background sampling over every refinement stage.
 - ``train``: the training loop (checkpoints, resume, CSV/JSON log, validation).
 - ``export``: checkpoint -> ONNX with the metadata of the detection contract.
+- ``from_onnx``: an exported ONNX -> a checkpoint to fine-tune from (``train --init``).
+- ``finetune``: a few real labelled frames: the fine-tuning recipe and its leave-one-out score.
 """
 
 #: Network output stride in input pixels (the ONNX contract's "stride" metadata).

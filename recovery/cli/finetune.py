@@ -1,0 +1,61 @@
+"""``ugv-recovery finetune --data COCO --init CKPT --out DIR [--leave-one-out]``: fine-tune a
+sim-pretrained UGV-KPNet on a few real labelled frames (needs the train extra); see
+:mod:`recovery.kpnet.finetune` for the recipe."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def add_parser(sub: argparse._SubParsersAction, name: str,
+               help_text: str) -> argparse.ArgumentParser:
+    from recovery.kpnet.finetune import FINETUNE_RECIPE
+
+    p = sub.add_parser(name, help=help_text, description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="COCO keypoint JSON of the real frames")
+    p.add_argument("--init", required=True, help="sim-pretrained checkpoint (.pt)")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--images", default=None, help="folder searched first for the images")
+    p.add_argument("--leave-one-out", action="store_true",
+                   help="score by leave-one-out over the frames instead of one fine-tune")
+    p.add_argument("--epochs", type=int, default=FINETUNE_RECIPE["epochs"])
+    p.add_argument("--lr", type=float, default=FINETUNE_RECIPE["lr"])
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.set_defaults(func=run)
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        import torch  # noqa: F401
+    except ImportError:
+        print("ugv-recovery finetune: needs torch (pip install -e '.[train]')", file=sys.stderr)
+        return 2
+    from recovery.coco import CocoError
+    from recovery.kpnet.finetune import finetune, leave_one_out
+
+    kw = {"epochs": args.epochs, "lr": args.lr}
+    try:
+        if args.leave_one_out:
+            result = leave_one_out(args.data, args.init, args.out, images=args.images,
+                                   threads=args.threads, seed=args.seed, **kw)
+            for f in result["folds"]:
+                print(f"{f['image']}: pretrained {f['pretrained']}, finetuned {f['finetuned']}")
+            print(f"summary: {result['summary']}")
+        else:
+            path = finetune(args.data, args.init, args.out, images=args.images,
+                            threads=args.threads, seed=args.seed, **kw)
+            result = {"onnx": str(path)}
+            print(f"fine-tuned model: {path}")
+    except (CocoError, ValueError, FileNotFoundError) as exc:
+        print(f"ugv-recovery finetune: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        sys.stdout.flush()
+        print(json.dumps(result, default=str))
+    return 0

@@ -1,0 +1,111 @@
+"""Fine-tuning a sim-pretrained UGV-KPNet on a user's few real, labelled frames (needs torch).
+
+One command from the sim-pretrained weights to an ONNX model for the detector::
+
+    ugv-recovery finetune --data labels.json --init recovery/data/checkpoints/ugv_kpnet_star.pt \
+        --out runs/ft [--images ROOT]
+
+and its honest score on few frames, leave-one-out (train on all but one frame, test on that one,
+for every frame)::
+
+    ugv-recovery finetune --data labels.json --init CKPT --out runs/loo --leave-one-out --json
+
+The recipe (:data:`FINETUNE_RECIPE`) is the training recipe at a lower learning rate, with every
+background pixel counted from the start, on crops around the labelled UGVs with the usual
+geometric and photometric augmentation. The fine-tuned model is a separate model: the shipped
+default never sees a real frame.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+log = logging.getLogger(__name__)
+
+#: TrainConfig fields of the fine-tuning recipe (the rest: the checkpoint's architecture).
+FINETUNE_RECIPE = {"lr": 3e-4, "epochs": 30, "epoch_size": 64, "batch": 8, "bg_start": 1.0,
+                   "bg_step": 0.0, "warmup_steps": 20, "schedule": "steps", "val_limit": 0,
+                   "crop": (160, 256)}
+
+
+def _subset(coco: dict, keep_ids: set[int]) -> dict:
+    """A copy of a COCO dict with only the images ``keep_ids`` and their annotations."""
+    return {**coco, "images": [im for im in coco["images"] if im["id"] in keep_ids],
+            "annotations": [a for a in coco["annotations"] if a["image_id"] in keep_ids]}
+
+
+def finetune(data: str | Path, init: str | Path, out: str | Path, images: str | None = None,
+             threads: int = 2, seed: int = 0, **overrides) -> Path:
+    """Fine-tune checkpoint ``init`` on COCO file ``data``; returns the exported ONNX path
+    (``out/model.onnx``; the checkpoint is ``out/last.pt``). ``overrides``: TrainConfig
+    fields that replace :data:`FINETUNE_RECIPE`'s."""
+    import torch
+
+    from recovery.kpnet.export import export_checkpoint
+    from recovery.kpnet.model import KPNetSpec
+    from recovery.kpnet.train import TrainConfig, Trainer
+
+    ck = torch.load(str(init), map_location="cpu", weights_only=False)
+    if "spec" not in ck or "model" not in ck:
+        raise ValueError(f"{init} is not a UGV-KPNet checkpoint (no 'spec'/'model')")
+    spec = KPNetSpec.from_dict(ck["spec"])
+    recipe = {**FINETUNE_RECIPE, **overrides}
+    cfg = TrainConfig(data=str(data), out=str(out), model=spec.variant, init=str(init),
+                      images=images, threads=threads, seed=seed, **recipe)
+    cfg = replace(cfg, stages=spec.stages)
+    trainer = Trainer(cfg)
+    if trainer.spec != spec:
+        raise ValueError(f"{init}: its architecture differs from the {spec.variant!r} recipe")
+    trainer.run(progress=False)
+    onnx_path = Path(out) / "model.onnx"
+    export_checkpoint(Path(out) / "last.pt", onnx_path)
+    return onnx_path
+
+
+def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: str | None = None,
+                  threads: int = 2, seed: int = 0, **overrides) -> dict:
+    """Leave-one-out over the images of ``data``: per fold, fine-tune on the others and score
+    on the one left out (the paper's metrics and the 8-px corner check); also the
+    sim-pretrained model's score on the same frames. Returns {"folds": [...], "summary": ...}."""
+    from recovery.coco import load_coco_keypoints, to_coco_dict
+    from recovery.keypoints.breakdown import breakdown
+    from recovery.keypoints.detector import KeypointDetector
+    from recovery.keypoints.evaluation import evaluate
+    from recovery.kpnet.export import export_checkpoint
+
+    dataset = load_coco_keypoints(data, images_root=images)
+    coco = to_coco_dict(dataset)
+    ids = [im.image_id for im in dataset.images]
+    if len(ids) < 2:
+        raise ValueError(f"{data}: leave-one-out needs at least 2 images, has {len(ids)}")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    base_onnx = out / "pretrained.onnx"
+    export_checkpoint(init, base_onnx)
+    folds = []
+    for k, held in enumerate(ids):
+        fold = out / f"fold{k}"
+        fold.mkdir(exist_ok=True)
+        train_json, test_json = fold / "train.json", fold / "test.json"
+        train_json.write_text(json.dumps(_subset(coco, set(ids) - {held})), encoding="utf-8")
+        test_json.write_text(json.dumps(_subset(coco, {held})), encoding="utf-8")
+        model = finetune(train_json, init, fold, threads=threads, seed=seed + k, **overrides)
+        test = load_coco_keypoints(test_json)
+        row = {"image": str(test.images[0].path.name)}
+        for name, path in (("pretrained", base_onnx), ("finetuned", model)):
+            res = evaluate(KeypointDetector(str(path), threads=threads, sha256=None), test,
+                           progress=False)
+            cc = breakdown(res.records)["corner_check"]
+            row[name] = {"tp": res.metrics.tp, "fp": res.metrics.fp, "fn": res.metrics.fn,
+                         "dist_px": res.metrics.dist_px, "found_8px": cc["found"],
+                         "worst_corner_px": cc["worst_corner_px"][0] if cc["n_gt"] else None}
+        folds.append(row)
+        log.info("fold %d (%s): %s", k, row["image"], row)
+    summary = {name: {"tp": sum(f[name]["tp"] for f in folds),
+                      "fp": sum(f[name]["fp"] for f in folds),
+                      "found_8px": sum(f[name]["found_8px"] for f in folds),
+                      "n": len(folds)} for name in ("pretrained", "finetuned")}
+    return {"folds": folds, "summary": summary, "recipe": {**FINETUNE_RECIPE, **overrides}}

@@ -1,0 +1,62 @@
+"""Fine-tuning on a few labelled frames: one run, and leave-one-out, on a tiny set."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
+
+from recovery.kpnet.finetune import leave_one_out  # noqa: E402
+from recovery.kpnet.model import build_model  # noqa: E402
+from tests.recovery.kpnet.conftest import write_tiny_coco  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def sim_checkpoint(tmp_path_factory):
+    """A 'sim-pretrained' star checkpoint (random weights: only the plumbing is tested)."""
+    torch.manual_seed(0)
+    model = build_model("star")
+    path = tmp_path_factory.mktemp("ck") / "sim.pt"
+    torch.save({"model": model.state_dict(), "spec": model.spec.to_dict(), "elapsed_s": 0.0},
+               path)
+    return path
+
+
+def test_finetune_cli_writes_a_model_that_loads(tmp_path, sim_checkpoint, capsys):
+    from recovery.cli import main
+    from recovery.keypoints.detector import KeypointDetector
+    data = write_tiny_coco(tmp_path / "real", n=3)
+    out = tmp_path / "ft"
+    assert main(["finetune", "--data", str(data), "--init", str(sim_checkpoint), "--out",
+                 str(out), "--epochs", "1", "--threads", "1", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    det = KeypointDetector(result["onnx"], threads=1, sha256=None)
+    assert det.info.variant == "star"
+    ck = torch.load(out / "last.pt", weights_only=False)
+    assert ck["config"]["init"] == str(sim_checkpoint)   # it started from the given weights
+    assert ck["config"]["lr"] == pytest.approx(3e-4)
+
+
+def test_leave_one_out_scores_every_frame_once(tmp_path, sim_checkpoint):
+    data = write_tiny_coco(tmp_path / "real", n=3, seed=4)
+    result = leave_one_out(data, sim_checkpoint, tmp_path / "loo", threads=1, epochs=1,
+                           epoch_size=8)
+    assert [f["image"] for f in result["folds"]] == ["000000.png", "000001.png", "000002.png"]
+    for fold in range(3):
+        train = json.loads((tmp_path / "loo" / f"fold{fold}" / "train.json").read_text())
+        test = json.loads((tmp_path / "loo" / f"fold{fold}" / "test.json").read_text())
+        assert len(train["images"]) == 2 and len(test["images"]) == 1
+        assert test["images"][0]["id"] not in {im["id"] for im in train["images"]}
+    assert result["summary"]["finetuned"]["n"] == 3
+
+
+def test_finetune_refuses_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
+    from recovery.cli import main
+    bad = tmp_path / "bad.pt"
+    torch.save({"weights": 1}, bad)
+    data = write_tiny_coco(tmp_path / "real", n=2)
+    assert main(["finetune", "--data", str(data), "--init", str(bad), "--out",
+                 str(tmp_path / "o")]) == 2
+    assert "not a UGV-KPNet checkpoint" in capsys.readouterr().err
