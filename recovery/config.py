@@ -3,8 +3,9 @@
 A configuration file is complete: every section and key of ``recovery/data/default.toml`` must be
 present (``ugv-recovery config`` prints the defaults to start from), except the few optional keys
 that have a default in their dataclass (``camera.model``, ``detector.providers``,
-``detector.sha256``, ``detector.zoom_*``), so older files keep loading. An unknown key, a
-missing key, a value of the wrong type or a physically impossible value raises
+``detector.sha256``, ``detector.zoom_*``, ``noise.calibration_bias_px``, ``tracker.max_gap_s``,
+``tracker.max_future_s``, ``supervisor.max_dropped_frames``), so older files keep loading. An
+unknown key, a missing key, a value of the wrong type or a physically impossible value raises
 :class:`ConfigError` with the dotted key in the message (``camera.fx: must be > 0, got -1``).
 
 Units are SI (metres, seconds) except where a key says otherwise (``_deg``, ``_px``, ``_hz``).
@@ -118,15 +119,21 @@ class NoiseConfig:
     slip_sigma: float
     gate_probability: float
     max_measurement_age_s: float
+    #: the detector's systematic corner error (px) in the calibration's covariance; optional
+    calibration_bias_px: float = 1.0
 
 
 @dataclass(frozen=True)
 class TrackerConfig:
-    """Which tracker back end runs and its windows (s)."""
+    """Which tracker back end runs and its windows (s); optional: the gap after which a
+    measurement restarts the track, and how far ahead of the control clock a frame stamp may
+    lie before it is dropped (issue 14, time discipline)."""
 
     kind: str
     lag_s: float
     command_timeout_s: float
+    max_gap_s: float = 5.0
+    max_future_s: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -161,6 +168,8 @@ class SupervisorConfig:
     max_retries: int
     docked_lateral_tol: float
     docked_yaw_tol_deg: float
+    #: camera frames dropped in a row (bad stamp, too old) that make it HOLD; optional
+    max_dropped_frames: int = 5
 
 
 @dataclass(frozen=True)
@@ -358,6 +367,7 @@ def _check_physics(c: Config) -> None:
     for name in ("lost_timeout_s", "max_position_std", "docked_lateral_tol", "docked_yaw_tol_deg"):
         _require(getattr(s, name) > 0, f"supervisor.{name}", "must be > 0", getattr(s, name))
     _require(s.max_retries >= 0, "supervisor.max_retries", "must be >= 0", s.max_retries)
+    _check_time_discipline(c)
     can = c.can
     for name in ("track_cmd_id", "heartbeat_id", "status_id"):
         v = getattr(can, name)
@@ -368,6 +378,21 @@ def _check_physics(c: Config) -> None:
                  "watchdog_s"):
         _require(getattr(can, name) > 0, f"can.{name}", "must be > 0", getattr(can, name))
     _check_safety_bounds(c)
+
+
+def _check_time_discipline(c: Config) -> None:
+    """The time-discipline keys (issue 14, finding 1; :mod:`recovery.system`)."""
+    tr, s = c.tracker, c.supervisor
+    age = c.noise.max_measurement_age_s
+    _require(math.isfinite(tr.max_gap_s) and age < tr.max_gap_s <= 60.0, "tracker.max_gap_s",
+             f"must lie in (noise.max_measurement_age_s = {age:g}, 60] s", tr.max_gap_s)
+    _require(math.isfinite(tr.max_future_s) and 0 < tr.max_future_s <= 2.0,
+             "tracker.max_future_s", "must lie in (0, 2] s", tr.max_future_s)
+    _require(1 <= s.max_dropped_frames <= 100, "supervisor.max_dropped_frames",
+             "must lie in [1, 100]", s.max_dropped_frames)
+    bias = c.noise.calibration_bias_px
+    _require(math.isfinite(bias) and 0 <= bias <= 20.0, "noise.calibration_bias_px",
+             "must lie in [0, 20] px", bias)
 
 
 #: Hard limits of the safety-relevant keys (issue 14): a value outside is a load-time error that

@@ -132,14 +132,15 @@ class RecoverySystem:
             for none (simulations in simulated time, where wall-clock time means nothing).
         calibration_gate_px: a calibration detection counts only when each corner lies this
             close (px) to where the configured mount projects the docked UGV's corner.
-        max_future_s: a frame stamped more than this after the control clock is dropped (s).
+        max_future_s: a frame stamped more than this after the control clock is dropped (s);
+            default ``tracker.max_future_s``.
         max_dropped_frames: this many frames in a row dropped for their stamp (or as too old)
-            make the supervisor HOLD.
+            make the supervisor HOLD; default ``supervisor.max_dropped_frames``.
         calibration_bias_px: the detector's systematic corner error (px, per coordinate) that
             averaging the static CALIBRATE frames does not remove; it enters the calibration's
-            covariance. 1.0 px: measured on rendered runs with the shipped detector (the
-            calibration error's Mahalanobis distance, replay NEES); 0 for unbiased corners
-            (the simulation's synthetic perception).
+            covariance. Default ``noise.calibration_bias_px`` (1.0 px: measured on rendered runs
+            with the shipped detector, from the calibration error's Mahalanobis distance and
+            replay NEES); 0 for unbiased corners (the simulation's synthetic perception).
     """
 
     def __init__(self, config: Config, calibration: Calibration | None = None, *,
@@ -148,8 +149,9 @@ class RecoverySystem:
                  calibration_frames: int = 10, use_roi: bool = True,
                  control_period: float = 0.1, actuation_delay: float = 0.0,
                  solver_deadline_s: float | None = 0.05,
-                 calibration_gate_px: float = 40.0, max_future_s: float = 0.5,
-                 max_dropped_frames: int = 5, calibration_bias_px: float = 1.0) -> None:
+                 calibration_gate_px: float = 40.0, max_future_s: float | None = None,
+                 max_dropped_frames: int | None = None,
+                 calibration_bias_px: float | None = None) -> None:
         from guidance.factory import make_controller
 
         self.config = config
@@ -163,6 +165,12 @@ class RecoverySystem:
         if not calibration_gate_px > 0:
             raise ValueError(f"calibration_gate_px must be > 0, got {calibration_gate_px}")
         self.calibration_gate_px = float(calibration_gate_px)
+        if max_future_s is None:
+            max_future_s = config.tracker.max_future_s
+        if max_dropped_frames is None:
+            max_dropped_frames = config.supervisor.max_dropped_frames
+        if calibration_bias_px is None:
+            calibration_bias_px = config.noise.calibration_bias_px
         if not (math.isfinite(max_future_s) and max_future_s > 0):
             raise ValueError(f"max_future_s must be finite and > 0, got {max_future_s}")
         if int(max_dropped_frames) < 1:

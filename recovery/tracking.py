@@ -34,7 +34,8 @@ def tracker_kwargs(config: Config) -> dict[str, Any]:
                          slip_sigma=n.slip_sigma, track_gauge=config.limits.track_gauge,
                          command_timeout_s=config.tracker.command_timeout_s)
     return dict(motion=motion, gate_probability=n.gate_probability,
-                max_measurement_age_s=n.max_measurement_age_s)
+                max_measurement_age_s=n.max_measurement_age_s,
+                max_gap_s=config.tracker.max_gap_s)
 
 
 def make_tracker(kind: str, scene: Scene, config: Config) -> Any:

@@ -178,3 +178,45 @@ def test_perceive_drops_a_bad_stamp_without_running_the_detector():
     system = make_system(detector=Refuse())
     result, measurement, _ = system.perceive(np.zeros((360, 640, 3), np.uint8), math.nan)
     assert measurement == "stamp not finite" and result.best is None
+
+
+def _default_dict() -> dict:
+    import tomllib
+
+    from recovery.config import default_config_path
+
+    return tomllib.loads(default_config_path().read_text())
+
+
+def test_the_time_discipline_keys_come_from_the_config():
+    from recovery.config import config_from_dict
+
+    data = _default_dict()
+    data["tracker"].update(max_gap_s=3.0, max_future_s=0.25)
+    data["supervisor"]["max_dropped_frames"] = 3
+    data["noise"]["calibration_bias_px"] = 0.5
+    config = config_from_dict(data)
+    scene = Scene.from_config(config)
+    system = RecoverySystem(config, Calibration(invert_transform(scene.T_cam_world), 0.0, 0))
+    assert system.max_future_s == 0.25 and system.max_dropped_frames == 3
+    assert system.calibration_bias_px == 0.5 and system.tracker.max_gap_s == 3.0
+    # older files without them keep loading, with the defaults
+    for section, key in (("tracker", "max_gap_s"), ("tracker", "max_future_s"),
+                         ("supervisor", "max_dropped_frames"), ("noise", "calibration_bias_px")):
+        del data[section][key]
+    config = config_from_dict(data)
+    assert config.tracker.max_gap_s == 5.0 and config.supervisor.max_dropped_frames == 5
+
+
+@pytest.mark.parametrize("section, key, value", [
+    ("tracker", "max_gap_s", 0.1), ("tracker", "max_gap_s", math.inf),
+    ("tracker", "max_future_s", 0.0), ("tracker", "max_future_s", 10.0),
+    ("supervisor", "max_dropped_frames", 0), ("noise", "calibration_bias_px", -1.0),
+])
+def test_bad_time_discipline_keys_are_refused_by_name(section, key, value):
+    from recovery.config import ConfigError, config_from_dict
+
+    data = _default_dict()
+    data[section][key] = value
+    with pytest.raises(ConfigError, match=f"{section}.{key}"):
+        config_from_dict(data)
