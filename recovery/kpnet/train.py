@@ -565,6 +565,11 @@ class Trainer:
             return
         log.info("resumed %s at epoch %d batch %d (%.1f min trained)", path, self.epoch,
                  self.next_batch, self.elapsed / 60)
+        changed = recipe_changes(old, asdict(self.cfg))
+        if changed:
+            log.warning("resuming with a recipe other than the checkpoint's: %s (the CLI's "
+                        "--resume and config_for_resume keep the checkpoint's unless given)",
+                        ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changed.items()))
         old_data = old.get("data")
         old_data = list(old_data) if isinstance(old_data, (list, tuple)) else [old_data]
         new_data = list(self.cfg.data) if isinstance(self.cfg.data, tuple) else [self.cfg.data]
@@ -752,6 +757,26 @@ def checkpoint_precision(ck: dict) -> dict:
             "world_size": last["world_size"], "reason": last["reason"],
             "history": [{k: seg.get(k) for k in ("from_epoch", "precision", "device",
                                                  "world_size")} for seg in segs]}
+
+
+#: fields a resume is expected to change: the files, the budget, where it writes
+RESUME_FIELDS = ("data", "val", "out", "epochs", "time_limit_min", "init", "images")
+
+
+def recipe_changes(old: dict, new: dict) -> dict[str, tuple]:
+    """{field: (old, new)} of the recipe fields that differ between two configs (neither the
+    machine's fields nor :data:`RESUME_FIELDS`; fields one of them lacks are skipped)."""
+    skip = set(MACHINE_FIELDS) | set(RESUME_FIELDS)
+    out = {}
+    for k in sorted((set(old) & set(new)) - skip):
+        a, b = old[k], new[k]
+        if isinstance(a, list):
+            a = tuple(a)
+        if isinstance(b, list):
+            b = tuple(b)
+        if a != b:
+            out[k] = (a, b)
+    return out
 
 
 def checkpoint_config(path: str | Path) -> dict:

@@ -195,6 +195,23 @@ def test_resume_with_new_data_val_and_time_limit_keeps_the_run(tiny_coco, tmp_pa
         Trainer(TrainConfig(**{**cfg2.__dict__, "optimizer": "sgd"}), resume=str(ck_path))
 
 
+def test_resume_with_another_recipe_warns(tiny_coco, tmp_path, caplog):
+    """Trainer(cfg, resume=...) takes cfg as given: a recipe other than the checkpoint's (a
+    config built from defaults, say) is named in a warning."""
+    t = Trainer(tiny(tiny_coco, tmp_path / "run", lr=1.5e-3, bg_start=1.0, bg_step=0.0))
+    t.run(progress=False)
+    fresh = tiny(tiny_coco, tmp_path / "run", epochs=2)  # defaults: lr None, bg 0.05 + 0.02
+    with caplog.at_level("WARNING", logger="recovery.kpnet.train"):
+        Trainer(fresh, resume=str(tmp_path / "run" / "last.pt"))
+    msg = " ".join(r.getMessage() for r in caplog.records if r.levelname == "WARNING")
+    assert "lr 0.0015 -> None" in msg and "bg_start 1.0 -> 0.05" in msg and "epochs" not in msg
+    caplog.clear()
+    kept = config_for_resume(tmp_path / "run" / "last.pt", fresh, {"epochs"})
+    with caplog.at_level("WARNING", logger="recovery.kpnet.train"):
+        Trainer(kept, resume=str(tmp_path / "run" / "last.pt"))
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+
+
 def test_a_checkpoint_of_the_previous_code_still_resumes(tiny_coco, tmp_path):
     """The background runs' checkpoints have no precision, segments, scaler, nor the config
     fields added since (images, precision, device, ddp): they resume, inferred as bf16."""
