@@ -110,13 +110,17 @@ def priority(det: UgvDetection) -> tuple[bool, float]:
 
 def pick_replacement(candidate: UgvDetection, zoomed: list[UgvDetection]) -> UgvDetection | None:
     """The second-pass detection that replaces ``candidate``: of those that are the same UGV
-    (:func:`same_ugv`), the best by :func:`priority`, if it is complete or scores higher than
-    the candidate; else None (the candidate stays)."""
+    (:func:`same_ugv`), the best by :func:`priority`, if it completes a partial candidate or
+    scores higher than the candidate; else None (the candidate stays).
+
+    A complete candidate is not replaced by a complete second look of a lower score: measured
+    with the shipped star and a domain-trained star (MODELS.md, "Two-pass zoom"), such second
+    looks were as often worse as better (the networks score an upsampled UGV lower)."""
     same = [z for z in zoomed if same_ugv(z, candidate)]
     if not same:
         return None
     best = max(same, key=priority)
-    if best.n_present >= 4 or best.score > candidate.score:
+    if (best.n_present >= 4 > candidate.n_present) or best.score > candidate.score:
         return best
     return None
 

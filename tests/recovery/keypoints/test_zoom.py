@@ -244,6 +244,9 @@ def test_candidates_and_replacement_rules():
     assert pick_replacement(piece, [_det(SMALL, score=0.5)]) is not None
     assert pick_replacement(small, [_det(SMALL, present=(1, 1, 0, 0), score=0.6)]) is None
     assert pick_replacement(small, [_det(SMALL, present=(1, 1, 0, 0), score=0.8)]) is not None
+    # A complete candidate keeps its place against a complete second look of a lower score.
+    assert pick_replacement(small, [_det(SMALL + 0.5, score=0.6)]) is None
+    assert pick_replacement(small, [_det(SMALL + 0.5, score=0.8)]) is not None
     assert pick_replacement(small, [big]) is None
 
 
