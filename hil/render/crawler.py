@@ -238,12 +238,15 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
         return int(round((xr + W / 2) * PX_PER_M))
 
     tape = family == "paper" or (family == "random" and rng.random() < 0.6)
+    tw = 0
     if tape:
         colours = _tape_colours(rng, family)
-        tw = int(rng.uniform(0.03, 0.05) * PX_PER_M)
-        period = int(rng.uniform(0.04, 0.08) * PX_PER_M)
-        full = rng.random() < 0.5
-        seg = int(rng.uniform(0.1, 0.25) * PX_PER_M)
+        # The paper's UGV: wide tape (~5-7 cm) in big diagonal blocks (~10-15 cm a pair).
+        wide = family == "paper"
+        tw = int(rng.uniform(*((0.045, 0.07) if wide else (0.03, 0.05))) * PX_PER_M)
+        period = int(rng.uniform(*((0.12, 0.2) if wide else (0.04, 0.08))) * PX_PER_M)
+        full = rng.random() < (0.3 if wide else 0.5)
+        seg = int(rng.uniform(0.15, 0.3) * PX_PER_M)
         for x0 in (0, w - tw):            # along both long edges
             sign = 1 if x0 == 0 else -1
             if full:
@@ -255,9 +258,11 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
             for y0 in (0, h - tw):
                 _diagonal_tape(img, tw, y0, w - tw, y0 + tw, period, colours, 1)
     if family in ("paper", "random") and (family == "paper" or rng.random() < 0.5):
-        r = int(rng.uniform(0.04, 0.065) * PX_PER_M)
-        xd = rng.uniform(0.07, 0.12)
-        yd = rng.uniform(-0.12, 0.02)    # discs in the rear half, payload at the front
+        # Two large white target discs side by side (the paper's: ~1/3 of the width each).
+        r_m = rng.uniform(0.05, 0.075) if family == "paper" else rng.uniform(0.04, 0.065)
+        r = int(r_m * PX_PER_M)
+        xd = min(rng.uniform(0.08, 0.13), W / 2 - tw / PX_PER_M - r_m - 0.005)
+        yd = rng.uniform(-0.15, 0.03)    # discs in the rear half, payload at the front
         for xs in (-xd, xd):
             _target_disc(img, (col(xs), row(yd)), r, rng)
     if family == "bright":

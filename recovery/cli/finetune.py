@@ -5,6 +5,7 @@ sim-pretrained UGV-KPNet on a few real labelled frames (needs the train extra); 
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import json
 import sys
 
@@ -31,9 +32,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        import torch  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("torch") is None:
         print("ugv-recovery finetune: needs torch (pip install -e '.[train]')", file=sys.stderr)
         return 2
     from recovery.coco import CocoError
