@@ -181,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
         zs, n_img = det.zoom_stats, max(m.n_images, 1)
         print(f"zoom (< {det.zoom.small_px:g} px, x{det.zoom.factor:g}, <= "
               f"{det.zoom.max_passes} passes): {zs['candidates'] / n_img:.2f} candidates and "
-              f"{zs['passes'] / n_img:.2f} passes per frame, {zs['replaced']} replaced, "
+              f"{zs['passes'] / n_img:.2f} passes per frame, {zs['fused']} fused, "
+              f"{zs['replaced']} replaced, "
               f"{zs['merged']} merged, {zs['capped']} left by the cap")
     rows = breakdown(res.records)
     row.update(rows)

@@ -76,7 +76,9 @@ class KeypointDetector:
             one (2-3 corners) whose corners span less, is detected again on a crop around it
             (the ROI crop rule, ``roi_box``, with the same margins) at ``zoom_factor`` times the
             full-frame input scale; the second pass's detection of that UGV (not cut by the crop
-            edge) replaces it when it is complete or scores higher; duplicates merge. At most
+            edge) is fused with it when both are complete (mean corners), replaces it when only
+            the second is complete or scores higher (``zoom.pick_replacement``); duplicates
+            merge. At most
             ``zoom_max_passes`` crops per frame, best-scoring candidates first. ROI calls that
             are accepted are not zoomed (a fallback to full frame is). Timings of the passes:
             "zoom_preprocess", "zoom_network", "zoom_assembly" (present whenever zoom is on);
@@ -122,10 +124,11 @@ class KeypointDetector:
         self.threads = int(threads)
         self.zoom = ZoomSettings(float(zoom_small_px), float(zoom_factor), zoom_max_passes)
         #: running counts of the zoom: frames (full-frame calls with zoom on), candidates,
-        #: passes (crops run), replaced (candidates replaced), capped (candidates left unlooked
-        #: at by the pass cap), merged (detections dropped as duplicates)
-        self.zoom_stats = dict.fromkeys(("frames", "candidates", "passes", "replaced", "capped",
-                                         "merged"), 0)
+        #: passes (crops run), fused (two complete looks averaged), replaced (candidates replaced
+        #: by the second look), capped (candidates left unlooked at by the pass cap), merged
+        #: (detections dropped as duplicates)
+        self.zoom_stats = dict.fromkeys(("frames", "candidates", "passes", "fused", "replaced",
+                                         "capped", "merged"), 0)
         if validate:
             h, w = self.input_size
             self.run_network(np.zeros((1, 3, h, w), dtype=np.float32))
@@ -244,8 +247,9 @@ class KeypointDetector:
             whole = [z for z in second.ugvs if not self._cut(z, box, w, h)]
             better = pick_replacement(ugvs[i], whole)
             if better is not None:
+                both = ugvs[i].n_present >= 4 and better.n_present >= 4
+                stats["fused" if both else "replaced"] += 1
                 ugvs[i], zoomed[i] = better, True
-                stats["replaced"] += 1
         stats["passes"] += passes
         merged = merge_duplicates(ugvs, zoomed) if any(zoomed) else ugvs
         stats["merged"] += len(ugvs) - len(merged)

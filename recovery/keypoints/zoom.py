@@ -5,10 +5,11 @@ crops (its ROI crop machinery, ``preprocess.roi_box`` + ``letterbox(crop=...)``)
 
 At stride 8 a UGV under ~20 px (sqrt of its quad's area) spans 2-3 output cells: its corner
 peaks merge or drop below the threshold, and IoU > 0.8 needs sub-pixel corners. Re-running the
-network on a crop around such a candidate, upsampled by ``factor``, gives it 2x the cells.
+network on a crop around such a candidate, upsampled by ``factor``, gives it more cells and a
+second sampling of the grid; the two looks are averaged (see :func:`pick_replacement`).
 
     select_candidates -> (per candidate, at most ``max_passes``: crop, network, assembly)
-    -> pick_replacement -> merge_duplicates
+    -> pick_replacement (fuse two complete looks, or replace) -> merge_duplicates
 """
 
 from __future__ import annotations
@@ -108,21 +109,35 @@ def priority(det: UgvDetection) -> tuple[bool, float]:
     return det.n_present >= 4, det.score
 
 
-def pick_replacement(candidate: UgvDetection, zoomed: list[UgvDetection]) -> UgvDetection | None:
-    """The second-pass detection that replaces ``candidate``: of those that are the same UGV
-    (:func:`same_ugv`), the best by :func:`priority`, if it completes a partial candidate or
-    scores higher than the candidate; else None (the candidate stays).
+def fuse(a: UgvDetection, b: UgvDetection) -> UgvDetection:
+    """Two complete looks of one UGV: the mean of their corners (and of their scores); a corner
+    is inferred only when both looks inferred it."""
+    return UgvDetection(corners=(a.corners + b.corners) / 2, present=a.present & b.present,
+                        inferred=a.inferred & b.inferred, scores=(a.scores + b.scores) / 2,
+                        score=(a.score + b.score) / 2)
 
-    A complete candidate is not replaced by a complete second look of a lower score: measured
-    with the shipped star and a domain-trained star (MODELS.md, "Two-pass zoom"), such second
-    looks were as often worse as better (the networks score an upsampled UGV lower)."""
+
+def pick_replacement(candidate: UgvDetection, zoomed: list[UgvDetection]) -> UgvDetection | None:
+    """What the second look makes of ``candidate``, or None (the candidate stays).
+
+    Of the second-pass detections that are the same UGV (:func:`same_ugv`), the best by
+    :func:`priority`:
+    - complete, and the candidate complete too: the two are fused (:func:`fuse`);
+    - complete, and the candidate partial: it replaces the candidate;
+    - partial: it replaces the candidate when it scores higher.
+
+    Why fuse rather than replace (measured, MODELS.md "Two-pass zoom"): the second pass alone
+    is often worse than the first (an upsampled far UGV is blurrier than anything of that size
+    in training, and its score is no reliable judge), but its corners come from another phase
+    of the stride-8 grid, so the mean of the two looks is more precise than either.
+    """
     same = [z for z in zoomed if same_ugv(z, candidate)]
     if not same:
         return None
     best = max(same, key=priority)
-    if (best.n_present >= 4 > candidate.n_present) or best.score > candidate.score:
-        return best
-    return None
+    if best.n_present >= 4:
+        return fuse(candidate, best) if candidate.n_present >= 4 else best
+    return best if best.score > candidate.score else None
 
 
 def merge_duplicates(ugvs: list[UgvDetection], zoomed: list[bool]) -> list[UgvDetection]:

@@ -69,8 +69,9 @@ class MarkerNet:
     """An onnxruntime session stand-in (``run``) that decodes the corner markers (see the module
     doc). ``split``: a small UGV gives two partial pieces (k1-k2 and k3-k4) instead of one."""
 
-    def __init__(self, split: bool = False) -> None:
+    def __init__(self, split: bool = False, see_px: float = SEE_PX) -> None:
         self.split = split
+        self.see_px = see_px
         self.inputs: list[tuple[int, int]] = []
 
     def markers(self, rgb: np.ndarray) -> list[np.ndarray]:
@@ -96,7 +97,7 @@ class MarkerNet:
                 continue
             q = np.array(corners)
             grid = (q + 0.5) / 8 - 0.5
-            if size_px(q) >= SEE_PX:
+            if size_px(q) >= self.see_px:
                 add_ugv(hm, pafs, grid)
             elif self.split:
                 add_ugv(hm, pafs, grid, visible=(1, 1, 0, 0), peak=0.9)
@@ -163,9 +164,23 @@ def test_small_ugv_gets_a_second_pass_on_a_2x_crop(encoder_path):
     assert np.abs(small.corners - SMALL).max() < TOL_PX
     assert not small.inferred.any()
     assert {"zoom_preprocess", "zoom_network", "zoom_assembly"} <= set(res.timings_ms)
-    assert det.zoom_stats == {"frames": 1, "candidates": 1, "passes": 1, "replaced": 1,
-                              "capped": 0, "merged": 0}
+    assert det.zoom_stats == {"frames": 1, "candidates": 1, "passes": 1, "fused": 0,
+                              "replaced": 1, "capped": 0, "merged": 0}
     assert res.ugvs[0].score >= res.ugvs[1].score
+
+
+def test_two_complete_looks_are_fused(encoder_path):
+    det, net = make(encoder_path, zoom_small_px=30.0, zoom_factor=1.25)
+    net.see_px = 20.0  # the 24 px UGV is complete in full frame already
+    full = make(encoder_path)[0]
+    full.session.see_px = 20.0
+    first = full.detect(scene([SMALL])).ugvs[0]
+    res = det.detect(scene([SMALL]))
+    assert net.inputs == [(360, 640), (192, 320)]
+    assert det.zoom_stats["fused"] == 1 and det.zoom_stats["replaced"] == 0
+    assert len(res.ugvs) == 1 and res.ugvs[0].n_present == 4
+    assert np.abs(res.ugvs[0].corners - SMALL).max() < TOL_PX
+    assert not np.allclose(res.ugvs[0].corners, first.corners)  # the mean of two looks
 
 
 def test_zoom_on_a_large_image_maps_back(encoder_path):
@@ -241,13 +256,13 @@ def test_candidates_and_replacement_rules():
     assert select_candidates([big, small, piece, long_piece], 30) == [2, 1]  # best score first
     # A complete second look replaces a partial candidate, even at a lower score; a partial one
     # only with a higher score; another UGV never.
-    assert pick_replacement(piece, [_det(SMALL, score=0.5)]) is not None
+    assert pick_replacement(piece, [_det(SMALL, score=0.5)]).n_present == 4
     assert pick_replacement(small, [_det(SMALL, present=(1, 1, 0, 0), score=0.6)]) is None
     assert pick_replacement(small, [_det(SMALL, present=(1, 1, 0, 0), score=0.8)]) is not None
-    # A complete candidate keeps its place against a complete second look of a lower score.
-    assert pick_replacement(small, [_det(SMALL + 0.5, score=0.6)]) is None
-    assert pick_replacement(small, [_det(SMALL + 0.5, score=0.8)]) is not None
     assert pick_replacement(small, [big]) is None
+    # Two complete looks are averaged, whatever their scores.
+    fused = pick_replacement(small, [_det(SMALL + 1.0, score=0.5)])
+    assert np.allclose(fused.corners, SMALL + 0.5) and fused.score == pytest.approx(0.6)
 
 
 def test_merge_keeps_full_frame_detections_apart():
