@@ -1,24 +1,41 @@
-"""MCAP recordings of recovery runs: camera images, detections, estimates, commands, ground truth.
+"""MCAP recordings of recovery runs: camera images, detections, estimates, commands, ground truth,
+CAN frames and the supervisor, with Foxglove's typed schemas where Foxglove has one.
 
-Messages are JSON (message encoding ``json``, JSON-Schema schemas), so the ``mcap`` Python reader
-and Foxglove read them without our code. Camera images use Foxglove's ``foxglove.CompressedImage``
-schema (JPEG, base64 in JSON) and show as a video in Foxglove; the top-down poses use
-``foxglove.PosesInFrame``-like plain records. Log times are the run's simulated time (ns).
+Messages are JSON (message encoding ``json``) with JSON-Schema schemas (``jsonschema``), so the
+``mcap`` Python reader and Foxglove read them without our code; no channel has an empty schema
+(``hil.foxglove`` holds them all). Log times are the run's time (ns); every Foxglove
+``timestamp`` in a message is the same nanosecond count as its log time (one time base).
 
-Topics:
-    /camera/image       foxglove.CompressedImage
-    /detection          {"t", "corners" (4x2 px, null where missing), "present", "inferred",
-                         "scores"}
-    /estimate           {"t", "x", "y", "yaw", "v", "omega", "cov" (5x5)}
-    /command            {"t", "v_left", "v_right", "status", "state"}
-    /ground_truth       {"t", "x", "y", "yaw"}
-    /calibration        {"T_world_cam_true" 4x4} at t = 0 (the simulated world's camera), then
-                        {"T_world_cam" 4x4, "reproj_px", "n_frames"} at the frame the live system
-                        calibrated (what it used)
-    /tracks             {"t", "left", "right"}: measured track speeds (m/s, UGV_STATUS) the live
-                        system was given at ``t`` (before that frame's detection)
+Topics (``hil.foxglove.TOPIC_SCHEMAS``; docs/data.md has the fields):
+    /camera/image        foxglove.CompressedImage (JPEG, frame_id "camera")
+    /camera/calibration  foxglove.CameraCalibration (K, D, model, size) at the first frame and
+                         whenever the camera model or image size changes
+    /camera/annotations  foxglove.ImageAnnotations: detected corners, quad, ROI, per frame,
+                         timestamps equal to the image's
+    /tf                  foxglove.FrameTransform: world->camera (the calibration used),
+                         world->ugv (the estimate), world->camera_true, world->ugv_true (sim)
+    /viz/estimate        foxglove.SceneUpdate: body, heading, 2-sigma position ellipse
+    /viz/reference_path  foxglove.PosesInFrame: the reference path when it changes
+    /detection           ugv_recovery.Detection {"t", "corners" (4x2 px, null where missing),
+                         "present", "inferred", "scores", "score", "image_size", "roi"}
+    /estimate            ugv_recovery.Estimate {"t", "x", "y", "yaw", "v", "omega", "cov" (5x5)}
+    /command             ugv_recovery.Command {"t", "v_left", "v_right", "mode", "status",
+                         "state"}
+    /ground_truth        ugv_recovery.GroundTruth {"t", "x", "y", "yaw"}
+    /calibration         ugv_recovery.Calibration: {"T_world_cam_true" 4x4} at t = 0 (the
+                         simulated world's camera), then {"T_world_cam" 4x4, "reproj_px",
+                         "n_frames", "cov", "bias_px"} at the frame the live system calibrated
+    /tracks              ugv_recovery.TrackSpeeds {"t", "left", "right"}: measured track speeds
+                         (m/s, UGV_STATUS) the live system was given at ``t`` (before that
+                         frame's detection)
+    /can                 ugv_recovery.CanFrame {"t", "id", "name", "direction", "signals",
+                         "dlc", "data", "error"}: every frame on the bus, decoded with the DBC
+    /supervisor          ugv_recovery.SupervisorState {"t", "state", "measurement",
+                         "transitions"}
 
-A /detection record also carries "image_size" [width, height] of the image its corners are in.
+Version: every channel carries the metadata ``ugv_recovery.recording_version`` (now
+:data:`RECORDING_VERSION`, 2); a file without it is version 1 (the untyped recordings before
+the Foxglove schemas: the same ``/detection`` ... records, no typed channels).
 
 Crash safety. The writer closes its chunk and flushes the file to the operating system whenever
 the messages it holds span ``flush_span_s`` of log time (0.25 s by default; also once on the
@@ -46,7 +63,7 @@ import math
 import struct
 import zlib
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
@@ -57,6 +74,9 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.writer import CompressionType, Writer
 
+from hil import foxglove
+from hil.foxglove import FOXGLOVE_TOPICS, TOPIC_SCHEMAS
+
 log = logging.getLogger(__name__)
 
 #: The MCAP magic bytes at both ends of a finished file.
@@ -64,21 +84,12 @@ MAGIC = b"\x89MCAP0\r\n"
 #: Records longer than this are refused as corrupt (a flipped length must not allocate GiBs).
 RECORD_SIZE_LIMIT = 256 * 2**20
 
-_IMAGE_SCHEMA = {
-    "title": "foxglove.CompressedImage",
-    "type": "object",
-    "properties": {
-        "timestamp": {"type": "object", "properties": {"sec": {"type": "integer"},
-                                                       "nsec": {"type": "integer"}}},
-        "frame_id": {"type": "string"},
-        "data": {"type": "string", "contentEncoding": "base64"},
-        "format": {"type": "string"},
-    },
-}
-_RECORD_SCHEMA = {"type": "object"}
+#: Version of what this writer writes (channel metadata ``ugv_recovery.recording_version``).
+RECORDING_VERSION = 2
+#: Channel metadata key of the version.
+VERSION_KEY = "ugv_recovery.recording_version"
 
-TOPICS = ("/camera/image", "/detection", "/estimate", "/command", "/ground_truth",
-          "/calibration", "/tracks")
+TOPICS = tuple(TOPIC_SCHEMAS)
 
 
 def _ns(t: float) -> int:
@@ -129,14 +140,15 @@ class RecordingWriter:
                               enable_data_crcs=True)
         self._writer.start(profile="", library="ugv-recovery")
         self._jpeg_quality = jpeg_quality
-        image_schema = self._writer.register_schema(
-            "foxglove.CompressedImage", "jsonschema", json.dumps(_IMAGE_SCHEMA).encode())
-        record_schema = self._writer.register_schema("ugv_recovery.Record", "jsonschema",
-                                                     json.dumps(_RECORD_SCHEMA).encode())
-        self._channels = {
-            topic: self._writer.register_channel(
-                topic, "json", image_schema if topic == "/camera/image" else record_schema)
-            for topic in TOPICS}
+        schema_ids: dict[str, int] = {}
+        self._channels = {}
+        for topic, schema in TOPIC_SCHEMAS.items():
+            name = schema["title"]
+            if name not in schema_ids:
+                schema_ids[name] = self._writer.register_schema(
+                    name, "jsonschema", json.dumps(schema).encode())
+            self._channels[topic] = self._writer.register_channel(
+                topic, "json", schema_ids[name], metadata={VERSION_KEY: str(RECORDING_VERSION)})
         self._seq = 0
         self._closed = False
         self._span: tuple[float, float] | None = None   # log times of the unflushed messages
@@ -158,30 +170,85 @@ class RecordingWriter:
             self._writer.flush()
             self._span = None
 
+    def _add(self, topic: str, t: float, data: bytes) -> None:
+        ns = _ns(t)
+        self._seq += 1
+        self._writer.add_message(self._channels[topic], log_time=ns, data=data,
+                                 publish_time=ns, sequence=self._seq)
+        self._added(t)
+
     def write(self, topic: str, t: float, record: dict[str, Any]) -> None:
-        """Write a JSON record on ``topic`` at time ``t`` (s)."""
+        """Write one of our JSON records on ``topic`` at time ``t`` (s); "t" is added."""
         if topic not in self._channels:
             raise ValueError(f"unknown recording topic {topic!r}; known: {TOPICS}")
-        data = json.dumps(_clean({"t": t, **record})).encode()
-        self._seq += 1
-        self._writer.add_message(self._channels[topic], log_time=_ns(t), data=data,
-                                 publish_time=_ns(t), sequence=self._seq)
-        self._added(t)
+        if topic in FOXGLOVE_TOPICS:
+            raise ValueError(f"{topic} carries {TOPIC_SCHEMAS[topic]['title']} messages: use "
+                             f"write_message (or the write_* helper)")
+        self._add(topic, t, json.dumps(_clean({"t": t, **record})).encode())
+
+    def write_message(self, topic: str, t: float, message: dict[str, Any]) -> None:
+        """Write a Foxglove message (built by ``hil.foxglove``) as is, logged at ``t`` (s)."""
+        if topic not in FOXGLOVE_TOPICS:
+            raise ValueError(f"{topic!r} is not a Foxglove topic; known: "
+                             f"{sorted(FOXGLOVE_TOPICS)}")
+        self._add(topic, t, json.dumps(_clean(message)).encode())
 
     def write_image(self, t: float, image_bgr: np.ndarray) -> None:
         """Write a BGR uint8 camera image as JPEG (foxglove.CompressedImage)."""
         ok, jpeg = cv2.imencode(".jpg", image_bgr, [cv2.IMWRITE_JPEG_QUALITY, self._jpeg_quality])
         if not ok:
             raise ValueError("could not encode the camera image as JPEG")
-        ns = _ns(t)
-        msg = {"timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
-               "frame_id": "camera", "format": "jpeg",
-               "data": base64.b64encode(jpeg.tobytes()).decode("ascii")}
-        self._seq += 1
-        self._writer.add_message(self._channels["/camera/image"], log_time=ns,
-                                 data=json.dumps(msg).encode(), publish_time=ns,
-                                 sequence=self._seq)
-        self._added(t)
+        msg = {"timestamp": foxglove.timestamp(_ns(t)), "frame_id": foxglove.CAMERA,
+               "format": "jpeg", "data": base64.b64encode(jpeg.tobytes()).decode("ascii")}
+        self._add("/camera/image", t, json.dumps(msg).encode())
+
+    def write_camera_calibration(self, t: float, camera: Any) -> None:
+        """foxglove.CameraCalibration of a ``CameraModel`` (at the images' size)."""
+        self.write_message("/camera/calibration", t,
+                           foxglove.camera_calibration(_ns(t), camera))
+
+    def write_transform(self, t: float, T_parent_child: np.ndarray, parent: str,
+                        child: str) -> None:
+        """foxglove.FrameTransform on /tf: the pose (4x4) of ``child`` in ``parent``."""
+        self.write_message("/tf", t, foxglove.frame_transform(_ns(t), T_parent_child, parent,
+                                                              child))
+
+    def write_annotations(self, t: float, detection: Any, roi: Any = None) -> None:
+        """foxglove.ImageAnnotations of a detection (None: an empty one) at the image's ``t``."""
+        self.write_message("/camera/annotations", t,
+                           foxglove.image_annotations(_ns(t), detection, roi))
+
+    def write_estimate_scene(self, t: float, T_world_ugv: np.ndarray, cov: np.ndarray,
+                             size_wlh: tuple[float, float, float]) -> None:
+        """foxglove.SceneUpdate of the estimate (body, heading, 2-sigma ellipse)."""
+        self.write_message("/viz/estimate", t,
+                           foxglove.estimate_scene(_ns(t), T_world_ugv, cov, size_wlh))
+
+    def write_reference_path(self, t: float, poses: list[np.ndarray]) -> None:
+        """foxglove.PosesInFrame of the reference path (4x4 poses of F^R in F^W)."""
+        self.write_message("/viz/reference_path", t, foxglove.poses_in_frame(_ns(t), poses))
+
+    def write_can(self, t: float, msg: Any, protocol: Any) -> None:
+        """A CAN frame (``can.Message``) seen at ``t`` (s) on /can, decoded with ``protocol``
+        (``recovery.can.protocol.Protocol``); a frame it rejects keeps its id, payload and the
+        reason (``error``)."""
+        name = protocol.name_of(msg.arbitration_id)
+        signals: dict[str, float] = {}
+        error = None
+        try:
+            name, values = protocol.decode(msg)
+            signals = {k: float(v) for k, v in values.items()}
+        except Exception as exc:  # ProtocolError and its kinds: recorded, not raised
+            error = f"{type(exc).__name__}: {exc}"
+        direction = "unknown"
+        if name is not None:
+            senders = protocol.db.get_message_by_name(name).senders
+            direction = {"CARRIER": "carrier->ugv", "UGV": "ugv->carrier"}.get(
+                senders[0] if senders else "", "unknown")
+        self.write("/can", t, {"id": int(msg.arbitration_id), "name": name,
+                               "direction": direction, "signals": signals,
+                               "dlc": int(msg.dlc), "data": bytes(msg.data).hex(),
+                               "error": error})
 
     def close(self) -> None:
         if not self._closed:
@@ -218,6 +285,9 @@ class ScanResult:
             incomplete record a killed writer left), None for a finished file.
         lost_bytes: bytes after ``truncated_at`` (not read).
         chunks: complete chunks read.
+        version: the recording version of its channels (1: none recorded, the untyped
+            recordings before version 2).
+        schemas: topic -> schema name of every channel read.
     """
 
     messages: list[RecordedMessage]
@@ -225,6 +295,8 @@ class ScanResult:
     truncated_at: int | None
     lost_bytes: int
     chunks: int
+    version: int = 1
+    schemas: dict[str, str] = field(default_factory=dict)
 
 
 class _Truncated(Exception):
@@ -274,18 +346,28 @@ def _chunk_records(chunk: Chunk) -> bytes:
 class _Scanner:
     def __init__(self, topics: tuple[str, ...] | None) -> None:
         self.topics = None if topics is None else set(topics)
-        self.schemas: set[int] = set()
+        self.schemas: dict[int, str] = {}
         self.channels: dict[int, str] = {}
+        self.topic_schemas: dict[str, str] = {}
+        self.versions: set[int] = set()
         self.messages: list[tuple[int, int, RecordedMessage]] = []
 
     def record(self, op: int, body: memoryview, offset: int, in_chunk: bool) -> None:
         if op == Opcode.SCHEMA:
-            self.schemas.add(_parse(Schema, body).id)
+            schema = _parse(Schema, body)
+            self.schemas[schema.id] = schema.name
         elif op == Opcode.CHANNEL:
             ch = _parse(Channel, body)
             if ch.schema_id != 0 and ch.schema_id not in self.schemas:
                 raise RecordingError(f"channel {ch.id} refers to unknown schema {ch.schema_id}")
             self.channels[ch.id] = ch.topic
+            self.topic_schemas[ch.topic] = self.schemas.get(ch.schema_id, "")
+            version = ch.metadata.get(VERSION_KEY)
+            if version is not None:
+                if not version.isdigit():
+                    raise RecordingError(f"channel {ch.topic}: {VERSION_KEY} {version!r} is not "
+                                         f"a version number")
+                self.versions.add(int(version))
         elif op == Opcode.MESSAGE:
             msg = _parse(Message, body)
             topic = self.channels.get(msg.channel_id)
@@ -402,8 +484,12 @@ def scan_recording(path: str | Path, topics: tuple[str, ...] | None = None) -> S
     if truncated_at is not None:
         log.warning("%s: no footer (the writer did not finish): read %d complete chunks up to "
                     "byte %d, %d bytes after it lost", path, chunks, truncated_at, lost)
+    if len(scanner.versions) > 1:
+        raise RecordingError(f"{path}: channels of different recording versions "
+                             f"{sorted(scanner.versions)}")
+    version = scanner.versions.pop() if scanner.versions else 1
     return ScanResult(messages, footer is not None and truncated_at is None, truncated_at, lost,
-                      chunks)
+                      chunks, version, scanner.topic_schemas)
 
 
 def read_recording(path: str | Path, topics: tuple[str, ...] | None = None

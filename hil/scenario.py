@@ -217,6 +217,10 @@ class Scenario:
             buses.append(open_bus("virtual", channel))
             recorder = CanRecorder(buses[-1], self.can_log).start()
         protocol = Protocol.from_config(c.can)
+        self._can_tap = None
+        if self.recording is not None:  # the recording's own listener on the bus (decoded CAN)
+            buses.append(open_bus("virtual", channel))
+            self._can_tap = (buses[-1], protocol)
         plant = CrawlerPlant(PlantParams.from_config(c, slip=p.slip,
                                                      terrain_slip_sigma=p.terrain_slip_sigma),
                              x=0.0, y=0.0, yaw=0.0, seed=p.seed)
@@ -264,6 +268,8 @@ class Scenario:
         if self.recording is not None:
             self.recording.write("/calibration", 0.0, {
                 "T_world_cam_true": invert_transform(scene.T_cam_world)})
+            self.recording.write_transform(0.0, invert_transform(scene.T_cam_world), "world",
+                                           "camera_true")
         while True:
             # A saved calibration ("mount") needs no CALIBRATE frames: the UGV starts coming
             # back at once (on the frame it would be seen docked before it ever left).
@@ -332,6 +338,7 @@ class Scenario:
             for _ in range(steps_per_frame):
                 link.service(t)
                 ecu.step(t)
+                self._record_can(t)
                 plant.step(dt)
                 t += dt
         x, y, yaw = plant.pose
@@ -368,24 +375,62 @@ class Scenario:
                                           "n_frames": calibration.n_frames,
                                           "cov": self.system.calibration_cov,
                                           "bias_px": self.system.calibration_bias_px})
+            rec.write_transform(t, calibration.T_world_cam, "world", "camera")
+        scene = self.system.scene
         if image is not None:
-            rec.write_image(t, image)
             size = [int(image.shape[1]), int(image.shape[0])]
         else:
-            size = [int(self.system.scene.camera.width), int(self.system.scene.camera.height)]
+            size = [int(scene.camera.width), int(scene.camera.height)]
+        camera = scene.camera if size == [scene.camera.width, scene.camera.height] \
+            else scene.camera.scaled(*size)
+        key = (tuple(size), camera.model, camera.K.tobytes(), camera.distortion.tobytes())
+        if key != getattr(self, "_camera_recorded", None):  # at the start, and on a change
+            self._camera_recorded = key
+            rec.write_camera_calibration(t, camera)
+        if image is not None:
+            rec.write_image(t, image)
         det = step.detection
+        roi = None if step.roi is None else [float(v) for v in step.roi]
         if det is not None:
             rec.write("/detection", t, {"corners": det.corners, "present": det.present,
                                         "inferred": det.inferred, "scores": det.scores,
-                                        "score": det.score, "image_size": size})
+                                        "score": det.score, "image_size": size, "roi": roi})
         else:
-            rec.write("/detection", t, {"corners": None, "image_size": size})
+            rec.write("/detection", t, {"corners": None, "image_size": size, "roi": roi})
+        rec.write_annotations(t, det, roi)
         if step.estimate is not None:
             e = step.estimate
             rec.write("/estimate", t, {"x": e.x, "y": e.y, "yaw": e.yaw, "v": e.v,
                                        "omega": e.omega, "cov": np.asarray(e.cov)})
+            T_est = scene.ugv_pose(e.x, e.y, e.yaw)
+            rec.write_transform(t, T_est, "world", "ugv")
+            u = self.config.ugv
+            rec.write_estimate_scene(t, T_est, np.asarray(e.cov), (u.width, u.length, u.height))
+        path = self.system.controller.reference_path
+        if path is not getattr(self, "_path_recorded", None):  # a new plan (or none any more)
+            self._path_recorded = path
+            rec.write_reference_path(t, [] if path is None else [
+                scene.ugv_pose(float(x), float(y), float(a))
+                for x, y, a in zip(path.x, path.y, path.yaw, strict=True)])
         rec.write("/command", t, {"v_left": step.command.v_left, "v_right": step.command.v_right,
                                   "mode": step.command.mode, "status": step.command.status,
                                   "state": step.state.value})
+        transitions = self.system.supervisor.transitions
+        done = getattr(self, "_transitions_recorded", 0)
+        rec.write("/supervisor", t, {
+            "state": step.state.value, "measurement": str(step.measurement),
+            "transitions": [{"t": tr.t, "from": tr.source.value, "to": tr.target.value,
+                             "reason": tr.reason} for tr in transitions[done:]]})
+        self._transitions_recorded = len(transitions)
         rec.write("/ground_truth", t, {"x": true_pose[0], "y": true_pose[1],
                                        "yaw": true_pose[2]})
+        rec.write_transform(t, scene.ugv_pose(*true_pose), "world", "ugv_true")
+
+    def _record_can(self, t: float) -> None:
+        """Every CAN frame the recording's listener has received, decoded, at time ``t``."""
+        tap = getattr(self, "_can_tap", None)
+        if tap is None or self.recording is None:
+            return
+        bus, protocol = tap
+        while (msg := bus.recv(0.0)) is not None:
+            self.recording.write_can(t, msg, protocol)
