@@ -4,7 +4,8 @@ A configuration file is complete: every section and key of ``recovery/data/defau
 present (``ugv-recovery config`` prints the defaults to start from), except the few optional keys
 that have a default in their dataclass (``camera.model``, ``detector.providers``,
 ``detector.sha256``, ``detector.zoom_*``, ``noise.calibration_bias_px``, ``tracker.max_gap_s``,
-``tracker.max_future_s``, ``supervisor.max_dropped_frames``), so older files keep loading. An
+``tracker.max_future_s``, ``supervisor.max_dropped_frames``, ``can.rearm_quiet_s``,
+``can.rearm_max_per_min``), so older files keep loading. An
 unknown key, a missing key, a value of the wrong type or a physically impossible value raises
 :class:`ConfigError` with the dotted key in the message (``camera.fx: must be > 0, got -1``).
 
@@ -175,7 +176,8 @@ class SupervisorConfig:
 @dataclass(frozen=True)
 class CanConfig:
     """CAN bus (python-can interface, channel, bitrate), message ids, rates (Hz) and timeouts
-    (s)."""
+    (s); optional: the carrier's re-arm policy after a latched UGV fault
+    (:mod:`recovery.can.rearm`: quiet time in s, attempts per minute, 0 = never automatic)."""
 
     interface: str
     channel: str
@@ -187,6 +189,8 @@ class CanConfig:
     heartbeat_rate_hz: float
     command_stale_s: float
     watchdog_s: float
+    rearm_quiet_s: float = 1.0
+    rearm_max_per_min: int = 3
 
 
 @dataclass(frozen=True)
@@ -433,6 +437,11 @@ def _check_safety_bounds(c: Config) -> None:
     _require(can.command_stale_s >= 1.0 / can.command_rate_hz, "can.command_stale_s",
              f"must be >= one TRACK_CMD period ({1.0 / can.command_rate_hz:g} s)",
              can.command_stale_s)
+    _require(0.5 <= can.rearm_quiet_s <= 60.0, "can.rearm_quiet_s",
+             "must lie in [0.5, 60] s (the UGV needs 0.5 s of clean STOP before a re-arm)",
+             can.rearm_quiet_s)
+    _require(0 <= can.rearm_max_per_min <= 10, "can.rearm_max_per_min",
+             "must lie in [0, 10] (0: never re-arm automatically)", can.rearm_max_per_min)
     speed_limit = _dbc_track_speed_limit()
     _require(c.limits.track_speed_max <= speed_limit, "limits.track_speed_max",
              f"must be <= {speed_limit:g} m/s (the DBC's TRACK_CMD speed range)",

@@ -4,7 +4,8 @@ Public API::
 
     from recovery.can import (Protocol, TrackMode, CarrierState, Fault, UgvStatus, TrackCommand,
                               CommandLink, LinkState, LinkHealth, E2EReceiver, CommandGuard,
-                              open_bus, open_bus_from_config, crc8_sae_j1850)
+                              RearmPolicy, RearmParams, open_bus, open_bus_from_config,
+                              crc8_sae_j1850)
 
 See docs/can.md for the protocol table and how to bring up vcan0.
 """
@@ -37,6 +38,7 @@ from recovery.can.protocol import (
     UgvStatus,
     dbc_path,
 )
+from recovery.can.rearm import RearmAttempt, RearmParams, RearmPolicy, RearmState
 from recovery.can.receiver import Accepted, E2EReceiver
 
 __all__ = [
@@ -44,7 +46,8 @@ __all__ = [
     "CarrierState", "CommandGuard", "CommandLink", "CounterChecker", "CounterStatus",
     "CrcError", "DlcError", "E2EReceiver", "Fault", "GuardParams", "Heartbeat",
     "LATCHED_FAULTS", "LinkHealth", "LinkState", "Protocol", "ProtocolError", "REARM_KEY",
-    "RangeError", "Rejection", "TRACK_CMD", "TrackCommand", "TrackMode", "UGV_DIAG",
+    "RangeError", "RearmAttempt", "RearmParams", "RearmPolicy", "RearmState", "Rejection",
+    "TRACK_CMD", "TrackCommand", "TrackMode", "UGV_DIAG",
     "UGV_STATUS", "UgvDiag", "UgvStatus", "crc8_sae_j1850", "dbc_path", "e2e_crc", "open_bus",
     "open_bus_from_config", "socketcan_available",
 ]

@@ -229,6 +229,7 @@ class CommandLink:
         self._rearm_counter = 0
         self._rearm_until: float | None = None
         self._rearm_requested = False
+        self._rearm_base: int | None = None
         self._next_rearm: float | None = None
         self._holding = False
         self.stamps_clamped = 0
@@ -319,6 +320,9 @@ class CommandLink:
         The UGV accepts it only after ``rearm_hold_s`` (0.5 s) of clean STOP frames; the link
         sends STOP by itself while the UGV reports a latched fault, so the hold is usually
         complete by the time this is called (else a later CARRIER_REARM of the series succeeds).
+        One request gets at most one grant: the series also ends when UGV_DIAG's ``Rearms``
+        count rises (a fault that latches again before the clear was seen is not re-armed by
+        the same series). When to call it: :class:`recovery.can.rearm.RearmPolicy`.
         """
         with self._lock:
             if self._terminal is not None:
@@ -326,6 +330,7 @@ class CommandLink:
             self._rearm_requested = True
             self._rearm_until = None
             self._next_rearm = None
+            self._rearm_base = None if self._diag is None else self._diag.rearms
 
     def set_carrier_state(self, state: CarrierState) -> None:
         """State announced in the heartbeat (default ACTIVE; FAULT makes the UGV stop)."""
@@ -507,9 +512,15 @@ class CommandLink:
                                                        or self._status.rearm_required)
                 if self._rearm_until is None:
                     self._rearm_until = now + self.rearm_timeout_s
-                if not latched and self.rearms_sent and self._next_rearm is not None:
-                    self._rearm_requested = False          # done: the UGV cleared the latch
-                    log.info("CommandLink: the UGV re-armed")
+                granted = (self._diag is not None and self._rearm_base is not None
+                           and self._diag.rearms > self._rearm_base)
+                if granted or (not latched and self.rearms_sent
+                               and self._next_rearm is not None):
+                    # done: the UGV cleared the latch, or granted this series' request (its
+                    # UGV_DIAG.Rearms rose) and latched again since: no second grant from it
+                    self._rearm_requested = False
+                    log.info("CommandLink: the UGV re-armed%s",
+                             "" if not latched else " (and reports a latched fault again)")
                 elif now > self._rearm_until:
                     self._rearm_requested = False
                     self._last_error = "re-arm: the UGV still reports a latched fault after " \
