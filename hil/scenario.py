@@ -13,6 +13,11 @@ ends when the UGV is docked and at rest, the supervisor aborts, or time runs out
 
 ``perception="synthetic"`` replaces render + detector by the true corner pixels plus Gaussian
 noise, outliers and dropouts (for fast Monte-Carlo sweeps); everything else is the same.
+
+A latched UGV fault (WATCHDOG, E2E, RANGE, SECOND_SENDER) is re-armed by the library's carrier
+policy (:class:`recovery.can.rearm.RearmPolicy`, ``[can] rearm_*``), ticked after every control
+step with the mode the system commands, as a carrier would; its attempts are in
+``ScenarioResult.rearms``.
 """
 
 from __future__ import annotations
@@ -119,6 +124,8 @@ class ScenarioResult:
     transitions: list[tuple[float, str, str, str]] = field(default_factory=list)
     reference_path: np.ndarray | None = None
     calibration_error_cm: float = float("nan")
+    #: the re-arm policy's attempts (t, number, faults, reason, outcome)
+    rearms: list[dict[str, Any]] = field(default_factory=list)
 
     def summary(self) -> dict[str, Any]:
         """JSON-friendly figures (the demo's summary.json)."""
@@ -140,6 +147,7 @@ class ScenarioResult:
             "calibration_error_cm": round(self.calibration_error_cm, 2),
             "transitions": [{"t": round(t, 2), "from": a, "to": b, "reason": r}
                             for t, a, b, r in self.transitions],
+            "rearms": self.rearms,
         }
 
 
@@ -199,6 +207,7 @@ class Scenario:
         from recovery.calibration import Calibration
         from recovery.can.link import CommandLink
         from recovery.can.protocol import Protocol, TrackMode
+        from recovery.can.rearm import RearmParams, RearmPolicy
         from recovery.system import MODE_STOP, RecoverySystem
 
         c, p = self.config, self.params
@@ -228,6 +237,7 @@ class Scenario:
         ecu = UgvEcu(ugv_bus, plant, EcuParams.from_config(c), protocol, step_plant=False,
                      faults=faults)
         link = CommandLink.from_config(carrier_bus, c.can, c.limits)
+        self.rearm = RearmPolicy(link, RearmParams.from_config(c.can))
         camera = None
         if p.perception == "rendered":
             camera = SimulatedCamera(true_scene, seed=p.seed, kind=p.kind)
@@ -242,6 +252,7 @@ class Scenario:
         try:
             result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng,
                                 MODE_STOP, TrackMode)
+            result.rearms = [a.as_dict() for a in self.rearm.attempts]
             if system.calibration is not None:
                 result.calibration_error_cm = 100 * float(np.linalg.norm(
                     system.calibration.T_world_cam[:3, 3] - T_world_cam[:3, 3]))
@@ -256,6 +267,8 @@ class Scenario:
 
     def _loop(self, system, plant, ecu, link, camera, scene: Scene, start, rng, mode_stop,
               track_mode) -> ScenarioResult:
+        from recovery.can.link import LinkState
+
         p = self.params
         frame_dt = 1.0 / p.camera_rate_hz
         steps_per_frame = max(1, int(round(frame_dt / p.physics_dt)))
@@ -293,7 +306,7 @@ class Scenario:
                 self.recording.write("/tracks", t, {"left": status.left, "right": status.right})
             if status is not None and system.tracker is not None:
                 system.observe_tracks(t, status.left, status.right)
-            link_ok = health.ok or (health.state.value == "STARTING")
+            link_ok = health.state in (LinkState.OK, LinkState.STARTING)
             # The ECU reports HEARTBEAT until the link's first heartbeats reach it (start-up,
             # not a fault of the run); after that every blocking fault holds the supervisor.
             ugv_fault = bool(status is not None and status.stopped_by_fault and t > 0.5)
@@ -307,6 +320,7 @@ class Scenario:
             cmd = step.command
             mode = track_mode.STOP if cmd.mode == mode_stop else track_mode.DRIVE
             link.set_command(cmd.v_left, cmd.v_right, mode, stamp=t)
+            self.rearm.tick(mode, link.health(t))
             detected = step.measurement == "corners"
             detected_frames += detected
             est = step.estimate

@@ -132,7 +132,8 @@ def run_one(index: int, params: ScenarioParams, config_path: str | None = None
 
     Keys: index, seed, docked, reason, time_s, lateral_err_cm, yaw_err_deg, detection_rate,
     calibration_error_cm, start (x m, y m, yaw deg), kind, corner_noise_px, slip, can_faults,
-    silent, cpu_s.
+    silent, rearms (re-arm requests of the carrier's policy; outcome "re-armed" counted in
+    rearms_granted), cpu_s.
     """
     from hil.scenario import Scenario
 
@@ -155,7 +156,7 @@ def run_one(index: int, params: ScenarioParams, config_path: str | None = None
         log.exception("run %d (seed %d) failed", index, params.seed)
         out.update(docked=False, reason=f"error: {type(exc).__name__}: {exc}"[:120],
                    time_s=None, lateral_err_cm=None, yaw_err_deg=None, detection_rate=None,
-                   calibration_error_cm=None, start=None)
+                   calibration_error_cm=None, start=None, rearms=None, rearms_granted=None)
     else:
         start = next((f.true_pose for f in result.frames if f.true_pose != (0.0, 0.0, 0.0)),
                      None)
@@ -167,7 +168,9 @@ def run_one(index: int, params: ScenarioParams, config_path: str | None = None
                    calibration_error_cm=None if not math.isfinite(result.calibration_error_cm)
                    else round(result.calibration_error_cm, 2),
                    start=None if start is None else
-                   [round(start[0], 3), round(start[1], 3), round(math.degrees(start[2]), 1)])
+                   [round(start[0], 3), round(start[1], 3), round(math.degrees(start[2]), 1)],
+                   rearms=len(result.rearms),
+                   rearms_granted=sum(a["outcome"] == "re-armed" for a in result.rearms))
     out["cpu_s"] = round(time.process_time() - cpu0, 2)
     return out
 
@@ -205,6 +208,8 @@ def summarize(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
         "can_fault_runs": sum(bool(r["can_faults"]) for r in runs),
         "can_fault_success_rate": (round(sum(r["docked"] for r in runs if r["can_faults"])
                                          / max(1, sum(bool(r["can_faults"]) for r in runs)), 4)),
+        "rearms": sum(r.get("rearms") or 0 for r in runs),
+        "rearm_runs": sum(bool(r.get("rearms")) for r in runs),
         "cpu_s_per_run_median": stat((r["cpu_s"] for r in runs), np.median),
     }
 

@@ -16,6 +16,11 @@ and a run of ``max_dropped_frames`` such frames holds the vehicle. Each accepted
 once (the control thread consumes it), so when the camera stops delivering, the supervisor's
 ``lost_timeout_s`` stops the vehicle. Any exception in a thread is kept, stops the runner and
 makes the control thread send a STOP.
+
+With a ``rearm`` policy (:class:`recovery.can.rearm.RearmPolicy` on the CommandLink that
+``send`` feeds), the control thread ticks it after every command with the mode it just
+commanded, so a latched UGV fault is re-armed only while the system commands STOP (the
+supervisor's HOLD), never while it wants DRIVE.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from recovery.system import Command, RecoverySystem
+from recovery.system import MODE_STOP, Command, RecoverySystem
 
 log = logging.getLogger(__name__)
 
@@ -46,18 +51,21 @@ class ThreadedRunner:
         control_period: control period, s.
         camera_poll_s: how often ``grab`` is polled when it returns None, s.
         clock: time source for the control thread, s.
+        rearm: optional re-arm policy (``tick(mode)``, e.g. :class:`~recovery.can.rearm.
+            RearmPolicy`); ticked after each command with TrackMode.STOP or DRIVE.
     """
 
     def __init__(self, system: RecoverySystem, grab: Callable[[], Frame | None],
                  send: Callable[[Command], Any],
                  link_status: Callable[[], tuple[bool, bool]] | None = None,
                  control_period: float = 0.05, camera_poll_s: float = 0.002,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, rearm: Any = None) -> None:
         if control_period <= 0 or camera_poll_s <= 0:
             raise ValueError("control_period and camera_poll_s must be > 0")
         self.system, self.grab, self.send = system, grab, send
         self.link_status = link_status or (lambda: (True, False))
         self.control_period, self.camera_poll_s, self.clock = control_period, camera_poll_s, clock
+        self.rearm = rearm
         self._newest: Frame | None = None
         self._frame_ready = threading.Condition()
         self._stop = threading.Event()
@@ -126,12 +134,17 @@ class ThreadedRunner:
             self.frames_processed += 1
 
     def _control(self) -> None:
+        if self.rearm is not None:
+            from recovery.can.protocol import TrackMode  # python-can only with a policy
         next_t = self.clock()
         while not self._stop.is_set():
             link_ok, ugv_fault = self.link_status()
             _, command, _, _ = self.system.control(self.clock(), link_ok, ugv_fault)
             self.send(command)
             self.commands_sent += 1
+            if self.rearm is not None:
+                self.rearm.tick(TrackMode.STOP if command.mode == MODE_STOP
+                                else TrackMode.DRIVE)
             next_t += self.control_period
             delay = next_t - self.clock()
             if delay > 0:
