@@ -34,7 +34,8 @@ from recovery.config import Config
 OVERRIDABLE_SECTIONS = ("noise", "tracker")
 
 __all__ = ["RecordingError", "Recording", "RecordedFrame", "load_recording", "replay",
-           "replay_many", "override_config", "ReplayResult", "ReplayMetrics"]
+           "replay_many", "override_config", "ReplayResult", "ReplayMetrics", "RedetectStats",
+           "make_detector", "camera_mismatch"]
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,10 @@ class RecordedFrame:
         tracks: measured (left, right) track speeds, m/s, given before the detection; or None.
         truth: true (x, y, yaw) in F^W (m, rad), or None.
         live: the live estimate (x, y, yaw, v, omega) and its 5x5 covariance, or None.
+        state: the supervisor state after the live step at ``t`` (/supervisor, or /command in
+            version 1), or None.
+        image: the /camera/image record (foxglove.CompressedImage, base64 JPEG) of the frame,
+            loaded only with ``load_recording(..., images=True)``; None otherwise or if none.
     """
 
     t: float
@@ -56,6 +61,8 @@ class RecordedFrame:
     tracks: tuple[float, float] | None = None
     truth: tuple[float, float, float] | None = None
     live: tuple[np.ndarray, np.ndarray] | None = None
+    state: str | None = None
+    image: dict[str, Any] | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -76,6 +83,9 @@ class Recording:
     lost_bytes: int = 0
     calibration_cov: np.ndarray | None = None
     calibration_bias_px: float | None = None
+    version: int = 1
+    camera: dict[str, Any] | None = None
+    images: int = 0
 
 
 class _Fields:
@@ -142,24 +152,36 @@ def _detection(f: _Fields) -> tuple[Any, tuple[int, int] | None]:
                         score=f.num("score")), size
 
 
-def load_recording(path: str | Path) -> Recording:
-    """Read a Scenario recording into frames (grouped by their exact time).
+def load_recording(path: str | Path, images: bool = False) -> Recording:
+    """Read a Scenario recording into frames (grouped by their time, to the nanosecond).
+
+    Reads recording versions 1 (untyped, before the Foxglove channels) and 2 (``version``);
+    a newer one is refused naming its version. ``images``: also keep each frame's
+    /camera/image record (for :func:`replay` with ``redetect``; ``images`` counts them).
+    ``camera``: the first /camera/calibration (foxglove.CameraCalibration), None in version 1.
 
     A file whose writer was killed (no footer) is read up to its last complete chunk
     (``truncated_at``). Raises :class:`RecordingError`, naming the byte offset of the record,
     when the file is not readable as MCAP, a CRC does not match, a record lacks a field replay
     needs or holds a wrong value, or there are no detections.
     """
-    from hil.recording import scan_recording
+    from hil.recording import RECORDING_VERSION, scan_recording
     from recovery.calibration import Calibration
 
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such recording")
-    topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration")
+    topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration", "/command",
+              "/supervisor", "/camera/calibration") + (("/camera/image",) if images else ())
     scan = scan_recording(path, topics=topics)
-    by_t: dict[float, dict[str, Any]] = {}
+    if scan.version > RECORDING_VERSION:
+        raise RecordingError(f"{path}: recording version {scan.version} is newer than this "
+                             f"ugv-recovery reads (versions 1 to {RECORDING_VERSION}); update "
+                             f"ugv-recovery to replay it")
+    by_ns: dict[int, dict[str, Any]] = {}
     calibration, calibration_t, calibration_cov, bias_px = None, None, None, None
+    camera: dict[str, Any] | None = None
+    n_images = 0
     for msg in scan.messages:
         f = _Fields(f"{path}: {msg.topic} record at byte {msg.offset} (t={msg.t:.3f} s)",
                     msg.record)
@@ -177,8 +199,13 @@ def load_recording(path: str | Path) -> Recording:
                 if msg.record.get("bias_px") is not None:
                     bias_px = f.num("bias_px")
             continue
-        g = by_t.setdefault(t, {})
+        if msg.topic == "/camera/calibration":
+            if camera is None:
+                camera = _camera_calibration(f)
+            continue
+        g = by_ns.setdefault(int(round(t * 1e9)), {})
         if msg.topic == "/detection":
+            g["t"] = t
             g["/detection"] = _detection(f)
         elif msg.topic == "/tracks":
             g["/tracks"] = (f.num("left"), f.num("right"))
@@ -187,19 +214,66 @@ def load_recording(path: str | Path) -> Recording:
         elif msg.topic == "/estimate":
             g["/estimate"] = (np.array([f.num(k) for k in ("x", "y", "yaw", "v", "omega")]),
                               f.array("cov", (5, 5)))
+        elif msg.topic in ("/supervisor", "/command"):
+            state = msg.record.get("state")
+            if not isinstance(state, str):
+                raise f.fail("state", "must be a supervisor state name")
+            g.setdefault("state", state)  # /supervisor comes after /command: same value
+        elif msg.topic == "/camera/image":
+            if not isinstance(msg.record.get("data"), str):
+                raise f.fail("data", "must be the base64 image")
+            g["image"] = msg.record
     frames = []
-    for t in sorted(by_t):
-        g = by_t[t]
+    for ns in sorted(by_ns):
+        g = by_ns[ns]
         if "/detection" not in g:
             continue
         det, size = g["/detection"]
-        frames.append(RecordedFrame(t=t, detection=det, image_size=size,
+        n_images += "image" in g
+        frames.append(RecordedFrame(t=g["t"], detection=det, image_size=size,
                                     tracks=g.get("/tracks"), truth=g.get("/ground_truth"),
-                                    live=g.get("/estimate")))
+                                    live=g.get("/estimate"), state=g.get("state"),
+                                    image=g.get("image")))
     if not frames:
         raise RecordingError(f"{path}: no /detection messages: not a recovery run recording")
     return Recording(str(path), tuple(frames), calibration, calibration_t,
-                     scan.truncated_at, scan.lost_bytes, calibration_cov, bias_px)
+                     scan.truncated_at, scan.lost_bytes, calibration_cov, bias_px,
+                     scan.version, camera, n_images)
+
+
+def _camera_calibration(f: _Fields) -> dict[str, Any]:
+    """The fields of a foxglove.CameraCalibration replay checks against the configuration."""
+    w, h = f.num("width"), f.num("height")
+    model = f.rec.get("distortion_model")
+    if not isinstance(model, str):
+        raise f.fail("distortion_model", "must be a string")
+    d = f.rec.get("D")
+    if not isinstance(d, list):
+        raise f.fail("D", "must be a list of numbers")
+    return {"width": int(w), "height": int(h), "distortion_model": model,
+            "K": f.array("K", (9,)).reshape(3, 3), "D": f.array("D", (len(d),))}
+
+
+def camera_mismatch(recording: Recording, config: Config) -> str | None:
+    """Why the recorded camera (/camera/calibration) is not the configuration's camera (K
+    scaled to the recorded size, distortion), or None (the same, or not recorded)."""
+    from recovery.geometry import CameraModel
+
+    rec = recording.camera
+    if rec is None:
+        return None
+    cam = CameraModel.from_config(config.camera)
+    if (rec["width"], rec["height"]) != (cam.width, cam.height):
+        cam = cam.scaled(rec["width"], rec["height"])
+    d = np.ravel(cam.distortion)
+    rd = np.pad(rec["D"], (0, max(0, len(d) - len(rec["D"]))))[:len(d)]
+    if not np.allclose(rec["K"], cam.K, rtol=1e-6, atol=1e-6):
+        return (f"recorded K {np.round(rec['K'], 2).tolist()} differs from the "
+                f"configuration's {np.round(cam.K, 2).tolist()}")
+    if not np.allclose(rd, d, rtol=1e-6, atol=1e-9) or np.any(rec["D"][len(d):] != 0):
+        return (f"recorded distortion {rec['D'].tolist()} differs from the configuration's "
+                f"{d.tolist()}")
+    return None
 
 
 def override_config(config: Config, overrides: Mapping[str, float] | None) -> Config:
@@ -263,6 +337,7 @@ class ReplayResult:
     updates: list[tuple[float, bool, str, float, int, int]] = field(default_factory=list)
     skipped: dict[str, int] = field(default_factory=dict)
     calibration_t: float | None = None
+    redetect: RedetectStats | None = None
 
     def metrics(self) -> ReplayMetrics:
         return ReplayMetrics.of(self)
@@ -350,15 +425,138 @@ class ReplayMetrics:
         return out
 
 
+@dataclass(frozen=True)
+class RedetectStats:
+    """How the re-run detector compares with the recorded (live) detections.
+
+    Attributes:
+        frames: frames re-detected (every frame with a recorded image).
+        compared: frames where both the recorded and the new detection have a UGV.
+        corners: corners known (seen or inferred) in both, over the compared frames.
+        median_px, p95_px, max_px: their distance (px of the recorded image) between the
+            recorded and the new detection; NaN without corners.
+        only_recorded, only_new: frames with a UGV in the recorded detection only / the new.
+        model: the detector model that re-detected.
+    """
+
+    frames: int
+    compared: int
+    corners: int
+    median_px: float
+    p95_px: float
+    max_px: float
+    only_recorded: int
+    only_new: int
+    model: str
+
+    def as_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        for k in ("median_px", "p95_px", "max_px"):
+            out[k] = None if not math.isfinite(out[k]) else round(out[k], 4)
+        return out
+
+
+class _Redetector:
+    """Re-runs the detector on recorded images, choosing each frame's search region as the live
+    system did (:meth:`RecoverySystem.detection_roi`: the supervisor state before the frame is
+    the recorded state of the frame before), and compares with the recorded detections."""
+
+    def __init__(self, detector: Any, config: Config, model: str) -> None:
+        from recovery.geometry import Scene
+
+        self.detector, self.model = detector, model
+        self._mount = Scene.from_config(config)  # the live system's scene before calibration
+        self.frames = self.only_recorded = self.only_new = 0
+        self.distances: list[float] = []
+        self.compared = 0
+
+    def detect(self, system: Any, f: RecordedFrame, previous_state: str | None,
+               calibrating: bool) -> tuple[Any, tuple[int, int] | None]:
+        from hil.recording import decode_image
+        from recovery.supervisor import State
+
+        if f.image is None:
+            return f.detection, f.image_size
+        try:
+            image = decode_image(f.image)
+        except (ValueError, TypeError) as exc:
+            raise RecordingError(f"{f.t:.3f} s: recorded camera image: {exc}") from None
+        h, w = image.shape[:2]
+        if calibrating:  # the live system was in CALIBRATE: it looked where the mount puts it
+            px, _ = self._mount.project_corners(np.eye(4))
+            scale = np.array([w / self._mount.camera.width, h / self._mount.camera.height])
+            roi = (px + 0.5) * scale - 0.5
+        else:
+            state = State(previous_state) if previous_state else None
+            roi = system.detection_roi(f.t, w, h, state=state)
+        result = self.detector.detect(image, roi=roi)
+        self.frames += 1
+        self._compare(f.detection, result.best)
+        return result.best, result.image_size
+
+    def _compare(self, recorded: Any, new: Any) -> None:
+        if recorded is None or new is None:
+            self.only_recorded += recorded is not None
+            self.only_new += new is not None
+            return
+        self.compared += 1
+        a, b = np.asarray(recorded.corners, float), np.asarray(new.corners, float)
+        both = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+        self.distances += np.linalg.norm(a[both] - b[both], axis=1).tolist()
+
+    def stats(self) -> RedetectStats:
+        d = np.asarray(self.distances, float)
+        q = (lambda p: float(np.percentile(d, p))) if d.size else (lambda p: math.nan)
+        return RedetectStats(self.frames, self.compared, int(d.size), q(50), q(95), q(100),
+                             self.only_recorded, self.only_new, self.model)
+
+
+def make_detector(config: Config, model: str | None = None) -> tuple[Any, str]:
+    """The configuration's detector, or ``model`` ("full", "star", "star-authors" or a path)
+    instead of the configured one; and the model's name."""
+    from recovery.config import replace
+    from recovery.keypoints.detector import KeypointDetector
+
+    det_cfg = config.detector if model is None else dataclasses.replace(config.detector,
+                                                                         model=model)
+    detector = KeypointDetector.from_config(replace(config, detector=det_cfg).detector)
+    return detector, str(det_cfg.model or "full")
+
+
 def replay(recording: Recording, config: Config, tracker: str = "ekf",
-           overrides: Mapping[str, float] | None = None) -> ReplayResult:
+           overrides: Mapping[str, float] | None = None, redetect: Any = None,
+           model: str | None = None) -> ReplayResult:
     """Re-run ``tracker`` ("ekf" or "smoother") on ``recording`` with ``config`` (and
     "section.key" ``overrides`` of its noise/tracker values).
 
     The calibration is the recorded one (from the frame after it was made on); without one it is
     recomputed from the recorded calibration frames exactly as the live system did.
+
+    ``redetect``: a KeypointDetector (or True: :func:`make_detector` of ``config`` and
+    ``model``) re-runs on the recorded camera images (``load_recording(..., images=True)``),
+    in the region the live system would have searched, and the trackers get its detections
+    instead of the recorded ones (frames without an image keep theirs); the comparison is
+    ``ReplayResult.redetect``. Raises RecordingError when the recording has no images.
     """
+    import logging
+
     from recovery.system import RecoverySystem
+
+    why = camera_mismatch(recording, config)
+    if why is not None:
+        logging.getLogger(__name__).warning("%s: the recorded camera is not the configured "
+                                            "one: %s", recording.path, why)
+    redetector = None
+    if redetect is not None and redetect is not False:
+        if recording.images == 0:
+            raise RecordingError(f"{recording.path}: no /camera/image frames loaded (a "
+                                 f"synthetic-perception run, or loaded without images=True): "
+                                 f"nothing to re-detect")
+        if redetect is True:
+            redetect, name = make_detector(config, model)
+        else:
+            name = model or str(config.detector.model or "full")
+        redetector = _Redetector(redetect, config, name)
 
     cfg = override_config(config, overrides)
     cal_cov = recording.calibration_cov if recording.calibration is not None else None
@@ -374,14 +572,22 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
     updates: list[tuple[float, bool, str, float, int, int]] = []
     skipped: dict[str, int] = {}
     nan5, nan55 = np.full(5, math.nan), np.full((5, 5), math.nan)
+    previous_state: str | None = None
     for f in recording.frames:
+        state_before, previous_state = previous_state, f.state
         if calibration_t is not None and f.t <= calibration_t:
+            if redetector is not None:  # compared, not used: the recorded calibration is
+                redetector.detect(system, f, state_before, calibrating=True)
             continue  # the live system spent this frame on calibration
         if f.tracks is not None and system.tracker is not None:
             system.observe_tracks(f.t, *f.tracks)
         if tap is not None:
             tap.last = None
-        measurement, _ = system.observe(f.detection, f.t, f.image_size)
+        detection, size = f.detection, f.image_size
+        if redetector is not None:
+            detection, size = redetector.detect(system, f, state_before,
+                                                calibrating=system.calibration is None)
+        measurement, _ = system.observe(detection, f.t, size)
         if tap is None and system.tracker is not None:  # calibrated on this frame
             tap = _OutcomeTap(system.tracker)
             system.tracker = tap
@@ -413,7 +619,8 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
     return ReplayResult(tracker=tracker, t=np.array(ts, float), est=stack(est, (5,)),
                         cov=stack(cov, (5, 5)), truth=stack(truth, (3,)), live=stack(live, (5,)),
                         live_cov=stack(live_cov, (5, 5)), updates=updates, skipped=skipped,
-                        calibration_t=calibration_t)
+                        calibration_t=calibration_t,
+                        redetect=None if redetector is None else redetector.stats())
 
 
 def replay_many(recordings: Iterable[Recording], config: Config, tracker: str = "ekf",

@@ -262,6 +262,22 @@ class RecoverySystem:
         px, _ = self.scene.project_corners(np.eye(4))  # F^W is F^R of the docked UGV
         return px
 
+    def detection_roi(self, t: float, width: int, height: int,
+                      state: State | None = None) -> np.ndarray | None:
+        """The region (4, 2) px of a ``width`` x ``height`` image where :meth:`perceive` looks
+        for the UGV at ``t``, or None (the whole image): in CALIBRATE where the configured mount
+        puts the docked UGV; with ``use_roi``, unless ``state`` (default: the supervisor's) is
+        DOCKED, around the tracker's predicted corners. Replay's re-detection uses it too."""
+        state = self.supervisor.state if state is None else state
+        scale = np.array([width / self.scene.camera.width, height / self.scene.camera.height])
+        if self.calibration is None:
+            return (self.expected_docked_corners() + 0.5) * scale - 0.5
+        if self.use_roi and state is not State.DOCKED:
+            predicted = self.predicted_corners(t)
+            if predicted is not None:
+                return (predicted + 0.5) * scale - 0.5
+        return None
+
     def perceive(self, image: np.ndarray, t: float) -> tuple[DetectionResult, str, dict]:
         """Detect in ``image`` (BGR uint8, any size of the camera's aspect ratio) and update the
         tracker. Returns the detection result, what the tracker did, and stage latencies (ms).
@@ -282,14 +298,7 @@ class RecoverySystem:
             if bad is not None:
                 self._drop(bad)
                 return DetectionResult(ugvs=(), image_size=(w, h)), bad, {}
-        roi = None
-        scale = np.array([w / self.scene.camera.width, h / self.scene.camera.height])
-        if self.calibration is None:
-            roi = (self.expected_docked_corners() + 0.5) * scale - 0.5
-        elif self.use_roi and self.supervisor.state is not State.DOCKED:
-            predicted = self.predicted_corners(t)
-            if predicted is not None:
-                roi = (predicted + 0.5) * scale - 0.5
+        roi = self.detection_roi(t, w, h)
         start = time.perf_counter()
         result = self.detector.detect(image, roi=roi)
         detect_ms = (time.perf_counter() - start) * 1e3
