@@ -146,7 +146,7 @@ class RecordingWriter:
             name = schema["title"]
             if name not in schema_ids:
                 schema_ids[name] = self._writer.register_schema(
-                    name, "jsonschema", json.dumps(schema).encode())
+                    name, "jsonschema", json.dumps(schema, separators=(",", ":")).encode())
             self._channels[topic] = self._writer.register_channel(
                 topic, "json", schema_ids[name], metadata={VERSION_KEY: str(RECORDING_VERSION)})
         self._seq = 0

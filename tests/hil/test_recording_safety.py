@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import signal
+import struct
 import subprocess
 import sys
 import tempfile
@@ -93,11 +94,19 @@ def test_a_killed_multi_chunk_recording_still_replays(tmp_path):
     written = write_run(full, seconds=3.0)
     data = full.read_bytes()
     cut = tmp_path / "cut.mcap"
-    for frac in (0.3, 0.5, 0.9):   # the last: all chunks, summary cut
-        cut.write_bytes(data[:int(len(data) * frac)])
+    # fractions of the chunks after the first (which holds every channel's JSON schema; the
+    # summary, with copies of them, is larger than 3 s of these records); 1.5: all chunks, the
+    # summary cut half-way
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]
+    header_end = 8 + 9 + struct.unpack_from("<Q", data, 9)[0]
+    first_end = header_end + 9 + struct.unpack_from("<Q", data, header_end + 1)[0]
+    for frac in (0.3, 0.5, 1.5):
+        at = int(first_end + (summary_start - first_end) * frac) if frac < 1 \
+            else (summary_start + len(data)) // 2
+        cut.write_bytes(data[:at])
         got = messages(cut)
         assert 0 < len(got) <= len(written)
-        assert frac > 0.5 or len(got) < len(written)
+        assert frac > 1 or len(got) < len(written)
         assert [(tp, round(t, 6)) for tp, t, _ in got] == \
             [(tp, round(t, 6)) for tp, t in written[:len(got)]]        # a prefix, in order
         rec = load_recording(cut)
