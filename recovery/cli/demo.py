@@ -4,7 +4,8 @@ Rendered camera frames -> shipped ONNX detector -> tracker -> supervisor + guida
 CommandLink on a python-can virtual bus -> simulated UGV ECU -> the world. Prints a line per
 state change and a final summary; writes to --out: summary.json, topdown.png, camera.mp4 (paper
 style overlays), can.log (candump format), run.mcap (images, detections, estimates, commands,
-ground truth; Foxglove opens it).
+ground truth, decoded CAN, supervisor state, and Foxglove's typed transforms, camera
+calibration, image annotations, estimate and reference path: Foxglove opens it; docs/data.md).
 """
 
 from __future__ import annotations
