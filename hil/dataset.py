@@ -44,7 +44,7 @@ CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle", "keypoints": lis
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
 #: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
-RENDERER_VERSION = 10
+RENDERER_VERSION = 11
 
 
 class DatasetError(ValueError):

@@ -254,7 +254,7 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
             else:                         # corner pieces, as on the paper's UGV
                 _diagonal_tape(img, x0, 0, x0 + tw, seg, period, colours, sign)
                 _diagonal_tape(img, x0, h - seg, x0 + tw, h, period, colours, -sign)
-        if rng.random() < 0.3:            # and the short edges
+        if not wide and rng.random() < 0.3:   # and the short edges (not on the paper's)
             for y0 in (0, h - tw):
                 _diagonal_tape(img, tw, y0, w - tw, y0 + tw, period, colours, 1)
     if family in ("paper", "random") and (family == "paper" or rng.random() < 0.5):
@@ -295,7 +295,7 @@ def _family_side_texture(rng: np.random.Generator, family: str, colour, length: 
                          Hd: float) -> np.ndarray:
     w, h = int(length * PX_PER_M), int(Hd * PX_PER_M)
     img = _paint(rng, w, h, tuple(float(c) * 0.9 for c in colour))
-    if family in ("paper", "random") and rng.random() < 0.6:
+    if family == "random" and rng.random() < 0.6:   # the paper's UGV has no tape on its sides
         colours = _tape_colours(rng, family)
         tw = max(int(rng.uniform(0.015, 0.03) * PX_PER_M), 3)
         _diagonal_tape(img, 0, 0, w, tw, int(0.06 * PX_PER_M), colours, 1)
@@ -373,7 +373,7 @@ def _payloads(rng: np.random.Generator, family: str, W: float = 0.48, L: float =
     """1-4 small boxes on the front half of the top (the paper's UGV carries small black
     boxes and sensors there; other families get random colours)."""
     out = []
-    for _ in range(int(rng.integers(1, 5))):
+    for _ in range(int(rng.integers(2, 7) if family == "paper" else rng.integers(1, 5))):
         sx, sy = rng.uniform(0.03, 0.12), rng.uniform(0.03, 0.09)
         x = rng.uniform(-W / 2 + 0.05 + sx / 2, W / 2 - 0.05 - sx / 2)
         y = rng.uniform(0.02, L / 2 - 0.04 - sy / 2)
