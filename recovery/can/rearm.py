@@ -15,9 +15,10 @@ the simulator use the same rules:
    shows new evidence: a new E2E error in its window (``WindowErrors`` rose), a new second-sender
    frame, a new out-of-range command (or one of those counters is saturated: no news can be
    seen there any more). The link's clock stepping back restarts it too.
-2. **Re-arm after the quiet time, with a backoff.** Attempt *k + 1* (k = attempts in the last
-   ``window_s`` = 60 s) waits ``quiet_s * backoff**k`` of quiet (defaults 1 s, 2 s, 4 s); the
-   quiet time starts after the UGV's own STOP hold can complete (``quiet_s`` >= 0.5 s).
+2. **Re-arm after the quiet time, with a backoff.** Every attempt needs ``quiet_s`` (1 s) of
+   quiet (>= 0.5 s, the UGV's own STOP hold); attempt *k + 1* (k = attempts in the last
+   ``window_s`` = 60 s) also comes at least ``quiet_s * backoff**k`` after the previous one
+   (defaults: 2 s, then 4 s).
 3. **At most ``max_per_min`` attempts in any 60 s window.** A latch seen when that many
    attempts lie within the window is not re-armed: the policy gives up (:attr:`gave_up`) and
    stays so until :meth:`reset` (an operator's decision); the link keeps holding STOP and the
@@ -62,7 +63,8 @@ class RearmParams:
             the UGV's STOP hold.
         max_per_min: attempts allowed in any ``window_s`` window (``can.rearm_max_per_min``);
             a latch beyond that gives up; 0 = never re-arm automatically.
-        backoff: each attempt already in the window multiplies the quiet time by this (>= 1).
+        backoff: the least spacing after the previous attempt is ``quiet_s * backoff**k``, k
+            attempts in the window (>= 1).
         window_s: the rate-limit window (60 s).
         status_max_age_s: UGV_STATUS older than this is no evidence of anything (not quiet).
         diag_max_age_s: UGV_DIAG (10 Hz) older than this is not quiet.
@@ -213,14 +215,19 @@ class RearmPolicy:
         if self._quiet_since is None:
             self._quiet_since = now
             self.waiting_for = "quiet time"
-        need = p.quiet_s * p.backoff ** len(recent)
         quiet = now - self._quiet_since
-        if quiet < need - 1e-9:
+        if quiet < p.quiet_s - 1e-9:
+            return None
+        spacing = p.quiet_s * p.backoff ** len(recent) if recent else 0.0
+        since = now - recent[-1].t if recent else math.inf
+        if since < spacing - 1e-9:
             return None
         number = len(recent) + 1
-        reason = (f"{latched!r} latched, {quiet:.2f} s quiet (needed {need:g} s): link "
-                  f"{h.state.value}, STOP wanted and sent, UGV_STATUS and UGV_DIAG fresh, no new "
-                  f"E2E error, second-sender or range evidence; attempt {number} of "
+        backoff = f", {since:.2f} s after the previous attempt (backoff {spacing:g} s)" \
+            if recent else ""
+        reason = (f"{latched!r} latched, {quiet:.2f} s quiet (needed {p.quiet_s:g} s){backoff}: "
+                  f"link {h.state.value}, STOP wanted and sent, UGV_STATUS and UGV_DIAG fresh, "
+                  f"no new E2E error, second-sender or range evidence; attempt {number} of "
                   f"{p.max_per_min} per {p.window_s:g} s")
         attempt = RearmAttempt(now, number, latched, reason)
         self._rearms_before = h.ugv_diag.rearms if h.ugv_diag is not None else None

@@ -183,8 +183,8 @@ def test_a_second_sender_that_goes_on_is_never_rearmed(world) -> None:
 # ----------------------------------------------------------------------------- gives up
 def test_a_fault_that_returns_at_once_gives_up_after_the_limit(world, caplog) -> None:
     """After every granted re-arm the carrier's link falls silent for 0.3 s (WATCHDOG again):
-    3 attempts (waits 1, 2, 4 s of quiet), then the policy gives up and the UGV stays stopped,
-    also after the minute of the rate limit has passed."""
+    3 attempts (1 s of quiet each, 2 s and 4 s apart), then the policy gives up and the UGV
+    stays stopped, also after the minute of the rate limit has passed."""
     w = world()
     w.run(0.5)
     w.silent_until = w.t + 0.3
@@ -206,9 +206,12 @@ def test_a_fault_that_returns_at_once_gives_up_after_the_limit(world, caplog) ->
     attempts = w.policy.attempts
     assert len(attempts) == 3 and [a.number for a in attempts] == [1, 2, 3]
     assert all(a.outcome is not None for a in attempts)
-    # the wait before each attempt grows (backoff x2): measured from the latch before it
+    # each attempt comes after 1 s of quiet since the latch before it, and the spacing grows
+    # (backoff x2: 2 s, then 4 s after the previous attempt)
     waits = [a.t - max(r for r in relatched_at if r <= a.t) for a in attempts]
-    assert waits[0] >= 1.0 - 1e-6 and waits[1] >= 2.0 - 1e-6 and waits[2] >= 4.0 - 1e-6
+    assert all(wait >= 1.0 - 1e-6 for wait in waits)
+    assert attempts[1].t - attempts[0].t >= 2.0 - 1e-6
+    assert attempts[2].t - attempts[1].t >= 4.0 - 1e-6
     assert t_gave_up < 60.0
     assert w.latched() and w.ecu.mode is TrackMode.STOP and w.ecu.stats().target == (0.0, 0.0)
     assert not _drive_applied_between(w, t_gave_up, w.t)
