@@ -251,6 +251,18 @@ def frame_transform(ns: int, T_parent_child: np.ndarray, parent: str, child: str
             "translation": _vec3(T[:3, 3]), "rotation": quaternion(T[:3, :3])}
 
 
+def transform_matrix(message: dict[str, Any]) -> np.ndarray:
+    """The 4x4 ``T_parent_child`` of a foxglove.FrameTransform message (the reader's side of
+    :func:`frame_transform`)."""
+    from scipy.spatial.transform import Rotation
+
+    q, p = message["rotation"], message["translation"]
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_quat([q["x"], q["y"], q["z"], q["w"]]).as_matrix()
+    T[:3, 3] = [p["x"], p["y"], p["z"]]
+    return T
+
+
 def camera_calibration(ns: int, camera: Any, frame_id: str = CAMERA) -> dict[str, Any]:
     """foxglove.CameraCalibration of a ``recovery.geometry.CameraModel`` (K, distortion, width,
     height, model). Distortion model: ``kannala_brandt`` (fisheye, k1..k4), ``plumb_bob`` (4 or

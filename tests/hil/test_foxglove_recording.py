@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
-from scipy.spatial.transform import Rotation
 
-from hil.foxglove import TOPIC_SCHEMAS, missing_required
+from hil.foxglove import TOPIC_SCHEMAS, frame_transform, missing_required, transform_matrix
 from hil.recording import RECORDING_VERSION, VERSION_KEY, RecordingWriter
 from hil.replay import RecordingError, load_recording, replay
 from hil.scenario import Scenario, ScenarioParams
@@ -50,14 +49,6 @@ def stock_read(path: Path):
         messages = [(ch.topic, m.log_time, json.loads(m.data))
                     for _, ch, m in reader.iter_messages()]
     return schemas, channels, messages
-
-
-def matrix(tf: dict) -> np.ndarray:
-    T = np.eye(4)
-    q = tf["rotation"]
-    T[:3, :3] = Rotation.from_quat([q["x"], q["y"], q["z"], q["w"]]).as_matrix()
-    T[:3, 3] = [tf["translation"][k] for k in "xyz"]
-    return T
 
 
 def test_every_channel_has_a_real_schema_and_its_messages_the_required_fields(synthetic):
@@ -98,13 +89,13 @@ def test_one_time_base_and_the_transforms(synthetic):
     assert {m["parent_frame_id"] for _, m in tfs} == {"world"}
     rec = load_recording(synthetic)
     cam = next(m for _, m in tfs if m["child_frame_id"] == "camera")
-    assert np.allclose(matrix(cam), rec.calibration.T_world_cam, atol=1e-9)
+    assert np.allclose(transform_matrix(cam), rec.calibration.T_world_cam, atol=1e-9)
     # world->ugv is the estimate at each frame: its translation is (x, y) of /estimate
     est = {round(m["t"] * 1e9): m for tp, _, m in messages if tp == "/estimate"}
     ugv = [(lt, m) for lt, m in tfs if m["child_frame_id"] == "ugv"]
     assert len(ugv) == len(est) > 10
     for lt, m in ugv:
-        T = matrix(m)
+        T = transform_matrix(m)
         assert T[0, 3] == pytest.approx(est[lt]["x"]) and T[1, 3] == pytest.approx(est[lt]["y"])
         assert np.arctan2(T[1, 0], T[0, 0]) == pytest.approx(est[lt]["yaw"], abs=1e-9)
     # the camera calibration is the configuration's camera
@@ -211,6 +202,16 @@ def test_version_1_reads_and_a_newer_version_is_refused(tmp_path, capsys):
         load_recording(newer)
     assert main(["replay", str(newer)]) == 2
     assert "version 3" in capsys.readouterr().err
+
+
+def test_frame_transform_round_trips():
+    from recovery.geometry import planar_pose
+
+    T = planar_pose(1.2, -3.4, 2.5, -0.05)
+    T[:3, :3] = T[:3, :3] @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])  # any rotation
+    msg = frame_transform(7, T, "world", "ugv")
+    assert np.allclose(transform_matrix(msg), T, atol=1e-12)
+    assert msg["timestamp"] == {"sec": 0, "nsec": 7}
 
 
 def test_foxglove_topics_take_messages_not_records(tmp_path):
