@@ -131,9 +131,9 @@ _CUBE = _obj("foxglove.CubePrimitive", {"pose": POSE, "size": VECTOR3, "color": 
 _SCENE_ENTITY = _obj("foxglove.SceneEntity", {
     "timestamp": TIME, "frame_id": _STR, "id": _STR, "lifetime": DURATION,
     "frame_locked": _BOOL, "metadata": _arr(KEY_VALUE), "arrows": _arr(_ARROW),
-    "cubes": _arr(_CUBE), "spheres": _arr(_SPHERE)},
-    required=["timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata",
-              "arrows", "cubes", "spheres"])
+    "cubes": _arr(_CUBE), "spheres": _arr(_SPHERE),
+    **{k: {"type": "array", "description": "unused: always empty"}
+       for k in ("cylinders", "lines", "triangles", "texts", "models")}})
 SCENE_UPDATE = _obj("foxglove.SceneUpdate", {
     "deletions": _arr(_obj("foxglove.SceneEntityDeletion",
                            {"timestamp": TIME, "type": _INT, "id": _STR})),
@@ -371,7 +371,8 @@ def estimate_scene(ns: int, T_world_ugv: np.ndarray, cov: np.ndarray,
         "spheres": [{"pose": pose(ellipse),
                      "size": {"x": 4 * math.sqrt(vals[1]), "y": 4 * math.sqrt(vals[0]),
                               "z": 0.005},
-                     "color": _color(1.0, 0.6, 0.1, 0.4)}]}
+                     "color": _color(1.0, 0.6, 0.1, 0.4)}],
+        **{k: [] for k in ("cylinders", "lines", "triangles", "texts", "models")}}
     return {"deletions": [], "entities": [entity]}
 
 
