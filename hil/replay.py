@@ -14,6 +14,13 @@ Scores (:class:`ReplayMetrics`): position and yaw RMSE against ground truth, NEE
 (x, y, yaw; 3 degrees of freedom) and NIS of the corner updates, each with its chi-square 95 %
 interval, and outlier counts (gated measurements, corners rejected by the single-corner gate).
 Frames: poses in F^W (m, rad), pixels of the recorded images.
+
+Re-detection (``replay(..., redetect=True)``, ``ugv-recovery replay --redetect``): the detector
+(the configured model or another) runs again on the recorded camera images (/camera/image), each
+in the region the live system searched (:meth:`RecoverySystem.detection_roi` with the recorded
+state of the frame before), and the trackers are fed from those detections; the comparison with
+the recorded detections is :class:`RedetectStats`. Recording versions 1 and 2 are read
+(``hil.recording``); a newer one is refused naming its version.
 """
 
 from __future__ import annotations
