@@ -95,7 +95,8 @@ class DetectorConfig:
     (empty = CPU) and the model file's expected SHA-256 (empty = not checked, except the shipped
     models, which are always checked); the two-pass zoom of small UGVs in full-frame mode
     (``zoom_small_px``: sqrt-area threshold in original px, 0 = off; ``zoom_factor``: upsampling
-    of the second pass, > 1; ``zoom_max_passes``: crops per frame; recovery.keypoints.zoom)."""
+    of the second pass, > 1; ``zoom_max_passes``: crops per frame; recovery.keypoints.zoom;
+    on by default, 45 px x 1.25, see recovery/kpnet/MODELS.md "Two-pass zoom")."""
 
     model: str
     threads: int
@@ -105,8 +106,8 @@ class DetectorConfig:
     roi_input_height: int
     providers: tuple[str, ...] = ()
     sha256: str = ""
-    zoom_small_px: float = 0.0
-    zoom_factor: float = 2.0
+    zoom_small_px: float = 45.0   # on: measured gains in the <20 and 20-45 px bands, MODELS.md
+    zoom_factor: float = 1.25
     zoom_max_passes: int = 3
 
 

@@ -82,7 +82,8 @@ class KeypointDetector:
             ``zoom_max_passes`` crops per frame, best-scoring candidates first. ROI calls that
             are accepted are not zoomed (a fallback to full frame is). Timings of the passes:
             "zoom_preprocess", "zoom_network", "zoom_assembly" (present whenever zoom is on);
-            counts in ``zoom_stats``.
+            counts in ``zoom_stats``. Off here unless asked for; the configuration turns it
+            on (``[detector]`` zoom keys, defaults 45 px, x1.25, 3 passes; from_config).
     """
 
     def __init__(self, model_path: str | Path | None = None, threads: int = 2,
@@ -93,7 +94,7 @@ class KeypointDetector:
                  roi_border_px: float = 4.0, roi_multiple: int = 32,
                  validate: bool = True, providers: tuple[str, ...] | list[str] | None = None,
                  sha256: str | None = None, zoom_small_px: float = 0.0,
-                 zoom_factor: float = 2.0, zoom_max_passes: int = 3) -> None:
+                 zoom_factor: float = 1.25, zoom_max_passes: int = 3) -> None:
         self.session, self.info = open_session(model_path, threads, providers=providers,
                                                sha256=sha256)
         s = self.info.stride

@@ -29,7 +29,7 @@ class ZoomSettings:
     full-frame input scale (> 1). max_passes: at most this many second passes per frame."""
 
     small_px: float = 0.0
-    factor: float = 2.0
+    factor: float = 1.25
     max_passes: int = 3
 
     def __post_init__(self) -> None:

@@ -114,6 +114,8 @@ def encoder_path(tmp_path_factory):
 
 
 def make(encoder_path, split: bool = False, **kwargs) -> tuple[KeypointDetector, MarkerNet]:
+    """A detector on MarkerNet; zoom x2 unless said (x1.25 would not make 24 px complete)."""
+    kwargs.setdefault("zoom_factor", 2.0)
     det = KeypointDetector(encoder_path, threads=1, **kwargs)
     net = MarkerNet(split)
     det.session = net
@@ -156,6 +158,7 @@ def test_no_small_candidate_no_second_pass(encoder_path):
 
 def test_small_ugv_gets_a_second_pass_on_a_2x_crop(encoder_path):
     det, net = make(encoder_path, zoom_small_px=30.0, zoom_factor=2.0)
+    assert make(encoder_path)[0].zoom.small_px == 0.0  # off unless asked for (the config asks)
     res = det.detect(scene([SMALL, BIG]))
     # One second pass, on the smallest ROI input (a 160 x 96 px crop at 2x).
     assert net.inputs == [(360, 640), (192, 320)]
@@ -232,7 +235,7 @@ def test_roi_mode_is_not_zoomed(encoder_path):
 def test_zoom_static_model(tmp_path):
     """A static-input model: the zoom crop is fed at the static size (still 2x)."""
     det = KeypointDetector(encoder_model(tmp_path / "s.onnx", static_hw=(360, 640)), threads=1,
-                           zoom_small_px=30.0)
+                           zoom_small_px=30.0, zoom_factor=2.0)
     net = MarkerNet()
     det.session = net
     res = det.detect(scene([SMALL]))
@@ -296,8 +299,9 @@ def _config(**detector):
 
 def test_config_keys_optional_validated_and_passed(encoder_path):
     d = load_config().detector
-    assert (d.zoom_small_px, d.zoom_factor, d.zoom_max_passes) == (0.0, 2.0, 3)  # shipped: off
-    assert _config().detector.zoom_small_px == 0.0  # files without the keys keep loading
+    assert (d.zoom_small_px, d.zoom_factor, d.zoom_max_passes) == (45.0, 1.25, 3)  # shipped: on
+    assert _config().detector == d  # files without the keys keep loading, with the defaults
+    assert _config(zoom_small_px=0).detector.zoom_small_px == 0.0  # 0 = off
     for key, bad in (("zoom_small_px", -5.0), ("zoom_factor", 1.0), ("zoom_factor", 20.0),
                      ("zoom_max_passes", 0), ("zoom_max_passes", 2.5)):
         with pytest.raises(ConfigError, match=f"detector.{key}"):
@@ -313,12 +317,17 @@ def test_eval_cli_zoom_option(coco_set, capsys):
 
     root, model = coco_set
     args = ["eval", "--data", str(root / "val.json"), "--model", str(model), "--json"]
-    assert main([*args, "--zoom", '{"zoom_small_px": 30, "zoom_max_passes": 2}']) == 0
+    zoom = '{"zoom_small_px": 30, "zoom_factor": 2, "zoom_max_passes": 2}'
+    assert main([*args, "--zoom", zoom]) == 0
     out = capsys.readouterr().out
     row = json.loads(out.strip().splitlines()[-1])
     assert "zoom (< 30 px, x2, <= 2 passes)" in out
     assert row["zoom"]["small_px"] == 30 and row["zoom"]["passes"] == 0  # all UGVs are large
     assert row["recall"] == 1.0 and "zoom_network" in row["timings_ms"]
+    assert main(args) == 0  # the shipped config's zoom
+    assert "zoom (< 45 px, x1.25, <= 3 passes)" in capsys.readouterr().out
+    assert main([*args, "--zoom", '{"zoom_small_px": 0}']) == 0
+    assert "zoom (" not in capsys.readouterr().out
     assert main([*args, "--zoom", '{"zoom_small": 30}']) == 2
     assert "--zoom" in capsys.readouterr().err
     assert main([*args, "--zoom", '{"zoom_factor": 0.5}']) == 2
