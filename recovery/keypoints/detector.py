@@ -5,9 +5,10 @@ default; or a crop around a predicted region scaled to the smaller ROI input, 19
 -> ``session.run`` -> :class:`~recovery.keypoints.assembly.QuadAssembler` on the output grid -> map
 the corners back to the ORIGINAL image's pixels. No torch at run time.
 
-Full-frame mode can take a second look at small, far UGVs (two-pass zoom, off by default,
-:mod:`recovery.keypoints.zoom`): candidates under ``zoom_small_px`` are re-detected on a crop
-around them upsampled by ``zoom_factor`` (at most ``zoom_max_passes`` crops per frame).
+Full-frame mode can take a second look at small, far UGVs (two-pass zoom,
+:mod:`recovery.keypoints.zoom`; off unless asked for, on in the shipped configuration):
+candidates under ``zoom_small_px`` are re-detected on a crop around them upsampled by
+``zoom_factor`` (at most ``zoom_max_passes`` crops per frame) and the two looks fused.
 """
 
 from __future__ import annotations
