@@ -49,7 +49,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="ROI mode, region = ground truth shifted by up to PX px")
     p.add_argument("--oks-sigma", type=float, default=0.05, help="OKS sigma per corner")
     p.add_argument("--assembler", type=str, default=None, metavar="JSON",
-                   help='assembly thresholds as JSON, e.g. \'{"peak_threshold": 0.2}\'')
+                   help='assembly thresholds as JSON over the model\'s own (its metadata), '
+                        'e.g. \'{"peak_threshold": 0.2}\'')
     p.add_argument("--zoom", type=str, default=None, metavar="JSON",
                    help='two-pass zoom, the [detector] zoom keys as JSON, e.g. '
                         '\'{"zoom_small_px": 30}\' (default: the config\'s)')
@@ -137,6 +138,8 @@ def run(args: argparse.Namespace) -> int:
     except ModelError as exc:
         print(f"ugv-recovery eval: {exc}", file=sys.stderr)
         return 2
+    # the model's own thresholds (its 'assembler' metadata), then the ones given here
+    asm_params = {**json.loads(det.info.metadata.get("assembler") or "{}"), **asm_params}
     det.assembler = QuadAssembler(stride=det.info.stride, **asm_params)
     res = evaluate(det, dataset, roi_jitter_px=args.roi_jitter, keep_maps=args.tune,
                    limit=args.limit, skip=args.skip, gt_json=gt_json, oks_sigma=args.oks_sigma)

@@ -20,6 +20,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--out", required=True, help="ONNX file to write")
     p.add_argument("--opset", type=int, default=17)
     p.add_argument("--static-hw", action="store_true", help="fixed input height and width")
+    p.add_argument("--assembler", metavar="JSON", default=None,
+                   help="assembly thresholds tuned for this model (eval --tune on a validation "
+                        "split), stored in the file; the detector uses them by default")
     p.set_defaults(func=run)
     return p
 
@@ -34,9 +37,10 @@ def run(args: argparse.Namespace) -> int:
     from recovery.kpnet.export import ExportError, export_checkpoint
 
     try:
+        assembler = json.loads(args.assembler) if args.assembler else None
         diffs = export_checkpoint(args.checkpoint, args.out, opset=args.opset,
-                                  dynamic=not args.static_hw)
-    except (ExportError, ValueError, FileNotFoundError) as exc:
+                                  dynamic=not args.static_hw, assembler=assembler)
+    except (ExportError, ValueError, TypeError, FileNotFoundError) as exc:
         print(f"export failed: {exc}", file=sys.stderr)
         return 1
     print(json.dumps({"out": args.out, **diffs}, sort_keys=True))

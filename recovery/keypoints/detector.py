@@ -14,6 +14,7 @@ candidates under ``zoom_small_px`` are re-detected on a crop around them upsampl
 from __future__ import annotations
 
 import dataclasses
+import json
 import logging
 import time
 from pathlib import Path
@@ -26,6 +27,7 @@ from recovery.keypoints.model import (
     INPUT_NAME,
     PAFS,
     ModelError,
+    ModelInfo,
     check_outputs,
     open_session,
 )
@@ -45,6 +47,22 @@ log = logging.getLogger(__name__)
 __all__ = ["KeypointDetector", "ModelError"]
 
 
+def model_assembler(info: ModelInfo) -> QuadAssembler:
+    """The assembler for a model: its metadata ``assembler`` (JSON of QuadAssembler keyword
+    arguments, tuned for that model and written at export) over the defaults. A malformed entry
+    is a ModelError naming the file."""
+    raw = info.metadata.get("assembler")
+    if not raw:
+        return QuadAssembler(stride=info.stride)
+    try:
+        params = json.loads(raw)
+        if not isinstance(params, dict):
+            raise ValueError("not a JSON object")
+        return QuadAssembler(stride=info.stride, **params)
+    except (ValueError, TypeError) as exc:
+        raise ModelError(f"model {info.path}: bad 'assembler' metadata {raw!r}: {exc}") from None
+
+
 class KeypointDetector:
     """UGV-KPNet over onnxruntime.
 
@@ -60,7 +78,8 @@ class KeypointDetector:
             cost). With a static model the ROI crop is fed at the static size (still a zoom, but
             not faster) and a warning is logged.
         roi_multiple: ROI input sizes are multiples of this (px).
-        assembler: the QuadAssembler (thresholds); None = defaults.
+        assembler: the QuadAssembler (thresholds); None = the thresholds the model file
+            carries (metadata ``assembler``, tuned for that model), else the defaults.
         roi_margin, roi_min_margin_px: growth of the predicted region (fraction of its larger
             side, and at least this many original pixels).
         roi_min_corners: an ROI result is accepted when its best UGV has at least this many
@@ -115,7 +134,7 @@ class KeypointDetector:
                 log.warning("model %s has a static input %s: ROI crops run at that size (export "
                             "with dynamic H, W for a faster ROI mode)", self.info.path, static)
                 self.roi_input_size = static
-        self.assembler = assembler or QuadAssembler(stride=s)
+        self.assembler = assembler or model_assembler(self.info)
         self.roi_margin = float(roi_margin)
         self.roi_min_margin_px = float(roi_min_margin_px)
         self.roi_min_corners = int(roi_min_corners)

@@ -102,8 +102,12 @@ def export_onnx(model: UGVKPNet | torch.nn.Module, out: str | Path,
 
 
 def export_checkpoint(ckpt: str | Path, out: str | Path, opset: int = 17, dynamic: bool = True,
-                      input_hw: tuple[int, int] | None = None) -> dict[str, float]:
-    """Export a training checkpoint (``last.pt`` / ``best.pt``) with its training metadata."""
+                      input_hw: tuple[int, int] | None = None,
+                      assembler: dict | None = None) -> dict[str, float]:
+    """Export a training checkpoint (``last.pt`` / ``best.pt``) with its training metadata.
+
+    ``assembler``: QuadAssembler thresholds tuned for this model (``eval --tune`` on a
+    validation split), written as the ``assembler`` metadata the detector uses by default."""
     from recovery.kpnet.train import checkpoint_precision, load_checkpoint_model
 
     model, ck = load_checkpoint_model(ckpt)
@@ -120,4 +124,8 @@ def export_checkpoint(ckpt: str | Path, out: str | Path, opset: int = 17, dynami
                 "world_size": prec["world_size"], "precision_reason": prec["reason"],
                 "precision_history": prec["history"]}),
             "last_val": json.dumps({k: v for k, v in hist[-1].items() if k.startswith("val")})}
+    if assembler:
+        from recovery.keypoints.assembly import QuadAssembler
+        QuadAssembler(**assembler)   # refuse unknown or out-of-range thresholds before writing
+        meta["assembler"] = json.dumps(assembler, sort_keys=True)
     return export_onnx(model, out, hw, opset, dynamic, meta)
