@@ -90,6 +90,10 @@ def _print_breakdown(rows: dict, pct) -> None:
     cc = rows["corner_check"]
     print(f"UGVs with all corners within {cc['tol_px']:.0f} px: {cc['found']}/{cc['n_gt']}; "
           f"detections matching no UGV: {cc['false_ugvs']}")
+    pc = rows["peak_check"]
+    if pc["frames"]:
+        print(f"heatmap maxima within {pc['tol_px']:.0f} px of the label (single-UGV frames): "
+              f"{pc['within_tol']}/{pc['corners']} corners")
 
 
 def run(args: argparse.Namespace) -> int:

@@ -9,7 +9,9 @@ module groups them:
   camera distance band (m, from ``ugv_gt``'s ``T_cam_ugv``), the recall of the UGVs in it
   (a false detection belongs to no UGV, so these rows have no precision);
 - the real-frame check: the share of UGVs whose best-overlapping detection has all four
-  corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV.
+  corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV;
+- the peak check: on single-UGV frames, the share of labelled corners whose heatmap channel
+  peaks within ``corner_tol_px`` of the label (the network's raw guess, before grouping).
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ class ImageRecord:
     image_size: tuple[int, int]
     distances_m: list[float]
     match: ImageMatch = field(repr=False)
+    #: per corner channel, the heatmap maximum (4, 2) in original pixels (None: not taken)
+    peak_px: np.ndarray | None = None
 
 
 def quad_size_px(quad: np.ndarray) -> float:
@@ -127,7 +131,25 @@ def corner_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> d
             "worst_corner_px": worst, "false_ugvs": false_ugvs, "tol_px": tol_px}
 
 
+def peak_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> dict:
+    """On images with exactly one labelled UGV: how many of its labelled corners have their
+    heatmap channel's maximum within ``tol_px`` (the network's raw guess, before any threshold
+    or PAF grouping; a lower bar than :func:`corner_check`)."""
+    n = hit = frames = 0
+    for rec in records:
+        if rec.peak_px is None or len(rec.gt_keypoints) != 1:
+            continue
+        frames += 1
+        kp, valid = np.asarray(rec.gt_keypoints[0], float), np.asarray(rec.gt_valid[0], bool)
+        err = np.hypot(*(rec.peak_px - kp).T)
+        n += int(valid.sum())
+        hit += int(np.count_nonzero(valid & (err <= tol_px)))
+    return {"frames": frames, "corners": n, "within_tol": hit,
+            "share": hit / n if n else float("nan"), "tol_px": tol_px}
+
+
 def breakdown(records: list[ImageRecord]) -> dict:
     """All rows of the protocol for one evaluated set."""
     return {"by_domain": by_domain(records), "by_size": by_size(records),
-            "by_distance": by_distance(records), "corner_check": corner_check(records)}
+            "by_distance": by_distance(records), "corner_check": corner_check(records),
+            "peak_check": peak_check(records)}

@@ -34,6 +34,24 @@ class GroundTruth:
     valid: list[np.ndarray]
 
 
+def heatmap_argmax(res, detector, image_shape) -> np.ndarray | None:
+    """Per corner channel, the original-image pixel (4, 2) of the heatmap's maximum over the
+    letterboxed image (no threshold, no grouping): where the network puts each corner type.
+    None in ROI mode (the maps then cover a crop only)."""
+    if res.roi is not None or res.heatmaps is None:
+        return None
+    hm = np.asarray(res.heatmaps)
+    hm = hm[0] if hm.ndim == 4 else hm
+    h, w = image_shape[:2]
+    lb = letterbox_geometry(w, h, *detector.input_size)
+    s = detector.info.stride
+    out = np.full((4, 2), np.nan)
+    for c in range(4):
+        iy, ix = np.unravel_index(int(np.argmax(hm[c])), hm[c].shape)
+        out[c] = lb.to_original(grid_to_input(np.array([[ix, iy]], float), s))[0]
+    return out
+
+
 def camera_distances(image) -> list[float]:
     """Per annotated UGV of a ``CocoImage``, its distance from the camera (m) from the
     ``ugv_gt`` record (``T_cam_ugv``), NaN where the file does not say (e.g. real frames)."""
@@ -130,7 +148,7 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
         gt = ground_truth(im)
         roi = jittered_roi(gt, roi_jitter_px, rng) if roi_jitter_px is not None else None
         t0 = time.perf_counter()
-        res = detector.detect(image, roi=roi, return_maps=keep_maps)
+        res = detector.detect(image, roi=roi, return_maps=True)
         latency.append(1e3 * (time.perf_counter() - t0))
         roi_used += res.roi is not None
         for k, v in res.timings_ms.items():
@@ -144,7 +162,8 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
         records.append(ImageRecord(domain=(im.extra or {}).get("domain"), pred_corners=preds,
                                    gt_quads=gt.quads, gt_keypoints=gt.keypoints,
                                    gt_valid=gt.valid, image_size=gt.image_size,
-                                   distances_m=camera_distances(im), match=match))
+                                   distances_m=camera_distances(im), match=match,
+                                   peak_px=heatmap_argmax(res, detector, image.shape)))
         results += [detection_to_coco(im.image_id, u.corners, u.present, u.score)
                     for u in res.ugvs]
     oks = {}

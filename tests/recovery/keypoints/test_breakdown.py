@@ -78,3 +78,15 @@ def test_eval_of_the_authors_model_finds_the_real_ugvs(capsys):
     assert row["dist_px"] < 5.0
     assert row["corner_check"]["false_ugvs"] == 0
     assert set(row["by_size"]) <= {"<20", "20-45", "45-70", ">70"}
+
+
+def test_peak_check_counts_corners_whose_heatmap_maximum_is_near_the_label():
+    gt = _square(100, 100, 60)
+    rec = _record([], [gt])
+    peaks = gt.copy()
+    peaks[1] += (20.0, 0.0)                       # one corner type peaks elsewhere
+    rec = ImageRecord(**{**rec.__dict__, "peak_px": peaks})
+    two = _record([], [gt, _square(300, 100, 40)])   # two UGVs: one argmax cannot say
+    two = ImageRecord(**{**two.__dict__, "peak_px": gt})
+    pc = breakdown([rec, two])["peak_check"]
+    assert (pc["frames"], pc["corners"], pc["within_tol"]) == (1, 4, 3)
