@@ -39,8 +39,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     src.add_argument("--max-frames", type=int, default=None, metavar="N",
                      help="stop after N frames (a camera runs until Ctrl-C otherwise)")
     p.add_argument("--model", type=str, default=None,
-                   help="ONNX model: a path, or 'full' / 'star' (shipped) (default: the "
-                        "config's detector.model)")
+                   help="ONNX model: a path, or a shipped one: 'full' / 'star' / 'star-dr' / "
+                        "'star-authors' (default: the config's detector.model)")
     p.add_argument("--config", type=Path, default=None,
                    help="configuration TOML (default: shipped)")
     p.add_argument("--threads", type=int, default=None,

@@ -38,8 +38,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="folder searched first for the images' file_name (then the JSON's "
                         "folder, its images/ and a CVAT export's root; docs/data.md)")
     p.add_argument("--model", type=str, default=None,
-                   help="ONNX model: a path, or 'full' / 'star' (shipped) (default: the "
-                        "config's detector.model, as detect and the system use)")
+                   help="ONNX model: a path, or a shipped one: 'full' / 'star' / 'star-dr' / "
+                        "'star-authors' (default: the config's detector.model, as detect and "
+                        "the system use)")
     p.add_argument("--config", type=Path, default=None,
                    help="configuration TOML for the default model (default: shipped)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")
