@@ -78,6 +78,9 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
 
     dataset = load_coco_keypoints(data, images_root=images)
     coco = to_coco_dict(dataset)
+    paths = {im.image_id: str(im.path.resolve()) for im in dataset.images}
+    for entry in coco["images"]:   # the folds' files live elsewhere: absolute image paths
+        entry["file_name"] = paths[entry["id"]]
     ids = [im.image_id for im in dataset.images]
     if len(ids) < 2:
         raise ValueError(f"{data}: leave-one-out needs at least 2 images, has {len(ids)}")

@@ -60,3 +60,13 @@ def test_finetune_refuses_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
     assert main(["finetune", "--data", str(data), "--init", str(bad), "--out",
                  str(tmp_path / "o")]) == 2
     assert "not a UGV-KPNet checkpoint" in capsys.readouterr().err
+
+
+def test_leave_one_out_finds_images_beside_the_original_file(tmp_path, sim_checkpoint,
+                                                             monkeypatch):
+    """The folds' COCO files are written elsewhere; their images are still found (the real
+    labels name their images relative to their own folder)."""
+    data = write_tiny_coco(tmp_path / "real", n=2, seed=5)
+    monkeypatch.chdir(tmp_path)
+    result = leave_one_out(data, sim_checkpoint, "loo", threads=1, epochs=1, epoch_size=8)
+    assert len(result["folds"]) == 2
