@@ -62,14 +62,14 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
 
 
 def _clean(v):
-    """JSON-safe: NaN -> None, numpy scalars -> Python, recursively."""
+    """JSON-safe: NaN and infinities -> None, numpy scalars -> Python, recursively."""
     if isinstance(v, dict):
         return {str(k): _clean(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
         return [_clean(x) for x in v]
     if hasattr(v, "item"):
         v = v.item()
-    if isinstance(v, float) and v != v:
+    if isinstance(v, float) and (v != v or v in (float("inf"), float("-inf"))):
         return None
     return v
 

@@ -56,5 +56,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.json:
         sys.stdout.flush()
-        print(json.dumps(result, default=str))
+        from recovery.cli.evaluate import _clean  # NaN / inf -> null: strict JSON
+        print(json.dumps(_clean(result), default=str))
     return 0
