@@ -76,6 +76,7 @@ from mcap.writer import CompressionType, Writer
 
 from hil import foxglove
 from hil.foxglove import FOXGLOVE_TOPICS, TOPIC_SCHEMAS
+from recovery.json_safe import json_safe
 
 log = logging.getLogger(__name__)
 
@@ -94,23 +95,6 @@ TOPICS = tuple(TOPIC_SCHEMAS)
 
 def _ns(t: float) -> int:
     return int(round(t * 1e9))
-
-
-def _clean(value: Any) -> Any:
-    """numpy to JSON: arrays to lists, NaN to null."""
-    if isinstance(value, np.ndarray):
-        return _clean(value.tolist())
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if isinstance(value, dict):
-        return {k: _clean(v) for k, v in value.items()}
-    if isinstance(value, (np.floating, float)):
-        return None if not math.isfinite(float(value)) else float(value)
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 class RecordingError(ValueError):
@@ -184,14 +168,14 @@ class RecordingWriter:
         if topic in FOXGLOVE_TOPICS:
             raise ValueError(f"{topic} carries {TOPIC_SCHEMAS[topic]['title']} messages: use "
                              f"write_message (or the write_* helper)")
-        self._add(topic, t, json.dumps(_clean({"t": t, **record})).encode())
+        self._add(topic, t, json.dumps(json_safe({"t": t, **record})).encode())
 
     def write_message(self, topic: str, t: float, message: dict[str, Any]) -> None:
         """Write a Foxglove message (built by ``hil.foxglove``) as is, logged at ``t`` (s)."""
         if topic not in FOXGLOVE_TOPICS:
             raise ValueError(f"{topic!r} is not a Foxglove topic; known: "
                              f"{sorted(FOXGLOVE_TOPICS)}")
-        self._add(topic, t, json.dumps(_clean(message)).encode())
+        self._add(topic, t, json.dumps(json_safe(message)).encode())
 
     def write_image(self, t: float, image_bgr: np.ndarray) -> None:
         """Write a BGR uint8 camera image as JPEG (foxglove.CompressedImage)."""

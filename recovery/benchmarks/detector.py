@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from recovery.json_safe import json_safe
+
 log = logging.getLogger(__name__)
 
 
@@ -147,15 +149,7 @@ def run(args: argparse.Namespace) -> dict:
                         "roi_used": er.roi_used}}
         figures["models"][path.name] = entry
     _print_table(figures)
-    return _clean(figures)
-
-
-def _clean(v):
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, float) and v != v:
-        return None
-    return v
+    return json_safe(figures)
 
 
 def _print_table(f: dict) -> None:

@@ -61,19 +61,6 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     return p
 
 
-def _clean(v):
-    """JSON-safe: NaN and infinities -> None, numpy scalars -> Python, recursively."""
-    if isinstance(v, dict):
-        return {str(k): _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
-    if hasattr(v, "item"):
-        v = v.item()
-    if isinstance(v, float) and (v != v or v in (float("inf"), float("-inf"))):
-        return None
-    return v
-
-
 def _print_breakdown(rows: dict, pct) -> None:
     """The transfer protocol's rows (recovery.keypoints.breakdown) as Markdown tables."""
     for axis, values in rows["by_domain"].items():
@@ -98,6 +85,7 @@ def _print_breakdown(rows: dict, pct) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from recovery.json_safe import json_safe
     from recovery.keypoints.assembly import QuadAssembler
     from recovery.keypoints.breakdown import breakdown
     from recovery.keypoints.detector import KeypointDetector
@@ -204,5 +192,5 @@ def run(args: argparse.Namespace) -> int:
                         "iou": best_m.iou, "dist_px": best_m.dist_px, "trials": len(trials)}
     if args.json:
         sys.stdout.flush()
-        print(json.dumps(_clean(row)))
+        print(json.dumps(json_safe(row)))
     return 0

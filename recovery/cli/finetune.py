@@ -56,6 +56,6 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.json:
         sys.stdout.flush()
-        from recovery.cli.evaluate import _clean  # NaN / inf -> null: strict JSON
-        print(json.dumps(_clean(result), default=str))
+        from recovery.json_safe import json_safe
+        print(json.dumps(json_safe(result), default=str))
     return 0
