@@ -31,7 +31,7 @@ from hil.render.domains import (
     place_in_view,
     sample_domain,
 )
-from hil.render.photos import BACKDROP_PHOTOS
+from hil.render.photos import BACKDROP_PHOTOS, photos_available
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
@@ -418,6 +418,9 @@ def write_dataset(out: str | Path, n: int, seed: int = 0, splits: dict[str, floa
     if not 1 <= jpeg_quality <= 100:
         raise DatasetError(f"JPEG quality must be in 1..100, got {jpeg_quality}")
     splits = splits or {"train": 0.75, "val": 0.25}
+    if domains is not None and not photos_available():
+        raise DatasetError("--domains draws real photographs, which need scikit-image "
+                           "(pip install -e '.[train]')")
     try:  # before anything is written to ``out``
         mix = None if mix is None else check_mix(mix)
     except ValueError as exc:

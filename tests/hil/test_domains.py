@@ -158,3 +158,12 @@ def test_photos_load_and_have_a_licence():
     # mirrored tiling: the left and right columns (and top/bottom rows) match
     assert np.abs(tile[:, 0].astype(int) - tile[:, -1].astype(int)).mean() < 12
     assert np.abs(tile[0].astype(int) - tile[-1].astype(int)).mean() < 12
+
+
+def test_domains_without_scikit_image_is_a_clear_error(tmp_path, monkeypatch):
+    import hil.dataset
+    from hil.dataset import DatasetError
+    monkeypatch.setattr(hil.dataset, "photos_available", lambda: False)
+    with pytest.raises(DatasetError, match="scikit-image"):
+        write_dataset(tmp_path / "d", 4, domains=DomainFilter(), workers=1, progress=False)
+    assert not (tmp_path / "d").exists()   # nothing written
