@@ -136,6 +136,16 @@ class Sync:
         w = self.world_size
         return float(t[0]) / w, float(t[1]) / w, float(t[2]) / w, float(t[3])
 
+    def all_true(self, flag: bool) -> bool:
+        """Whether ``flag`` holds on every rank (one all-reduce)."""
+        if not self.active:
+            return flag
+        import torch.distributed as dist
+
+        t = torch.tensor([1.0 if flag else 0.0], dtype=torch.float64, device=self.device)
+        dist.all_reduce(t, op=dist.ReduceOp.MIN)
+        return bool(t[0] > 0.5)
+
     def broadcast_float(self, value: float | None) -> float | None:
         """Rank 0's value (None travels as NaN)."""
         if not self.active:

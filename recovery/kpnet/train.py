@@ -52,7 +52,11 @@ log = logging.getLogger(__name__)
 LOG_FIELDS = ("epoch", "steps", "samples_seen", "lr", "bg_fraction", "train_loss", "train_hm",
               "train_paf", "val_loss", "val_hm", "val_paf", "val_median_err_px",
               "val_mean_err_px", "val_recall_8px", "val_false_peaks", "elapsed_min",
-              "precision", "device", "world_size")
+              "precision", "device", "world_size", "skipped_steps")
+
+#: Consecutive steps with a non-finite loss or gradient (skipped, weights kept) before a run
+#: is declared diverged. bf16 autocast overflows in a rare backward pass; one skip is harmless.
+MAX_SKIPPED_IN_A_ROW = 5
 
 PRECISIONS = ("auto", "bf16", "fp16", "fp32")
 DEVICES = ("auto", "cpu", "cuda")
@@ -451,6 +455,8 @@ class Trainer:
         self.elapsed = 0.0
         self.history: list[dict] = []
         self.best = math.inf
+        self.skipped_steps = 0  # non-finite steps skipped by this process (see _guarded_update)
+        self.skipped_in_a_row = 0
         self.epoch_loss: list[float] = []
         self.epoch_parts: list[tuple[float, float]] = []
         self.segments: list[dict] = []
@@ -644,24 +650,16 @@ class Trainer:
                 paf_t = paf_t.to(self.device, non_blocking=cuda)
                 if cfg.channels_last:
                     x = x.contiguous(memory_format=torch.channels_last)
+                buffers = [b.detach().clone() for b in self.model.buffers()]
                 with self.prec.context():
                     outs = self.net(x)
                 loss, parts = kpnet_loss(outs, hm_t, paf_t, bg, w_paf=cfg.w_paf, generator=gen)
-                if not torch.isfinite(loss):
-                    raise FloatingPointError(f"loss is {float(loss)} at step {self.step}")
                 self.opt.zero_grad(set_to_none=True)
-                if self.scaler is not None:  # fp16: scaled backward, unscale before clipping
-                    self.scaler.scale(loss).backward()
-                    self.scaler.unscale_(self.opt)
-                    torch.nn.utils.clip_grad_norm_(self.model.parameters(), 5.0)
-                    self.scaler.step(self.opt)
-                    self.scaler.update()
-                else:
-                    loss.backward()
-                    torch.nn.utils.clip_grad_norm_(self.model.parameters(), 5.0)
-                    self.opt.step()
+                taken = self._guarded_update(loss, buffers)
                 self.step += 1
                 self.next_batch += 1
+                if not taken:
+                    continue
                 # losses averaged over the ranks; the clock is rank 0's (one schedule for all)
                 l_all, hm_all, paf_all, self.elapsed = sync.step_stats(
                     float(loss.detach()), parts["hm"], parts["paf"], time.monotonic() - t_start)
@@ -680,6 +678,50 @@ class Trainer:
         self.save()
         sync.barrier()
         return self.history[-1] if self.history else {}
+
+    def _guarded_update(self, loss: torch.Tensor, buffers: list[torch.Tensor]) -> bool:
+        """Backward and optimizer step unless the loss or the gradient norm is not finite.
+
+        A skipped step leaves the weights as they were and restores the BatchNorm statistics
+        that its forward pass changed (``buffers``, taken before it); all ranks decide alike.
+        More than :data:`MAX_SKIPPED_IN_A_ROW` skips in a row stop the run. Returns whether
+        the step was taken.
+        """
+        finite = self.sync.all_true(bool(torch.isfinite(loss.detach())))
+        grad_norm = float("nan")
+        if finite:
+            if self.scaler is not None:  # fp16: scaled backward, unscale before clipping
+                self.scaler.scale(loss).backward()
+                self.scaler.unscale_(self.opt)
+            else:
+                loss.backward()
+            grad_norm = float(torch.nn.utils.clip_grad_norm_(self.model.parameters(), 5.0))
+            # DDP averaged the gradients: every rank sees the same norm
+            finite = math.isfinite(grad_norm) or self.scaler is not None
+        if finite:
+            if self.scaler is not None:
+                self.scaler.step(self.opt)  # skips the step itself on inf gradients
+                self.scaler.update()
+            else:
+                self.opt.step()
+            self.skipped_in_a_row = 0
+            return True
+        self.opt.zero_grad(set_to_none=True)
+        with torch.no_grad():
+            for b, saved in zip(self.model.buffers(), buffers):
+                b.copy_(saved)
+        self.skipped_steps += 1
+        self.skipped_in_a_row += 1
+        if self.sync.is_main:
+            log.warning("step %d skipped: loss %s, gradient norm %s (not finite; %d in a row, "
+                        "%d this run)", self.step, f"{float(loss.detach()):.4g}",
+                        f"{grad_norm:.4g}", self.skipped_in_a_row, self.skipped_steps)
+        if self.skipped_in_a_row > MAX_SKIPPED_IN_A_ROW:
+            raise FloatingPointError(
+                f"{self.skipped_in_a_row} steps in a row with a non-finite loss or gradient "
+                f"(last at step {self.step}): the run diverged; resume from the last checkpoint "
+                f"with a lower --lr or --precision fp32")
+        return False
 
     def _end_epoch(self, bg: float) -> None:
         sync = self.sync
@@ -705,7 +747,7 @@ class Trainer:
             row["train_hm"] = float(np.mean([p[0] for p in self.epoch_parts]))
             row["train_paf"] = float(np.mean([p[1] for p in self.epoch_parts]))
         row.update(precision=self.prec.autocast, device=self.device.type,
-                   world_size=sync.world_size)
+                   world_size=sync.world_size, skipped_steps=self.skipped_steps)
         self.history.append(row)
         self.epoch += 1
         self.next_batch = 0
