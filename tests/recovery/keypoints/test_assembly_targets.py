@@ -10,8 +10,7 @@ from recovery.config import load_config
 from recovery.geometry import Scene
 from recovery.keypoints.assembly import QuadAssembler
 from recovery.keypoints.preprocess import grid_to_input
-
-targets = pytest.importorskip("recovery.kpnet.targets", reason="recovery.kpnet not built yet")
+from recovery.kpnet import targets
 
 
 def _poses(n, seed=7):

@@ -73,7 +73,6 @@ def test_detect_reports_unreadable_image_and_missing_model(coco_set, tmp_path, c
 
 
 def test_eval_prints_the_table_row(coco_set, capsys):
-    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
     pytest.importorskip("pycocotools")
     root, model = coco_set
     assert main(["eval", "--data", str(root / "val.json"), "--model", str(model), "--json"]) == 0
@@ -92,7 +91,6 @@ def test_eval_prints_the_table_row(coco_set, capsys):
 
 
 def test_eval_roi_mode_and_tune(coco_set, capsys):
-    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
     root, model = coco_set
     # Image 1 only: UGV B is small enough for a 320 x 192 crop at scale 1, which the encoder
     # model decodes exactly (a scaled crop would scramble its encoding).
@@ -119,7 +117,6 @@ def test_bench_detector_json(coco_set, capsys):
 
 def test_eval_defaults_to_the_configured_model(coco_set, capsys):
     """`eval` without --model runs the config's detector.model (star), as detect does."""
-    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
     from recovery.keypoints.model import SHIPPED
 
     root, _ = coco_set

@@ -7,11 +7,8 @@ import pytest
 
 from recovery.config import load_config
 from recovery.geometry import Scene
+from recovery.keypoints.posing import measure_pose, pose_summary, to_camera_pixels
 from recovery.keypoints.types import UgvDetection
-
-pytest.importorskip("recovery.pose", reason="recovery.pose not built yet")
-
-from recovery.keypoints.posing import measure_pose, pose_summary, to_camera_pixels  # noqa: E402
 
 
 def _det(px, visible=(True, True, True, True), inferred=(False, False, False, False)):

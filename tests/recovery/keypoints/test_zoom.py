@@ -312,7 +312,6 @@ def test_config_keys_optional_validated_and_passed(encoder_path):
 
 
 def test_eval_cli_zoom_option(coco_set, capsys):
-    pytest.importorskip("recovery.coco", reason="the COCO reader is not built yet")
     from recovery.cli import main
 
     root, model = coco_set

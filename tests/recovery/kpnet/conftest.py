@@ -5,10 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
-
-cv2 = pytest.importorskip("cv2")
 
 
 def write_tiny_coco(folder: Path, n: int = 6, seed: int = 0, size=(360, 640)) -> Path:

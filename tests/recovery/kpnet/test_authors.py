@@ -9,11 +9,9 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
-
-cv2 = pytest.importorskip("cv2")
-pytest.importorskip("onnxruntime")
 
 SHIPPED = (Path(__file__).resolve().parents[3] / "recovery" / "data" / "models"
            / "ugv_kpnet_star_authors.onnx")

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import onnxruntime as ort
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
@@ -91,7 +92,6 @@ def test_config_precision_switches(tmp_path):
 
 def test_precision_is_recorded_in_checkpoint_log_and_onnx(tiny_coco, tmp_path):
     pytest.importorskip("onnx")
-    ort = pytest.importorskip("onnxruntime")
     from recovery.kpnet.export import export_checkpoint
 
     t = Trainer(tiny(tiny_coco, tmp_path / "run", precision="fp32", device="cpu"))

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import onnxruntime as ort
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
@@ -48,7 +49,6 @@ def test_whole_frame_validation_input_is_the_letterbox(tiny_coco):
 
 def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
     pytest.importorskip("onnx")
-    ort = pytest.importorskip("onnxruntime")
     from recovery.kpnet.export import export_checkpoint
 
     cfg = TrainConfig(data=str(tiny_coco), val=str(tiny_coco), out=str(tmp_path / "run"),
