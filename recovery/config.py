@@ -4,8 +4,10 @@ A configuration file is complete: every section and key of ``recovery/data/defau
 present (``ugv-recovery config`` prints the defaults to start from), except the few optional keys
 that have a default in their dataclass (``camera.model``, ``detector.providers``,
 ``detector.sha256``, ``detector.zoom_*``, ``noise.calibration_bias_px``, ``tracker.max_gap_s``,
-``tracker.max_future_s``, ``supervisor.max_dropped_frames``, ``can.rearm_quiet_s``,
-``can.rearm_max_per_min``), so older files keep loading. An
+``tracker.max_future_s``, ``guidance.controller``, ``guidance.solver_deadline_s``,
+``supervisor.max_dropped_frames``, ``supervisor.calibration_frames``,
+``supervisor.calibration_gate_px``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so older
+files keep loading. An
 unknown key, a missing key, a value of the wrong type or a physically impossible value raises
 :class:`ConfigError` with the dotted key in the message (``camera.fx: must be > 0, got -1``).
 
@@ -149,15 +151,24 @@ class LimitsConfig:
     track_gauge: float
 
 
+#: Guidance controllers: the CasADi MPC, or the graceful baseline (guidance.factory.KINDS).
+CONTROLLERS = ("mpc", "baseline")
+
+
 @dataclass(frozen=True)
 class GuidanceConfig:
-    """Entry direction, staging distance (m), MPC horizon (steps of ``dt`` s), failure budget."""
+    """Entry direction, staging distance (m), MPC horizon (steps of ``dt`` s), failure budget;
+    optional: the controller ("mpc" or "baseline") and the MPC's solver deadline (s of wall
+    clock; a slower solve counts as failed and the previous plan is used; 0 = no deadline, for
+    simulations in simulated time)."""
 
     entry: str
     staging_distance: float
     horizon_steps: int
     dt: float
     max_solver_failures: int
+    controller: str = "mpc"
+    solver_deadline_s: float = 0.05
 
 
 @dataclass(frozen=True)
@@ -172,6 +183,11 @@ class SupervisorConfig:
     docked_yaw_tol_deg: float
     #: camera frames dropped in a row (bad stamp, too old) that make it HOLD; optional
     max_dropped_frames: int = 5
+    #: CALIBRATE: complete detections of the docked UGV averaged into the calibration; optional
+    calibration_frames: int = 10
+    #: CALIBRATE: a detection counts only with every corner this close (px, at the camera's
+    #: working size) to where the configured mount puts the docked UGV's corner; optional
+    calibration_gate_px: float = 40.0
 
 
 @dataclass(frozen=True)
@@ -367,6 +383,11 @@ def _check_physics(c: Config) -> None:
     _require(g.dt > 0, "guidance.dt", "must be > 0", g.dt)
     _require(g.max_solver_failures >= 1, "guidance.max_solver_failures", "must be >= 1",
              g.max_solver_failures)
+    _require(g.controller in CONTROLLERS, "guidance.controller", "must be 'mpc' or 'baseline'",
+             g.controller)
+    _require(0 <= g.solver_deadline_s <= MAX_SOLVER_DEADLINE_S, "guidance.solver_deadline_s",
+             f"must lie in [0, {MAX_SOLVER_DEADLINE_S:g}] s (0: no deadline)",
+             g.solver_deadline_s)
     s = c.supervisor
     _require(s.acquire_frames >= 1, "supervisor.acquire_frames", "must be >= 1", s.acquire_frames)
     for name in ("lost_timeout_s", "max_position_std", "docked_lateral_tol", "docked_yaw_tol_deg"):
@@ -385,6 +406,15 @@ def _check_physics(c: Config) -> None:
     _check_safety_bounds(c)
 
 
+#: Hard bounds of the system's knobs (recovery.system): an MPC solve may take at most this long
+#: before it counts as failed (s; the control period is 0.1 s, a deadline beyond 1 s means
+#: none); CALIBRATE averages at most this many frames; its gate is at most this wide (px: more
+#: than a third of the 640 px working width would let a stray detection in).
+MAX_SOLVER_DEADLINE_S = 1.0
+MAX_CALIBRATION_FRAMES = 1000
+MAX_CALIBRATION_GATE_PX = 200.0
+
+
 def _check_time_discipline(c: Config) -> None:
     """The time-discipline keys (issue 14, finding 1; :mod:`recovery.system`)."""
     tr, s = c.tracker, c.supervisor
@@ -395,6 +425,11 @@ def _check_time_discipline(c: Config) -> None:
              "tracker.max_future_s", "must lie in (0, 2] s", tr.max_future_s)
     _require(1 <= s.max_dropped_frames <= 100, "supervisor.max_dropped_frames",
              "must lie in [1, 100]", s.max_dropped_frames)
+    _require(1 <= s.calibration_frames <= MAX_CALIBRATION_FRAMES, "supervisor.calibration_frames",
+             f"must lie in [1, {MAX_CALIBRATION_FRAMES}]", s.calibration_frames)
+    _require(0 < s.calibration_gate_px <= MAX_CALIBRATION_GATE_PX,
+             "supervisor.calibration_gate_px", f"must lie in (0, {MAX_CALIBRATION_GATE_PX:g}] px",
+             s.calibration_gate_px)
     bias = c.noise.calibration_bias_px
     _require(math.isfinite(bias) and 0 <= bias <= 20.0, "noise.calibration_bias_px",
              "must lie in [0, 20] px", bias)

@@ -1,0 +1,56 @@
+"""The system's knobs in the configuration: [guidance] controller and solver_deadline_s,
+[supervisor] calibration_frames and calibration_gate_px (defaults, bounds, older files)."""
+
+import tomllib
+
+import pytest
+
+from recovery.config import ConfigError, config_from_dict, default_config_path, load_config
+
+
+def defaults() -> dict:
+    return tomllib.loads(default_config_path().read_text())
+
+
+def test_shipped_values():
+    c = load_config()
+    assert c.guidance.controller == "mpc" and c.guidance.solver_deadline_s == 0.05
+    assert c.supervisor.calibration_frames == 10 and c.supervisor.calibration_gate_px == 40.0
+
+
+def test_older_files_without_the_keys_load_with_the_shipped_values():
+    data = defaults()
+    for section, key in (("guidance", "controller"), ("guidance", "solver_deadline_s"),
+                         ("supervisor", "calibration_frames"),
+                         ("supervisor", "calibration_gate_px")):
+        del data[section][key]
+    assert config_from_dict(data) == load_config()
+
+
+@pytest.mark.parametrize("section, key, value, message", [
+    ("guidance", "controller", "pid", "must be 'mpc' or 'baseline'"),
+    ("guidance", "controller", 1, "expected a string"),
+    ("guidance", "solver_deadline_s", -0.01, r"must lie in \[0, 1\] s"),
+    ("guidance", "solver_deadline_s", 2.0, r"must lie in \[0, 1\] s"),
+    ("supervisor", "calibration_frames", 0, r"must lie in \[1, 1000\]"),
+    ("supervisor", "calibration_frames", 5000, r"must lie in \[1, 1000\]"),
+    ("supervisor", "calibration_frames", 2.5, "expected an integer"),
+    ("supervisor", "calibration_gate_px", 0.0, r"must lie in \(0, 200\] px"),
+    ("supervisor", "calibration_gate_px", 500.0, r"must lie in \(0, 200\] px"),
+])
+def test_bad_values_are_refused_by_name(section, key, value, message):
+    data = defaults()
+    data[section][key] = value
+    with pytest.raises(ConfigError, match=f"{section}.{key}: {message}"):
+        config_from_dict(data)
+
+
+@pytest.mark.parametrize("section, key, value", [
+    ("guidance", "controller", "baseline"), ("guidance", "solver_deadline_s", 0.0),
+    ("guidance", "solver_deadline_s", 1.0), ("supervisor", "calibration_frames", 1),
+    ("supervisor", "calibration_frames", 1000), ("supervisor", "calibration_gate_px", 200.0),
+])
+def test_the_bounds_themselves_load(section, key, value):
+    data = defaults()
+    data[section][key] = value
+    assert getattr(getattr(config_from_dict(data), section), key) == value
