@@ -32,16 +32,25 @@ from guidance.kinematics import TrackLimits, TrackParams, body_velocity, step_po
 from guidance.path import PathParams, ReferencePath, plan_path
 
 STATUSES = ("ok", "fallback", "stop")
+#: Command modes: the track speeds apply ("drive"), or the UGV comes to rest ("stop"); the CAN
+#: link sends them as TRACK_CMD's mode (recovery.can.protocol.TrackMode DRIVE / STOP).
+MODE_DRIVE = "drive"
+MODE_STOP = "stop"
 
 
 @dataclass(frozen=True)
 class TrackCommand:
-    """Left/right track speed command (m/s) computed at ``t`` (s).
+    """Left/right track speed command (m/s) decided at ``t`` (s): the one command type from
+    guidance through the recovery system to the CAN link.
 
     status: "ok" (a fresh plan), "fallback" (the shifted previous plan after a failed or late
-    solve), "stop" (a controlled stop: failures exhausted, invalid state, or docked).
+    solve), "stop" (a controlled stop: failures exhausted, invalid state, or docked; or a stop
+    the system decided, see ``reason``).
     solve_ms: solver time of this step (ms, 0 for the baseline). docked: the UGV is on the frame
     within tolerance (the command then brings it to rest).
+    reason: why the system commands a stop when it, not the controller, decides it (the
+    supervisor's state in lower case, "docked", "no time yet", "runner stopped"); "" for the
+    controller's own commands. :attr:`mode` is "stop" for status "stop", "drive" otherwise.
     """
 
     t: float
@@ -50,6 +59,7 @@ class TrackCommand:
     status: str = "ok"
     solve_ms: float = 0.0
     docked: bool = False
+    reason: str = ""
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
@@ -57,6 +67,16 @@ class TrackCommand:
         if not (math.isfinite(self.v_left) and math.isfinite(self.v_right)):
             raise ValueError(f"TrackCommand speeds must be finite, got ({self.v_left}, "
                              f"{self.v_right})")
+
+    @property
+    def mode(self) -> str:
+        """MODE_STOP for a stop (status "stop"), MODE_DRIVE otherwise."""
+        return MODE_STOP if self.status == "stop" else MODE_DRIVE
+
+    @classmethod
+    def stop(cls, t: float, reason: str, *, docked: bool = False) -> TrackCommand:
+        """Zero speeds, status "stop", at ``t`` (s; NaN when there is no time yet)."""
+        return cls(float(t), 0.0, 0.0, "stop", docked=docked, reason=reason)
 
 
 @dataclass(frozen=True)
