@@ -60,7 +60,7 @@ from recovery.can.protocol import (
     Fault,
     Protocol,
     Rejection,
-    TrackCommand,
+    TrackCmdFrame,
     TrackMode,
 )
 from recovery.can.receiver import E2EReceiver
@@ -128,7 +128,7 @@ class EcuStats:
     faults: Fault
     setpoints: tuple[float, float]   #: rate-limited set-points handed to the plant, m/s
     target: tuple[float, float]      #: what the set-points ramp towards, m/s
-    command: TrackCommand | None     #: last valid TRACK_CMD
+    command: TrackCmdFrame | None     #: last valid TRACK_CMD
     last_command_time: float | None
     accepted: dict[str, int]         #: accepted frames per message
     rejected: dict[str, int]         #: "MESSAGE/reason" -> count
@@ -143,7 +143,7 @@ class EcuStats:
     last_detail: str = ""                 #: why the first latched fault latched
 
 
-CommandCallback = Callable[[TrackCommand, float], None]
+CommandCallback = Callable[[TrackCmdFrame, float], None]
 
 
 class UgvEcu:
@@ -183,7 +183,7 @@ class UgvEcu:
                                      unchecked_counters=[TRACK_CMD])
         self.guard = CommandGuard(self.params.guard_params())
         self._lock = threading.RLock()
-        self._command: TrackCommand | None = None
+        self._command: TrackCmdFrame | None = None
         self._last_hb_time: float | None = None
         self._hb_fresh_since: float | None = None
         self._carrier_ok_since: float | None = None
@@ -368,7 +368,7 @@ class UgvEcu:
 
     # ----------------------------------------------------------------- internals
     def _process(self, msg: can.Message, now: float) -> None:
-        callbacks: list[tuple[CommandCallback, TrackCommand]] = []
+        callbacks: list[tuple[CommandCallback, TrackCmdFrame]] = []
         with self._lock:
             accepted = self._receiver.receive(msg)
             if accepted is None:

@@ -2,7 +2,7 @@
 
 Public API::
 
-    from recovery.can import (Protocol, TrackMode, CarrierState, Fault, UgvStatus, TrackCommand,
+    from recovery.can import (Protocol, TrackMode, CarrierState, Fault, UgvStatus, TrackCmdFrame,
                               CommandLink, LinkState, LinkHealth, E2EReceiver, CommandGuard,
                               RearmPolicy, RearmParams, open_bus, open_bus_from_config,
                               crc8_sae_j1850)
@@ -32,7 +32,7 @@ from recovery.can.protocol import (
     ProtocolError,
     RangeError,
     Rejection,
-    TrackCommand,
+    TrackCmdFrame,
     TrackMode,
     UgvDiag,
     UgvStatus,
@@ -47,7 +47,7 @@ __all__ = [
     "CrcError", "DlcError", "E2EReceiver", "Fault", "GuardParams", "Heartbeat",
     "LATCHED_FAULTS", "LinkHealth", "LinkState", "Protocol", "ProtocolError", "REARM_KEY",
     "RangeError", "RearmAttempt", "RearmParams", "RearmPolicy", "RearmState", "Rejection",
-    "TRACK_CMD", "TrackCommand", "TrackMode", "UGV_DIAG",
+    "TRACK_CMD", "TrackCmdFrame", "TrackMode", "UGV_DIAG",
     "UGV_STATUS", "UgvDiag", "UgvStatus", "crc8_sae_j1850", "dbc_path", "e2e_crc", "open_bus",
     "open_bus_from_config", "socketcan_available",
 ]

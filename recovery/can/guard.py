@@ -57,7 +57,7 @@ from collections import Counter, deque
 from dataclasses import dataclass, fields
 
 from recovery.can.e2e import COUNTER_MODULO
-from recovery.can.protocol import Fault, Rejection, TrackCommand, TrackMode
+from recovery.can.protocol import Fault, Rejection, TrackCmdFrame, TrackMode
 
 #: faults this guard latches
 GUARD_FAULTS = Fault.WATCHDOG | Fault.E2E | Fault.RANGE | Fault.SECOND_SENDER
@@ -114,10 +114,10 @@ class Verdict:
 
     rejection: Rejection | None           #: None: accepted (applied now or pending)
     detail: str
-    applied: tuple[TrackCommand, ...]     #: commands that took effect with this frame
+    applied: tuple[TrackCmdFrame, ...]     #: commands that took effect with this frame
 
 
-def _same(a: TrackCommand, b: TrackCommand) -> bool:
+def _same(a: TrackCmdFrame, b: TrackCmdFrame) -> bool:
     return a.mode == b.mode and a.left == b.left and a.right == b.right
 
 
@@ -131,19 +131,19 @@ class CommandGuard:
         self.params = params or GuardParams()
         self.faults = Fault.NONE
         self.counts: Counter[str] = Counter()
-        self.applied: TrackCommand | None = None
+        self.applied: TrackCmdFrame | None = None
         self.applied_time: float | None = None
         self.last_watchdog_time: float | None = None
         self.last_detail = ""
         self._last: int | None = None
         self._repeats = 0
-        self._pending: TrackCommand | None = None
+        self._pending: TrackCmdFrame | None = None
         self._pending_time = 0.0
-        self._history: dict[int, tuple[TrackCommand, float]] = {}
+        self._history: dict[int, tuple[TrackCmdFrame, float]] = {}
         self._errors: deque[float] = deque()
         self._anomalies: deque[float] = deque()
         # a jumped-to frame, not yet followed: (counter, command, time)
-        self._candidate: tuple[int, TrackCommand, float] | None = None
+        self._candidate: tuple[int, TrackCmdFrame, float] | None = None
         self._watch_from: float | None = None
         self._last_good: float | None = None
         self._clean_since: float | None = None
@@ -154,7 +154,7 @@ class CommandGuard:
         return self.faults & GUARD_FAULTS
 
     @property
-    def pending(self) -> TrackCommand | None:
+    def pending(self) -> TrackCmdFrame | None:
         return self._pending
 
     def window_errors(self, now: float) -> int:
@@ -175,7 +175,7 @@ class CommandGuard:
             self._latch(Fault.RANGE, now, f"out-of-range TRACK_CMD: {detail}")
         self._e2e_error(now, detail or reason.value)
 
-    def frame(self, now: float, cmd: TrackCommand) -> Verdict:
+    def frame(self, now: float, cmd: TrackCmdFrame) -> Verdict:
         """A frame that passed DLC, CRC and range: the alive counter and the command."""
         p = self.params
         self._expire(now)
@@ -258,7 +258,7 @@ class CommandGuard:
         return True, ""
 
     # ------------------------------------------------------------------ internals
-    def _accept(self, now: float, cmd: TrackCommand, counter: int, lost: int) -> Verdict:
+    def _accept(self, now: float, cmd: TrackCmdFrame, counter: int, lost: int) -> Verdict:
         self._last = counter
         self._repeats = 0
         self._history[counter] = (cmd, now)
@@ -272,7 +272,7 @@ class CommandGuard:
             else:
                 self._clean_since = None
             return Verdict(None, "latched: not applied", ())
-        applied: list[TrackCommand] = []
+        applied: list[TrackCmdFrame] = []
         if cmd.mode is not TrackMode.DRIVE or not self.params.confirm:
             self._pending = None
             applied.append(cmd)
@@ -302,7 +302,7 @@ class CommandGuard:
             self._latch(Fault.SECOND_SENDER, now,
                         "counter jumps the stream did not follow: a second TRACK_CMD sender")
 
-    def _second_sender(self, now: float, cmd: TrackCommand, delta: int) -> Verdict:
+    def _second_sender(self, now: float, cmd: TrackCmdFrame, delta: int) -> Verdict:
         self.counts["second_sender"] += 1
         self.counts["counter"] += 1
         self._discard()

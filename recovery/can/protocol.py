@@ -139,7 +139,7 @@ class DlcError(ProtocolError):
 
 
 @dataclass(frozen=True)
-class TrackCommand:
+class TrackCmdFrame:
     """A decoded TRACK_CMD: track speed set-points (m/s, forward positive) and mode."""
 
     left: float
@@ -397,9 +397,9 @@ class Protocol:
         return spec.name, dict(values)
 
     @staticmethod
-    def track_command(values: Mapping[str, float | int]) -> TrackCommand:
-        """TrackCommand from decoded TRACK_CMD values."""
-        return TrackCommand(float(values["LeftSpeed"]), float(values["RightSpeed"]),
+    def track_command(values: Mapping[str, float | int]) -> TrackCmdFrame:
+        """TrackCmdFrame from decoded TRACK_CMD values."""
+        return TrackCmdFrame(float(values["LeftSpeed"]), float(values["RightSpeed"]),
                             TrackMode(int(values["Mode"])), int(values["Counter"]))
 
     @staticmethod

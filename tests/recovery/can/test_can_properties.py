@@ -20,7 +20,7 @@ from recovery.can import (
     GuardParams,
     Protocol,
     ProtocolError,
-    TrackCommand,
+    TrackCmdFrame,
     TrackMode,
 )
 from recovery.can.bus import open_bus
@@ -80,8 +80,8 @@ def test_the_receiver_counts_every_frame_once() -> None:
 
 # ----------------------------------------------------------------------------- guard
 def _cmd(counter: int, left: float = 0.3, right: float = 0.3,
-         mode: TrackMode = TrackMode.DRIVE) -> TrackCommand:
-    return TrackCommand(left, right, mode, counter % 16)
+         mode: TrackMode = TrackMode.DRIVE) -> TrackCmdFrame:
+    return TrackCmdFrame(left, right, mode, counter % 16)
 
 
 @SETTINGS
