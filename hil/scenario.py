@@ -183,7 +183,7 @@ class Scenario:
     Args:
         config: the library configuration (the same file the carrier would use).
         params: the run.
-        recording: optional ``hil.recording.RecordingWriter``.
+        recording: optional ``recovery.offline.recording.RecordingWriter``.
         can_log: optional path of a CAN log of all traffic (.log / .asc / .blf).
         on_frame: called with (frame log, image or None, StepResult) after every camera frame.
         detector: a shared KeypointDetector (rendered perception); None builds the shipped one.
@@ -199,7 +199,6 @@ class Scenario:
 
     def run(self) -> ScenarioResult:
         from hil.bus import open_bus
-        from hil.canlog import CanRecorder
         from hil.ecu import EcuParams, UgvEcu
         from hil.ecu_faults import FaultInjector
         from hil.plant import CrawlerPlant, PlantParams
@@ -208,6 +207,7 @@ class Scenario:
         from recovery.can.link import CommandLink
         from recovery.can.protocol import Protocol, TrackMode
         from recovery.can.rearm import RearmParams, RearmPolicy
+        from recovery.offline.canlog import CanRecorder
         from recovery.system import MODE_STOP, RecoverySystem
 
         c, p = self.config, self.params

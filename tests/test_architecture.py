@@ -32,12 +32,40 @@ def test_cores_import_neither_recovery_nor_hil(package):
         assert not mods & {"recovery", "hil"}, f"{path} imports {mods & {'recovery', 'hil'}}"
 
 
-def test_recovery_imports_hil_only_in_cli_and_benchmarks():
+def test_recovery_imports_hil_only_in_cli():
     for path, mods in top_levels("recovery").items():
         rel = path.relative_to(ROOT / "recovery")
-        if rel.parts[0] in ("cli", "benchmarks"):
+        if rel.parts[0] == "cli":
             continue
         assert "hil" not in mods, f"{path} imports hil"
+
+
+def imports_of(path: Path, package: str) -> set[str]:
+    """The modules of ``package`` (dotted, e.g. "recovery.offline") that ``path`` imports."""
+    return {m for m in imported_modules(path) if m == package or m.startswith(package + ".")}
+
+
+def test_offline_tools_never_import_the_simulator():
+    # a real carrier records, replays and tunes without the hil package
+    for path, mods in top_levels("recovery/offline").items():
+        assert "hil" not in mods, f"{path} imports hil"
+
+
+def test_keypoint_run_time_never_imports_offline_code():
+    for path in (ROOT / "recovery" / "keypoints").rglob("*.py"):
+        found = imports_of(path, "recovery.offline")
+        assert not found, f"{path} imports {found}"
+
+
+def test_run_time_system_never_imports_offline_tools():
+    # offline tools (recordings, replay, evaluation) are used by the CLI, the benchmarks and
+    # training, never by the run-time system itself
+    for path in (ROOT / "recovery").rglob("*.py"):
+        rel = path.relative_to(ROOT / "recovery")
+        if rel.parts[0] in ("cli", "offline", "benchmarks", "kpnet"):
+            continue
+        found = imports_of(path, "recovery.offline")
+        assert not found, f"{path} imports {found}"
 
 
 def test_runtime_never_imports_torch():

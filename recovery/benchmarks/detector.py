@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> dict:
         import cv2
 
         from recovery.coco import load_coco_keypoints
-        from recovery.keypoints.evaluation import ground_truth, jittered_roi
+        from recovery.offline.keypoint_eval.evaluation import ground_truth, jittered_roi
 
         dataset = load_coco_keypoints(args.data)
         frames, rois = [], []
@@ -134,7 +134,7 @@ def run(args: argparse.Namespace) -> dict:
                  "full": full, "roi": roi,
                  "roi_speedup": full["total_ms"]["median"] / roi["total_ms"]["median"]}
         if dataset is not None:
-            from recovery.keypoints.evaluation import evaluate
+            from recovery.offline.keypoint_eval.evaluation import evaluate
 
             n = min(len(dataset.images), max(args.frames, 1))
             ef = evaluate(det, dataset, limit=n, progress=False).metrics

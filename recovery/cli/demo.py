@@ -36,10 +36,10 @@ def run(args: argparse.Namespace) -> int:
     import cv2
 
     from hil.plots import plot_top_down
-    from hil.recording import RecordingWriter
     from hil.scenario import Scenario, ScenarioParams
     from recovery.config import ConfigError, load_config
-    from recovery.keypoints.overlay import draw_detection, draw_pose, draw_text
+    from recovery.offline.overlay import draw_detection, draw_pose, draw_text
+    from recovery.offline.recording import RecordingWriter
 
     try:
         config = load_config(args.config)

@@ -61,8 +61,8 @@ def _frame_record(det, image, roi, scene, args, overlay_name: str | None) -> dic
     import cv2
     import numpy as np
 
-    from recovery.keypoints.overlay import draw_detection, draw_pose, draw_text
     from recovery.keypoints.posing import measure_pose, pose_summary
+    from recovery.offline.overlay import draw_detection, draw_pose, draw_text
 
     res = det.detect(image, roi=roi)
     total = sum(res.timings_ms.values())

@@ -4,7 +4,7 @@ Runs the ONNX detector on every image of a COCO keypoint file and prints params 
 (multiply-adds counted from the ONNX graph at the model's input size), Precision, Recall, IoU,
 Dist (px) and FPS on this machine (detector calls: preprocess + network + assembly), plus the
 COCO OKS keypoint AP as a second opinion. Then the transfer protocol's rows
-(recovery.keypoints.breakdown): the metrics per domain of a domain-randomised render
+(recovery.offline.keypoint_eval.breakdown): the metrics per domain of a domain-randomised render
 (appearance, ground, mount), recall per quad size band and per camera distance, and how many
 UGVs have all four corners within 8 px of their label (the real-frame bar). The last line is
 one JSON object with the keys
@@ -62,7 +62,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
 
 
 def _print_breakdown(rows: dict, pct) -> None:
-    """The transfer protocol's rows (recovery.keypoints.breakdown) as Markdown tables."""
+    """The transfer protocol's rows (recovery.offline.keypoint_eval.breakdown) as Markdown
+    tables."""
     for axis, values in rows["by_domain"].items():
         print(f"| {axis} | images | UGVs | P % | R % | IoU % | Dist px |")
         print("|---|---|---|---|---|---|---|")
@@ -85,20 +86,15 @@ def _print_breakdown(rows: dict, pct) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from recovery.coco import CocoError, load_coco_keypoints, to_coco_dict
     from recovery.json_safe import json_safe
     from recovery.keypoints.assembly import QuadAssembler
-    from recovery.keypoints.breakdown import breakdown
     from recovery.keypoints.detector import KeypointDetector
-    from recovery.keypoints.evaluation import evaluate, tune_assembler
     from recovery.keypoints.model import ModelError
     from recovery.keypoints.zoom import ZoomSettings
+    from recovery.offline.keypoint_eval.breakdown import breakdown
+    from recovery.offline.keypoint_eval.evaluation import evaluate, tune_assembler
 
-    try:
-        from recovery.coco import CocoError, load_coco_keypoints, to_coco_dict
-    except ModuleNotFoundError:
-        print("ugv-recovery eval: recovery.coco (the COCO reader) is not built yet",
-              file=sys.stderr)
-        return 2
     try:
         dataset = load_coco_keypoints(args.data, images_root=args.images)
     except (CocoError, FileNotFoundError) as exc:
@@ -138,7 +134,7 @@ def run(args: argparse.Namespace) -> int:
                    limit=args.limit, skip=args.skip, gt_json=gt_json, oks_sigma=args.oks_sigma)
     stats = {"params_m": None, "gflops": None}
     try:
-        from recovery.keypoints.graph_stats import graph_stats
+        from recovery.offline.keypoint_eval.graph_stats import graph_stats
 
         g = graph_stats(det.info.path, *det.input_size)
         stats = {"params_m": g["params_m"], "gflops": g["gflops"]}

@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
                 return 2
             bridge = serve_remote(interface, channel, args.host, args.serve)
         if args.log:
-            from hil.canlog import record
+            from recovery.offline.canlog import record
             recorder = record(interface, channel, args.log)
         plant = CrawlerPlant(PlantParams.from_config(config,
                                                      terrain_slip_sigma=args.terrain_noise),

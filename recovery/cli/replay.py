@@ -63,7 +63,8 @@ def parse_overrides(items: list[str]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.replay import (
+    from recovery.config import ConfigError, load_config
+    from recovery.offline.replay import (
         RecordingError,
         camera_mismatch,
         load_recording,
@@ -71,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
         override_config,
         replay,
     )
-    from recovery.config import ConfigError, load_config
 
     if args.model is not None and not args.redetect:
         print("ugv-recovery replay: --model needs --redetect", file=sys.stderr)

@@ -50,9 +50,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.replay import RecordingError, load_recording
-    from hil.tuning import evaluate, toml_snippet, tune
     from recovery.config import ConfigError, load_config
+    from recovery.offline.replay import RecordingError, load_recording
+    from recovery.offline.tuning import evaluate, toml_snippet, tune
 
     def fail(message: str) -> int:
         print(f"ugv-recovery tune: {message}", file=sys.stderr)

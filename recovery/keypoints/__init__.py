@@ -1,11 +1,14 @@
-"""Keypoint detection at run time: ONNX detector, PAF assembly, the paper's metrics, overlays.
+"""Keypoint detection at run time: ONNX detector, preprocessing, PAF assembly, ROI zoom.
 
 Run time uses onnxruntime only (never torch). Import the submodules directly; this package import
-stays light (no onnxruntime at import time):
+stays light (no onnxruntime at import time). The offline code (evaluation, metrics, overlays) is
+in :mod:`recovery.offline`; nothing here imports it.
 
 - :mod:`recovery.keypoints.types` — ``UgvDetection``, ``DetectionResult`` (docs/data.md contract).
+- :mod:`recovery.keypoints.model` — the shipped models, their checksums, the onnxruntime session.
+- :mod:`recovery.keypoints.preprocess` — letterbox and ROI crops to the network input.
 - :mod:`recovery.keypoints.assembly` — ``QuadAssembler``: NMS, sub-pixel refinement, PAF grouping.
+- :mod:`recovery.keypoints.zoom` — two-pass zoom for small, far UGVs (full-frame mode).
 - :mod:`recovery.keypoints.detector` — ``KeypointDetector`` (full frame and ROI mode).
-- :mod:`recovery.keypoints.metrics` — IoU / TP / FP / FN / Precision / Recall / Dist, OKS AP.
-- :mod:`recovery.keypoints.overlay` — drawings in the style of the paper's figures.
+- :mod:`recovery.keypoints.posing` — pose measurements from a detection (PnP).
 """

@@ -34,12 +34,12 @@ min_edge_length 0.25 grid px: with the kpnet training targets as "perfect" netwo
 (150 rendered frames) 1.0 split far, end-on UGVs (short edges of 3-5 px) into two halves; 0.25
 gave P = R = 98 % (the rest: 2-corner UGVs at the image border, which have no quad) and 0.19 px
 Dist with refine_floor 0.
-Tuned by coordinate descent (recovery.keypoints.evaluation.tune_assembler, objective F1 then
-Dist) on the first 150 frames of a rendered validation set (ugv-recovery render --n 300
---seed 4242 --split val:1.0) with an interim UGV-KPNet* (epoch 13 of the issue-5 run):
-peak_threshold 0.4, min_sample_fraction 0.5, min_quad_score 0.3, refine_floor 0.5; the others
-kept (paf_threshold 0.05, 10 samples, nms_radius 2, complete_threshold 0.5). P 38 -> 68 %,
-R 44 -> 52 %, Dist 1.5 -> 1.7 px on those frames. Re-tune with the final model
+Tuned by coordinate descent (recovery.offline.keypoint_eval.evaluation.tune_assembler,
+objective F1 then Dist) on the first 150 frames of a rendered validation set (ugv-recovery
+render --n 300 --seed 4242 --split val:1.0) with an interim UGV-KPNet* (epoch 13 of the issue-5
+run): peak_threshold 0.4, min_sample_fraction 0.5, min_quad_score 0.3, refine_floor 0.5; the
+others kept (paf_threshold 0.05, 10 samples, nms_radius 2, complete_threshold 0.5).
+P 38 -> 68 %, R 44 -> 52 %, Dist 1.5 -> 1.7 px on those frames. Re-tune with the final model
 (``ugv-recovery eval --data VAL.json --tune``).
 """
 

@@ -71,10 +71,10 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     on the one left out (the paper's metrics and the 8-px corner check); also the
     sim-pretrained model's score on the same frames. Returns {"folds": [...], "summary": ...}."""
     from recovery.coco import load_coco_keypoints, to_coco_dict
-    from recovery.keypoints.breakdown import breakdown
     from recovery.keypoints.detector import KeypointDetector
-    from recovery.keypoints.evaluation import evaluate
     from recovery.kpnet.export import export_checkpoint
+    from recovery.offline.keypoint_eval.breakdown import breakdown
+    from recovery.offline.keypoint_eval.evaluation import evaluate
 
     dataset = load_coco_keypoints(data, images_root=images)
     coco = to_coco_dict(dataset)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hil.recording import RecordingWriter, read_recording
+from recovery.offline.recording import RecordingWriter, read_recording
 from hil.scenario import Scenario, ScenarioParams
 from recovery.config import load_config
 

@@ -10,8 +10,8 @@ import cv2
 import numpy as np
 import pytest
 
-from hil.recording import RecordingWriter
-from hil.replay import load_recording, replay
+from recovery.offline.recording import RecordingWriter
+from recovery.offline.replay import load_recording, replay
 from hil.scenario import Scenario, ScenarioParams
 from recovery.calibration import calibrate
 from recovery.calibration_cov import calibration_covariance, world_pose_covariance

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from recovery.benchmarks import faults
+from hil.benchmarks import faults
 
 
 def test_the_can_campaign_meets_its_bars(capsys) -> None:

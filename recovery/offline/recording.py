@@ -3,10 +3,10 @@ CAN frames and the supervisor, with Foxglove's typed schemas where Foxglove has 
 
 Messages are JSON (message encoding ``json``) with JSON-Schema schemas (``jsonschema``), so the
 ``mcap`` Python reader and Foxglove read them without our code; no channel has an empty schema
-(``hil.foxglove`` holds them all). Log times are the run's time (ns); every Foxglove
+(``recovery.offline.foxglove`` holds them all). Log times are the run's time (ns); every Foxglove
 ``timestamp`` in a message is the same nanosecond count as its log time (one time base).
 
-Topics (``hil.foxglove.TOPIC_SCHEMAS``; docs/data.md has the fields):
+Topics (``recovery.offline.foxglove.TOPIC_SCHEMAS``; docs/data.md has the fields):
     /camera/image        foxglove.CompressedImage (JPEG, frame_id "camera")
     /camera/calibration  foxglove.CameraCalibration (K, D, model, size) at the first frame and
                          whenever the camera model or image size changes
@@ -74,9 +74,9 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.writer import CompressionType, Writer
 
-from hil import foxglove
-from hil.foxglove import FOXGLOVE_TOPICS, TOPIC_SCHEMAS
 from recovery.json_safe import json_safe
+from recovery.offline import foxglove
+from recovery.offline.foxglove import FOXGLOVE_TOPICS, TOPIC_SCHEMAS
 
 log = logging.getLogger(__name__)
 
@@ -171,7 +171,8 @@ class RecordingWriter:
         self._add(topic, t, json.dumps(json_safe({"t": t, **record})).encode())
 
     def write_message(self, topic: str, t: float, message: dict[str, Any]) -> None:
-        """Write a Foxglove message (built by ``hil.foxglove``) as is, logged at ``t`` (s)."""
+        """Write a Foxglove message (built by ``recovery.offline.foxglove``) as is, logged at
+        ``t`` (s)."""
         if topic not in FOXGLOVE_TOPICS:
             raise ValueError(f"{topic!r} is not a Foxglove topic; known: "
                              f"{sorted(FOXGLOVE_TOPICS)}")

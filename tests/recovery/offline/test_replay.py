@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.recording import RecordingWriter
-from hil.replay import RecordingError, load_recording, override_config, replay
 from hil.scenario import Scenario, ScenarioParams
 from recovery.cli import main
 from recovery.config import load_config
+from recovery.offline.recording import RecordingWriter
+from recovery.offline.replay import RecordingError, load_recording, override_config, replay
 
 
 def record_run(path: Path, seed: int = 1, tracker: str = "ekf", max_time_s: float = 6.0) -> Path:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from recovery.keypoints.metrics import (
+from recovery.offline.keypoint_eval.metrics import (
     MetricsAccumulator,
     coco_keypoint_ap,
     detection_to_coco,

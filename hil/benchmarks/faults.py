@@ -489,7 +489,7 @@ def _future_stamp(config: Any, seed: int) -> CaseResult:
 
 
 # the perception, clock and recording cases (RecoverySystem, recordings) register themselves
-from recovery.benchmarks import faults_system  # noqa: E402,F401
+from hil.benchmarks import faults_system  # noqa: E402,F401
 
 
 # ============================================================================ the command

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from hil.recording import RecordingWriter, decode_image, read_recording
+from recovery.offline.recording import RecordingWriter, decode_image, read_recording
 
 
 def test_round_trip(tmp_path):

@@ -18,9 +18,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hil.recording import RecordingWriter, read_recording
-from hil.replay import RecordingError
 from recovery.cli import main
+from recovery.offline.recording import RecordingWriter, read_recording
+from recovery.offline.replay import RecordingError
 
 RATE = 0.1
 
@@ -52,7 +52,7 @@ def test_sigkill_loses_at_most_a_fraction_of_a_second(tmp_path):
     script = textwrap.dedent(f"""
         import sys, time
         import numpy as np
-        from hil.recording import RecordingWriter
+        from recovery.offline.recording import RecordingWriter
         rec = RecordingWriter(sys.argv[1])
         image = np.zeros((360, 640, 3), np.uint8)
         for k in range(40):
@@ -64,7 +64,7 @@ def test_sigkill_loses_at_most_a_fraction_of_a_second(tmp_path):
         time.sleep(600)   # killed here, the writer never closed
     """)
     proc = subprocess.Popen([sys.executable, "-c", script, str(path)], stdout=subprocess.PIPE,
-                            text=True, cwd=Path(__file__).parents[2])
+                            text=True, cwd=Path(__file__).resolve().parents[3])
     try:
         line = proc.stdout.readline()
         assert line.startswith("written"), line
@@ -88,7 +88,7 @@ def test_sigkill_loses_at_most_a_fraction_of_a_second(tmp_path):
 def test_a_killed_multi_chunk_recording_still_replays(tmp_path):
     """A file cut anywhere after its first chunks (no footer, no summary) keeps every complete
     chunk; replay reads it."""
-    from hil.replay import load_recording
+    from recovery.offline.replay import load_recording
 
     full = tmp_path / "full.mcap"
     written = write_run(full, seconds=3.0)
@@ -160,7 +160,7 @@ def test_replay_exits_2_with_the_position_of_a_malformed_record(tmp_path, capsys
       "scores": [1] * 4, "score": "high"}, "score"),
 ])
 def test_load_recording_names_the_bad_field(tmp_path, record, message):
-    from hil.replay import load_recording
+    from recovery.offline.replay import load_recording
 
     path = tmp_path / "bad_field.mcap"
     with RecordingWriter(path) as rec:

@@ -1,7 +1,7 @@
 """The transfer protocol's breakdown of an evaluation: rows per domain, size band and distance.
 
-:func:`recovery.keypoints.evaluation.evaluate` keeps one :class:`ImageRecord` per image; this
-module groups them:
+:func:`recovery.offline.keypoint_eval.evaluation.evaluate` keeps one :class:`ImageRecord` per
+image; this module groups them:
 
 - per domain axis value (``ugv_gt.domain`` of a domain-randomised render: appearance, ground,
   mount), the paper's P / R / IoU / Dist of those images;
@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from recovery.keypoints.metrics import ImageMatch, MetricsAccumulator, quad_iou
+from recovery.offline.keypoint_eval.metrics import ImageMatch, MetricsAccumulator, quad_iou
 
 #: Quad size bands (sqrt of area, px): (name, low, high).
 SIZE_BANDS = (("<20", 0.0, 20.0), ("20-45", 20.0, 45.0), ("45-70", 45.0, 70.0),

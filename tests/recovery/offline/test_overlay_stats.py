@@ -7,10 +7,9 @@ import pytest
 
 from recovery.config import load_config
 from recovery.geometry import Scene
-from recovery.keypoints.overlay import EDGE_COLOURS, draw_detection, draw_pose
 from recovery.keypoints.types import UgvDetection
-
-from .models import encoder_model, tiny_torch_model
+from recovery.offline.overlay import EDGE_COLOURS, draw_detection, draw_pose
+from tests.recovery.keypoints.models import encoder_model, tiny_torch_model
 
 
 def _det(inferred=(False, False, False, False)):
@@ -51,7 +50,7 @@ def test_draw_pose_box_and_axes_at_the_projection():
 
 def test_graph_stats_encoder_hand_count(tmp_path):
     pytest.importorskip("onnx", reason="graph_stats reads the graph with onnx")
-    from recovery.keypoints.graph_stats import graph_stats
+    from recovery.offline.keypoint_eval.graph_stats import graph_stats
 
     g = graph_stats(encoder_model(tmp_path / "enc.onnx"), 360, 640)
     assert g["params"] == 13 * 3 * 64 + 13
@@ -60,7 +59,7 @@ def test_graph_stats_encoder_hand_count(tmp_path):
 
 def test_graph_stats_tiny_torch_hand_count(tmp_path):
     pytest.importorskip("torch")
-    from recovery.keypoints.graph_stats import graph_stats
+    from recovery.offline.keypoint_eval.graph_stats import graph_stats
 
     g = graph_stats(tiny_torch_model(tmp_path / "tiny.onnx"), 360, 640)
     expect = (180 * 320 * 8 * 27 + 90 * 160 * 16 * 4 * 9 + 45 * 80 * 16 * 16 * 9

@@ -8,8 +8,10 @@ import tomllib
 
 import pytest
 
-from hil.replay import load_recording, override_config
-from hil.tuning import (
+from recovery.cli import main
+from recovery.config import load_config
+from recovery.offline.replay import load_recording, override_config
+from recovery.offline.tuning import (
     SEARCH_SPACE,
     evaluate,
     objective,
@@ -18,9 +20,7 @@ from hil.tuning import (
     toml_snippet,
     tune,
 )
-from recovery.cli import main
-from recovery.config import load_config
-from tests.hil.test_replay import record_run
+from tests.recovery.offline.test_replay import record_run
 
 
 @pytest.fixture(scope="module")

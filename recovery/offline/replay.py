@@ -20,7 +20,7 @@ Re-detection (``replay(..., redetect=True)``, ``ugv-recovery replay --redetect``
 in the region the live system searched (:meth:`RecoverySystem.detection_roi` with the recorded
 state of the frame before), and the trackers are fed from those detections; the comparison with
 the recorded detections is :class:`RedetectStats`. Recording versions 1 and 2 are read
-(``hil.recording``); a newer one is refused naming its version.
+(``recovery.offline.recording``); a newer one is refused naming its version.
 """
 
 from __future__ import annotations
@@ -30,12 +30,16 @@ import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from hil.recording import RecordingError
 from recovery.config import Config
+from recovery.offline.recording import RecordingError
+
+if TYPE_CHECKING:
+    from estimators.base import Tracker
+    from estimators.types import Estimate, TrackerStats, UpdateOutcome
 
 #: Config keys a replay may override ("section.key"), with the sections they live in.
 OVERRIDABLE_SECTIONS = ("noise", "tracker")
@@ -172,8 +176,8 @@ def load_recording(path: str | Path, images: bool = False) -> Recording:
     when the file is not readable as MCAP, a CRC does not match, a record lacks a field replay
     needs or holds a wrong value, or there are no detections.
     """
-    from hil.recording import RECORDING_VERSION, scan_recording
     from recovery.calibration import Calibration
+    from recovery.offline.recording import RECORDING_VERSION, scan_recording
 
     path = Path(path)
     if not path.is_file():
@@ -264,12 +268,12 @@ def _camera_calibration(f: _Fields) -> dict[str, Any]:
 def camera_mismatch(recording: Recording, config: Config) -> str | None:
     """Why the recorded camera (/camera/calibration) is not the configuration's camera (K
     scaled to the recorded size, distortion), or None (the same, or not recorded)."""
-    from recovery.geometry import CameraModel
+    from recovery.geometry import camera_model
 
     rec = recording.camera
     if rec is None:
         return None
-    cam = CameraModel.from_config(config.camera)
+    cam = camera_model(config.camera)
     if (rec["width"], rec["height"]) != (cam.width, cam.height):
         cam = cam.scaled(rec["width"], rec["height"])
     d = np.ravel(cam.distortion)
@@ -310,18 +314,50 @@ def override_config(config: Config, overrides: Mapping[str, float] | None) -> Co
 
 
 class _OutcomeTap:
-    """Wraps a tracker and keeps the outcome of its last corner update (for NIS and gating)."""
+    """A tracker (:class:`estimators.base.Tracker`) that keeps the outcome of its last corner
+    update (for NIS and gating); every other call goes to the wrapped tracker unchanged.
 
-    def __init__(self, tracker: Any) -> None:
+    It stands in for the system's tracker, so it offers the whole Tracker interface the system
+    and the replay use, and nothing else.
+    """
+
+    def __init__(self, tracker: Tracker) -> None:
         self._tracker = tracker
-        self.last: Any = None
+        self.last: UpdateOutcome | None = None
 
-    def update_corners(self, *args: Any, **kwargs: Any) -> Any:
-        self.last = self._tracker.update_corners(*args, **kwargs)
+    def update_corners(self, t: float, pixels: Any, visible: Any,
+                       sigma_px: Any = 2.2) -> UpdateOutcome:
+        self.last = self._tracker.update_corners(t, pixels, visible, sigma_px)
         return self.last
 
-    def __getattr__(self, name: str) -> Any:
-        return getattr(self._tracker, name)
+    def update_pose(self, t: float, pose_xy_yaw: Any, cov: Any) -> UpdateOutcome:
+        return self._tracker.update_pose(t, pose_xy_yaw, cov)
+
+    def update_control(self, t: float, v_left: float, v_right: float) -> None:
+        self._tracker.update_control(t, v_left, v_right)
+
+    def predict(self, t: float) -> None:
+        self._tracker.predict(t)
+
+    def estimate(self, t: float | None = None) -> Estimate:
+        return self._tracker.estimate(t)
+
+    def reset(self, t: float | None = None, pose_xy_yaw: Any = None, cov: Any = None,
+              v: float = 0.0, omega: float = 0.0, slip: tuple[float, float] = (1.0, 1.0)
+              ) -> None:
+        self._tracker.reset(t, pose_xy_yaw, cov, v, omega, slip)
+
+    @property
+    def initialised(self) -> bool:
+        return self._tracker.initialised
+
+    @property
+    def time(self) -> float:
+        return self._tracker.time
+
+    @property
+    def stats(self) -> TrackerStats:
+        return self._tracker.stats
 
 
 @dataclass
@@ -479,7 +515,7 @@ class _Redetector:
 
     def detect(self, system: Any, f: RecordedFrame, previous_state: str | None,
                calibrating: bool) -> tuple[Any, tuple[int, int] | None]:
-        from hil.recording import decode_image
+        from recovery.offline.recording import decode_image
         from recovery.supervisor import State
 
         if f.image is None:

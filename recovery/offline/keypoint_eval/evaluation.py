@@ -16,9 +16,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from recovery.keypoints.assembly import QuadAssembler
-from recovery.keypoints.breakdown import ImageRecord
-from recovery.keypoints.metrics import MetricsAccumulator, PaperMetrics, detection_to_coco
 from recovery.keypoints.preprocess import Letterbox, grid_to_input, letterbox_geometry
+from recovery.offline.keypoint_eval.breakdown import ImageRecord
+from recovery.offline.keypoint_eval.metrics import (
+    MetricsAccumulator,
+    PaperMetrics,
+    detection_to_coco,
+)
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +104,7 @@ class EvalResult:
     timings_ms: dict[str, float]
     roi_used: int
     cache: list[tuple[np.ndarray, np.ndarray, Letterbox, GroundTruth]] | None
-    #: one per image, for :func:`recovery.keypoints.breakdown.breakdown`
+    #: one per image, for :func:`recovery.offline.keypoint_eval.breakdown.breakdown`
     records: list[ImageRecord] = field(default_factory=list)
 
     @property
@@ -122,7 +126,7 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
     """
     import cv2
 
-    from recovery.keypoints.metrics import coco_keypoint_ap
+    from recovery.offline.keypoint_eval.metrics import coco_keypoint_ap
 
     rng = np.random.default_rng(seed)
     acc = MetricsAccumulator()

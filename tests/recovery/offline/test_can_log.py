@@ -15,10 +15,10 @@ from pathlib import Path
 import can
 import pytest
 
-from hil.canlog import CanRecorder, read_log, replay
 from hil.ecu import UgvEcu
 from recovery.can import TRACK_CMD, CommandLink, Protocol, TrackMode, dbc_path
 from recovery.can.bus import open_bus
+from recovery.offline.canlog import CanRecorder, read_log, replay
 
 P = Protocol()
 
@@ -110,7 +110,7 @@ def test_a_killed_recorder_loses_nothing_in_a_candump_log(tmp_path: Path) -> Non
     path = tmp_path / "killed.log"
     script = textwrap.dedent(f"""
         import sys, time, can
-        from hil.canlog import CanRecorder
+        from recovery.offline.canlog import CanRecorder
         from recovery.can import Protocol, TrackMode
         P = Protocol()
         tx = can.Bus(channel="k", interface="virtual")

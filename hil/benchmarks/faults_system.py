@@ -1,6 +1,6 @@
 """Perception, clock and recording cases of ``ugv-recovery bench faults`` (issue 14).
 
-Registered into :data:`recovery.benchmarks.faults.CASES`. The perception and clock cases run the
+Registered into :data:`hil.benchmarks.faults.CASES`. The perception and clock cases run the
 real :class:`recovery.system.RecoverySystem` (calibrated at the mount, baseline controller) in
 simulated time with the threaded runner's call pattern: control every 50 ms on the control
 clock, a camera frame every 100 ms whose detection is the noisy true corners of a UGV standing
@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from recovery.benchmarks.faults import CaseResult, register
+from hil.benchmarks.faults import CaseResult, register
 
 CONTROL_DT = 0.05   #: control period, s
 CAMERA_DT = 0.10    #: camera period, s
@@ -164,13 +164,13 @@ def _step_jump(config: Any, seed: int) -> CaseResult:
 @register("kill_recording", "recording",
           "SIGKILL of a process writing a 10 Hz recording (camera images, detections, commands)")
 def _kill_recording(config: Any, seed: int) -> CaseResult:
-    from hil.recording import scan_recording
+    from recovery.offline.recording import scan_recording
 
     n = 20 + int(np.random.default_rng(seed).integers(0, 20))
     script = textwrap.dedent(f"""
         import sys, time
         import numpy as np
-        from hil.recording import RecordingWriter
+        from recovery.offline.recording import RecordingWriter
         rec = RecordingWriter(sys.argv[1])
         image = np.zeros((360, 640, 3), np.uint8)
         for k in range({n}):

@@ -11,12 +11,17 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
-from hil.foxglove import TOPIC_SCHEMAS, frame_transform, missing_required, transform_matrix
-from hil.recording import RECORDING_VERSION, VERSION_KEY, RecordingWriter
-from hil.replay import RecordingError, load_recording, replay
 from hil.scenario import Scenario, ScenarioParams
 from recovery.cli import main
 from recovery.config import load_config
+from recovery.offline.foxglove import (
+    TOPIC_SCHEMAS,
+    frame_transform,
+    missing_required,
+    transform_matrix,
+)
+from recovery.offline.recording import RECORDING_VERSION, VERSION_KEY, RecordingWriter
+from recovery.offline.replay import RecordingError, load_recording, replay
 
 
 def record(path: Path, perception: str, max_time_s: float, seed: int = 1) -> Path:

@@ -1,6 +1,6 @@
 """Tune the trackers' noise parameters on recordings with Optuna.
 
-Each trial replays every training recording (:func:`hil.replay.replay`) with one set of
+Each trial replays every training recording (:func:`recovery.offline.replay.replay`) with one set of
 "section.key" values and scores it (:func:`objective`): position RMSE in cm plus yaw RMSE in
 degrees (1 cm ~ 1 deg: both are what docking needs) plus ``consistency_weight`` times
 |ln(NEES / 3)| (a covariance that lies costs too: the supervisor and the gates read it), averaged
@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from hil.replay import Recording, ReplayMetrics, replay_many
 from recovery.config import Config
+from recovery.offline.replay import Recording, ReplayMetrics, replay_many
 
 #: What a trial may change: key -> (low, high) sampled log-uniformly. gate_probability is sampled
 #: as its miss probability 1 - p, log-uniform in [1e-5, 0.05].

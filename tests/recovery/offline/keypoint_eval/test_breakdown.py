@@ -8,16 +8,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from recovery.keypoints.breakdown import (
+from recovery.offline.keypoint_eval.breakdown import (
     ImageRecord,
     breakdown,
     by_size,
     corner_check,
     quad_size_px,
 )
-from recovery.keypoints.metrics import match_image
+from recovery.offline.keypoint_eval.metrics import match_image
 
-REAL = Path(__file__).resolve().parents[2] / "data" / "real_ugv" / "labels.json"
+REAL = Path(__file__).resolve().parents[3] / "data" / "real_ugv" / "labels.json"
 
 
 def _square(x: float, y: float, side: float) -> np.ndarray:

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 import logging
 
-from recovery.benchmarks import faults
+from hil.benchmarks import faults
 
 SYSTEM_CASES = ["camera_stops", "frozen_frames", "clock_forward", "clock_back", "step_jump",
                 "kill_recording"]

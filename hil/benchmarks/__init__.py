@@ -1,0 +1,2 @@
+"""Benchmarks behind ``ugv-recovery bench`` that need the simulated world (ECU, renderer,
+scenario); the others are in :mod:`recovery.benchmarks`."""
