@@ -1,2 +1,2 @@
-"""The world around the library: rendered camera, simulated UGV ECU, buses, scenarios,
-recordings."""
+"""The world around the library: rendered camera, dataset writer, simulated UGV ECU and plant,
+buses, scenarios, sweeps, and the benchmarks that need them (``hil.benchmarks``)."""

@@ -1,4 +1,5 @@
-"""CAN logs of HIL runs: record all traffic with python-can's writers, replay at recorded timing.
+"""CAN logs of runs (real or HIL): record all traffic with python-can's writers, replay at
+recorded timing.
 
 The format follows the file suffix (python-can's ``can.Logger``): ``.log`` (candump -l, what
 can-utils reads), ``.asc`` (Vector ASCII), ``.blf`` (Vector binary), ``.csv``. The recorder

@@ -41,9 +41,9 @@ Crash safety. The writer closes its chunk and flushes the file to the operating 
 the messages it holds span ``flush_span_s`` of log time (0.25 s by default; also once on the
 first message, so the header is on disk at once): a process killed with SIGKILL loses at most
 the messages of the last ``flush_span_s`` plus one message interval (measured: see
-``tests/hil/test_recording_safety.py``). It does not fsync: the data survives the process, not a
-power cut. Chunks carry a CRC of their records, the data section a CRC of its bytes, the summary
-its own (``enable_crcs`` and ``enable_data_crcs`` of mcap's writer).
+``tests/recovery/offline/test_recording_safety.py``). It does not fsync: the data survives the
+process, not a power cut. Chunks carry a CRC of their records, the data section a CRC of its
+bytes, the summary its own (``enable_crcs`` and ``enable_data_crcs`` of mcap's writer).
 
 Reading (:func:`read_recording`) is one linear pass over the records, never through the summary
 index (mcap's NonSeekingReader does the same), so a file without a footer (the writer was killed)

@@ -1,6 +1,7 @@
 """Offline replay: re-run a tracker on the detections of an MCAP recording and score it.
 
-A recording made by :class:`hil.scenario.Scenario` holds, per camera frame at time ``t`` (s):
+A recording (written by :class:`recovery.offline.recording.RecordingWriter`, e.g. from the
+simulated world's ``hil.scenario.Scenario``) holds, per camera frame at time ``t`` (s):
 the measured track speeds the live system was given (``/tracks``), the detection it saw
 (``/detection``, with the size of the image its corners are in), its estimate (``/estimate``) and
 the true pose (``/ground_truth``); ``/calibration`` holds the camera-to-world calibration the live
