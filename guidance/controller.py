@@ -32,6 +32,8 @@ from guidance.kinematics import TrackLimits, TrackParams, body_velocity, step_po
 from guidance.path import PathParams, ReferencePath, plan_path
 
 STATUSES = ("ok", "fallback", "stop")
+#: Progress (s) within this of the path's end counts as the end (float round-off of the times).
+PATH_END_TOL_S = 1e-6
 #: Command modes: the track speeds apply ("drive"), or the UGV comes to rest ("stop"); the CAN
 #: link sends them as TRACK_CMD's mode (recovery.can.protocol.TrackMode DRIVE / STOP).
 MODE_DRIVE = "drive"
@@ -90,6 +92,16 @@ class ControllerParams:
     dock_window: number of consecutive measured poses averaged for the docked test.
     measurement_blend: in (0, 1]; 1 uses each measured pose as is, smaller values blend it with
     the model prediction from the previous step (a light observer against white state noise).
+    blend_gate_distance (m) / blend_gate_yaw (rad): a measured pose farther than this from the
+    prediction is used as is, not blended (the prediction has lost the UGV).
+    settle_yaw_rate: yaw rate (rad/s) under which, with ``settle_speed``, the UGV counts as at
+    rest (the retry test).
+    on_path_distance: a pose within this distance (m) of the path counts as on it: the
+    reference then runs on with time (``reference_lead``); farther off, the progress is the
+    UGV's projection.
+    dock_settle_speed: track-travel speed (|v| + gauge/2 |omega|, m/s) under which the docked
+    test runs. dock_window_s: the docked test runs once the progress is within this time (s) of
+    the end of the path.
     reference_lead: while the UGV is on the path, the reference's progress runs on with time,
     at most this far (s) ahead of the point the UGV projects to. Without it the reference would
     only move when the UGV does: a UGV at rest at the start of a turn in place, or a couple of
@@ -107,6 +119,12 @@ class ControllerParams:
     dock_window: int = 5
     measurement_blend: float = 1.0
     reference_lead: float = 0.5
+    blend_gate_distance: float = 0.3
+    blend_gate_yaw: float = 0.5
+    settle_yaw_rate: float = 0.05
+    on_path_distance: float = 0.05
+    dock_settle_speed: float = 0.05
+    dock_window_s: float = 0.5
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.period) and self.period > 0):
@@ -114,7 +132,9 @@ class ControllerParams:
         if not (math.isfinite(self.delay) and self.delay >= 0):
             raise ValueError(f"ControllerParams.delay must be >= 0 s, got {self.delay}")
         for name in ("lateral_tol", "longitudinal_tol", "yaw_tol", "settle_speed",
-                     "reference_lead"):
+                     "reference_lead", "blend_gate_distance", "blend_gate_yaw",
+                     "settle_yaw_rate", "on_path_distance", "dock_settle_speed",
+                     "dock_window_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"ControllerParams.{name} must be > 0, got {getattr(self, name)}")
         if not 0 < self.measurement_blend <= 1:
@@ -206,7 +226,9 @@ class ControllerBase:
             pred = self._propagate(self._xhat, self._xhat_t, t)
             innov = meas - pred
             innov[2] = math.remainder(innov[2], 2 * math.pi)
-            if np.hypot(innov[0], innov[1]) > 0.3 or abs(innov[2]) > 0.5:
+            p = self.params
+            if (np.hypot(innov[0], innov[1]) > p.blend_gate_distance
+                    or abs(innov[2]) > p.blend_gate_yaw):
                 est = meas.copy()  # far from the prediction: trust the measurement
             else:
                 est = pred + blend * innov
@@ -224,39 +246,52 @@ class ControllerBase:
         """Plan when there is no path, when the pose has left it (``follow``: the controller tracks
         the path itself, and its progress along it is kept here) or for a retry; returns True
         when it re-planned. ``t``: the control time (s)."""
-        pp = self.path_params
-        if self._path is not None and not follow:
-            finished = self._progress >= self._path.t[-1] - 1e-6
-            at_rest = abs(s[3]) < self.params.settle_speed and abs(s[4]) < 0.05
-            if not (finished and at_rest and not self._docked_estimate(pose)
-                    and self._retries < self.params.max_retries and self._path.label != "docked"):
-                return False
+        if self._path is None:
+            return self._replan(t, pose, s)
+        off = follow and self._follow(t, pose)
+        retry = self._retry_due(pose, s)
+        if retry:
             self._retries += 1
-        elif self._path is not None:
-            t_proj, dist, dyaw = self._path.project(pose[0], pose[1], pose[2], self._progress)
-            if dist < 0.05:  # on the path: on with time, boundedly ahead of the UGV, never back
-                since = 0.0 if self._progress_t is None else max(0.0, t - self._progress_t)
-                ran_on = self._progress + since
-                lead = min(ran_on, t_proj + self.params.reference_lead)
-                self._progress = max(self._progress, t_proj, lead)
-            else:
-                self._progress = t_proj
-            self._progress_t = t
-            at_rest = abs(s[3]) < self.params.settle_speed and abs(s[4]) < 0.05
-            i = int(np.searchsorted(self._path.t, self._progress, side="right") - 1)
-            turning = self._path.direction[min(i, len(self._path.t) - 1)] == 0
-            off = dist > pp.replan_distance or (dyaw > pp.replan_yaw and not turning)
-            finished = self._progress >= self._path.t[-1] - 1e-6
-            retry = (finished and at_rest and not self._docked_estimate(pose)
-                     and self._retries < self.params.max_retries and self._path.label != "docked")
-            if retry:
-                self._retries += 1
-            if not (off or retry):
-                return False
-        v_sigma = abs(s[3]) + self.track.gauge / 2 * abs(s[4])
-        self._path = plan_path(pose[0], pose[1], pose[2], self.frame, pp, start_speed=v_sigma)
+        if not (off or retry):
+            return False
+        return self._replan(t, pose, s)
+
+    def _follow(self, t: float, pose: np.ndarray) -> bool:
+        """Move the progress along the path to the pose at control time ``t`` (s); returns
+        whether the pose has left the path (``replan_distance``, or ``replan_yaw`` outside turns
+        in place)."""
+        path, pp = self._path, self.path_params
+        t_proj, dist, dyaw = path.project(pose[0], pose[1], pose[2], self._progress)
+        if dist < self.params.on_path_distance:
+            # on the path: on with time, boundedly ahead of the UGV, never back
+            since = 0.0 if self._progress_t is None else max(0.0, t - self._progress_t)
+            lead = min(self._progress + since, t_proj + self.params.reference_lead)
+            self._progress = max(self._progress, t_proj, lead)
+        else:
+            self._progress = t_proj
+        self._progress_t = t
+        turning = path.direction_at(self._progress) == 0
+        return dist > pp.replan_distance or (dyaw > pp.replan_yaw and not turning)
+
+    def _retry_due(self, pose: np.ndarray, s: np.ndarray) -> bool:
+        """A retry from the frame back to staging: the path is done, the UGV at rest and not
+        docked, retries are left, and the path is not the hold at the docked pose."""
+        p = self.params
+        finished = self._progress >= self._path.t[-1] - PATH_END_TOL_S
+        at_rest = abs(s[3]) < p.settle_speed and abs(s[4]) < p.settle_yaw_rate
+        return (finished and at_rest and not self._docked_estimate(pose)
+                and self._retries < p.max_retries and not self._path.at_dock)
+
+    def _replan(self, t: float, pose: np.ndarray, s: np.ndarray) -> bool:
+        """A new path from the pose, starting at the UGV's track-travel speed; returns True."""
+        self._path = plan_path(pose[0], pose[1], pose[2], self.frame, self.path_params,
+                               start_speed=self._track_travel_speed(s))
         self._progress, self._progress_t = 0.0, t
         return True
+
+    def _track_travel_speed(self, s: np.ndarray) -> float:
+        """|v| + gauge/2 |omega| of the state ``s`` (m/s): the outer track's speed bound."""
+        return abs(s[3]) + self.track.gauge / 2 * abs(s[4])
 
     def _stop_command(self, t: float, u_prev: np.ndarray) -> np.ndarray:
         """Ramp both tracks towards zero at the acceleration limit."""
@@ -287,9 +322,11 @@ class ControllerBase:
         if self._docked:
             return True
         self._recent.append(np.asarray(pose[:3], dtype=float).copy())
-        v_track = abs(s[3]) + self.track.gauge / 2 * abs(s[4])
-        path_done = self._path is not None and self._progress >= self._path.t[-1] - 0.5
-        if path_done and v_track < 0.05 and self._docked_estimate(pose):
+        p = self.params
+        path_done = (self._path is not None
+                     and self._progress >= self._path.t[-1] - p.dock_window_s)
+        if (path_done and self._track_travel_speed(s) < p.dock_settle_speed
+                and self._docked_estimate(pose)):
             self._docked = True
         return self._docked
 

@@ -33,6 +33,39 @@ import numpy as np
 from guidance.frame import FrameGeometry
 from guidance.kinematics import forward_axis, wrap_angle
 
+# Planner geometry (F^W: the frame axis is world Y, staging at y = staging_y). Units in the names'
+# comments; the shaping and speed parameters a user tunes are in PathParams.
+#: An aligned pose within this distance (m) of the docked pose holds there (nothing to drive).
+DOCK_HOLD_RADIUS = 0.02
+#: The straight-in shortcut applies from this far (m) inside the frame's entry edge ...
+SHORTCUT_INSIDE_EDGE = 0.3
+#: ... up to this far (m) beyond the staging pose (along +Y).
+SHORTCUT_BEYOND_STAGING = 0.05
+#: A pose less than this (m) beyond the staging pose and more than VIA_LATERAL (m) off the frame
+#: axis (beside or below staging) first drives straight away from the frame ...
+VIA_BELOW_STAGING = 0.5
+VIA_LATERAL = 0.3
+#: ... to this far (m) beyond the staging pose.
+VIA_BEYOND_STAGING = 0.6
+#: Arriving at staging from the frame's side (+Y motion) is tried only from more than this (m)
+#: below the staging pose.
+ARRIVE_FROM_BELOW = 0.05
+#: A start within this distance (m) of the staging point is at it: no approach curve.
+AT_STAGING_RADIUS = 0.03
+#: Pieces shorter than this (m, or rad for turns in place) are left out.
+MIN_PIECE = 1e-3
+#: Cost (m of track travel) added per footprint sample across a rail: a candidate that crosses
+#: a rail loses to any that does not.
+RAIL_CROSSING_COST = 100.0
+#: Footprint samples per piece in the rail test (plus its last point).
+RAIL_SAMPLES_PER_PIECE = 40
+#: Duration (s) of a hold path (a pose held in place).
+HOLD_DURATION_S = 1e-3
+#: Hermite curves are sampled at chord / ds times this (the curve is longer than its chord) ...
+HERMITE_OVERSAMPLING = 2.0
+#: ... and at least this many points.
+HERMITE_MIN_POINTS = 8
+
 
 @dataclass(frozen=True)
 class PathParams:
@@ -84,7 +117,9 @@ class ReferencePath:
     ``v``/``omega`` of point i hold over [t_i, t_{i+1}); the last point has zero speed.
     ``staging_index``: the index of the staging pose (-1 when the path skips it). ``piece``: per
     point, the index of the manoeuvre piece it belongs to (turn, drive leg, ...); a point shared by
-    two pieces (the end of one, the start of the next) belongs to the earlier one.
+    two pieces (the end of one, the start of the next) belongs to the earlier one. ``at_dock``:
+    the path holds the docked pose (planned from there): there is nothing to drive or retry.
+    ``label`` names the manoeuvre for logs and plots only.
     """
 
     t: np.ndarray
@@ -97,6 +132,7 @@ class ReferencePath:
     staging_index: int = -1
     label: str = ""
     piece: np.ndarray | None = None
+    at_dock: bool = False
     _cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
@@ -108,6 +144,12 @@ class ReferencePath:
     def length(self) -> float:
         """Driven length (turns in place count zero), m."""
         return float(np.sum(np.hypot(np.diff(self.x), np.diff(self.y))))
+
+    def direction_at(self, t: float) -> int:
+        """Drive direction (+1, -1, 0 turning in place) of the segment in force at progress
+        ``t`` (s); the last point's (0) from the end on."""
+        i = int(np.searchsorted(self.t, t, side="right") - 1)
+        return int(self.direction[min(i, len(self.t) - 1)])
 
     def as_array(self) -> np.ndarray:
         """(K, 6) array: t, x, y, yaw, v, omega (for plots and logs)."""
@@ -164,7 +206,7 @@ def _yaw_for_motion(tx: np.ndarray, ty: np.ndarray, direction: int) -> np.ndarra
 
 def _turn(x: float, y: float, yaw0: float, yaw1: float, params: PathParams) -> _Piece | None:
     delta = wrap_angle(yaw1 - yaw0)
-    if abs(delta) < 1e-3:
+    if abs(delta) < MIN_PIECE:
         return None
     n = max(2, int(math.ceil(abs(delta) / params.dyaw)) + 1)
     yaws = yaw0 + np.linspace(0.0, delta, n)
@@ -175,7 +217,7 @@ def _line(p0: np.ndarray, p1: np.ndarray, direction: int, cap: float,
           params: PathParams) -> _Piece | None:
     d = np.asarray(p1, float) - np.asarray(p0, float)
     length = float(np.hypot(d[0], d[1]))
-    if length < 1e-3:
+    if length < MIN_PIECE:
         return None
     n = max(2, int(math.ceil(length / params.ds)) + 1)
     s = np.linspace(0.0, 1.0, n)
@@ -187,11 +229,11 @@ def _hermite(p0: np.ndarray, t0: np.ndarray, p1: np.ndarray, t1: np.ndarray, dir
              cap: float, params: PathParams, scale: float = 1.0) -> _Piece | None:
     """Cubic Hermite from p0 (unit motion tangent t0) to p1 (unit motion tangent t1)."""
     chord = float(np.hypot(*(p1 - p0)))
-    if chord < 1e-3:
+    if chord < MIN_PIECE:
         return None
     m0 = t0 * chord * scale
     m1 = t1 * chord * scale
-    n = max(8, int(math.ceil(2.0 * chord / params.ds)) + 1)
+    n = max(HERMITE_MIN_POINTS, int(math.ceil(HERMITE_OVERSAMPLING * chord / params.ds)) + 1)
     s = np.linspace(0.0, 1.0, n)[:, None]
     h00, h10 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s
     h01, h11 = -2 * s**3 + 3 * s**2, s**3 - s**2
@@ -276,18 +318,19 @@ def _assemble(pieces: list[_Piece], params: PathParams, start_speed: float, stag
                          staging_index=staging_index, label=label, piece=piece[sel])
 
 
-def _hold_path(x: float, y: float, yaw: float, label: str) -> ReferencePath:
+def _hold_path(x: float, y: float, yaw: float, label: str, at_dock: bool = False
+               ) -> ReferencePath:
     z = np.zeros(2)
-    return ReferencePath(np.array([0.0, 1e-3]), np.full(2, x), np.full(2, y), np.full(2, yaw), z,
-                         z.copy(), np.zeros(2, dtype=int), staging_index=-1, label=label,
-                         piece=np.zeros(2, dtype=int))
+    return ReferencePath(np.array([0.0, HOLD_DURATION_S]), np.full(2, x), np.full(2, y),
+                         np.full(2, yaw), z, z.copy(), np.zeros(2, dtype=int), staging_index=-1,
+                         label=label, piece=np.zeros(2, dtype=int), at_dock=at_dock)
 
 
 # ----------------------------------------------------------------- planner
 def _violations(pieces: list[_Piece], frame: FrameGeometry, margin: float) -> int:
     count = 0
     for pc in pieces:
-        step = max(1, len(pc.x) // 40)
+        step = max(1, len(pc.x) // RAIL_SAMPLES_PER_PIECE)
         for i in list(range(0, len(pc.x), step)) + [len(pc.x) - 1]:
             if np.min(frame.rail_margins(pc.x[i], pc.y[i], pc.yaw[i])) < margin:
                 count += 1
@@ -320,7 +363,7 @@ def _approach(p: np.ndarray, yaw: float, via: np.ndarray | None, s_pt: np.ndarra
     first_target = via if via is not None else s_pt
     chord = first_target - p
     dist = float(np.hypot(*chord))
-    if dist < 0.03:
+    if dist < AT_STAGING_RADIUS:
         if d < 0 or arrive > 0 or via is not None or scale != params.tangent_scales[0]:
             return None  # at the staging point already: one candidate suffices
         return pieces, yaw, False
@@ -371,24 +414,25 @@ def plan_path(x: float, y: float, yaw: float, frame: FrameGeometry, params: Path
 
     # onto the frame from near its axis: a gentle S-curve that ends with the docked heading
     aligned = abs(wrap_angle(yaw - frame.dock_yaw)) <= params.shortcut_yaw
-    if aligned and float(np.hypot(*(p - dock[:2]))) < 0.02:
-        return _hold_path(dock[0], dock[1], frame.dock_yaw, "docked")
-    if (abs(p[0]) <= params.shortcut_lateral and frame.entry_edge_y - 0.3 < p[1] <= s_pt[1] + 0.05
-            and aligned):
+    if aligned and float(np.hypot(*(p - dock[:2]))) < DOCK_HOLD_RADIUS:
+        return _hold_path(dock[0], dock[1], frame.dock_yaw, "docked", at_dock=True)
+    if (abs(p[0]) <= params.shortcut_lateral and aligned
+            and frame.entry_edge_y - SHORTCUT_INSIDE_EDGE < p[1]
+            <= s_pt[1] + SHORTCUT_BEYOND_STAGING):
         axis = np.array([0.0, -1.0])  # motion towards the frame along its axis
         line = _hermite(p, axis, dock[:2], axis, entry_dir, params.final_speed, params)
         if line is None:
-            return _hold_path(dock[0], dock[1], frame.dock_yaw, "docked")
+            return _hold_path(dock[0], dock[1], frame.dock_yaw, "docked", at_dock=True)
         candidates.append((_cost([line], params), [line], -1, "straight-in"))
 
     vias: list[np.ndarray | None] = [None]
-    if p[1] < s_pt[1] + 0.5 and abs(p[0]) > 0.3:
+    if p[1] < s_pt[1] + VIA_BELOW_STAGING and abs(p[0]) > VIA_LATERAL:
         # beside or below the staging pose: first move straight away from the frame (+Y)
-        vias.append(np.array([p[0], s_pt[1] + 0.6]))
+        vias.append(np.array([p[0], s_pt[1] + VIA_BEYOND_STAGING]))
     for via in vias:
         for d in (1, -1):
             for arrive in (-1, 1):  # motion along world Y when arriving at staging
-                if arrive > 0 and (p[1] >= s_pt[1] - 0.05 or via is not None):
+                if arrive > 0 and (p[1] >= s_pt[1] - ARRIVE_FROM_BELOW or via is not None):
                     continue  # arriving from the frame's side only makes sense from below
                 for scale in params.tangent_scales:
                     built = _approach(p, yaw, via, s_pt, d, arrive, scale, params)
@@ -402,7 +446,7 @@ def plan_path(x: float, y: float, yaw: float, frame: FrameGeometry, params: Path
                     if straight_in is not None:
                         pieces.append(straight_in)
                     cost = _cost(pieces, params)
-                    cost += 100.0 * _violations(pieces, frame, rail_margin)
+                    cost += RAIL_CROSSING_COST * _violations(pieces, frame, rail_margin)
                     label = (f"{'fwd' if d > 0 else 'rev'}{'+turn' if turned else ''}"
                              f"{'+via' if via is not None else ''}"
                              f"->staging({'-Y' if arrive < 0 else '+Y'})")

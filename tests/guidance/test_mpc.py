@@ -264,8 +264,9 @@ def test_bad_params() -> None:
 
 
 def _commands_at_rest_before_the_turn(reference_lead: float) -> list[tuple[float, float]]:
-    """Plan from far out facing the carrier; the UGV then sits at rest 2.3 cm beside the end of
-    the forward leg, where the path's next piece is the 180 deg turn in place at staging."""
+    """Plan from far out facing the carrier; the UGV drives the forward leg exactly (the states
+    fed are the path's own, so the projection follows it) and then sits at rest 2.3 cm beside
+    the end of the leg, where the path's next piece is the 180 deg turn in place at staging."""
     ctrl = MpcController(F, TRACK, LIM, PathParams(), ControllerParams(
         reference_lead=reference_lead), PARAMS, deadline_s=NO_DEADLINE)
     ctrl.step(0.0, (1.8, 6.4, math.radians(-164.0), 0.0, 0.0))
@@ -274,9 +275,13 @@ def _commands_at_rest_before_the_turn(reference_lead: float) -> list[tuple[float
     leg_end = int(np.flatnonzero(path.direction != 1)[0]) - 1
     gap = np.hypot(path.x[:leg_end] - path.x[leg_end], path.y[:leg_end] - path.y[leg_end])
     i = int(np.flatnonzero(gap > 0.02)[-1])
-    ctrl._progress = float(path.t[i])  # white box: the projection had followed the UGV to here
+    for j in [*range(5, i, 5), i]:  # along the leg on the reference: no re-plan
+        ctrl.step(float(path.t[j]), (path.x[j], path.y[j], path.yaw[j], path.v[j], path.omega[j]))
+    assert ctrl.reference_path is path
     at_rest = (path.x[i] - 0.023, path.y[i], path.yaw[i], 0.0, 0.0)
-    return [(c.v_left, c.v_right) for c in (ctrl.step(0.1 * k, at_rest) for k in range(1, 16))]
+    t_i = float(path.t[i])
+    return [(c.v_left, c.v_right)
+            for c in (ctrl.step(t_i + 0.1 * k, at_rest) for k in range(1, 16))]
 
 
 def test_the_reference_runs_on_when_the_ugv_waits_for_it() -> None:
