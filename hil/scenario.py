@@ -38,6 +38,43 @@ from recovery.supervisor import State
 
 log = logging.getLogger(__name__)
 
+#: The ECU reports HEARTBEAT until the link's first heartbeats reach it: a UGV fault in the
+#: first this many seconds (s) is start-up, not a fault of the run.
+ECU_STARTUP_S = 0.5
+#: Docked means DOCKED with both tracks slower than DOCKED_REST_SPEED (m/s) for longer than
+#: DOCKED_REST_S (s) ...
+DOCKED_REST_SPEED = 0.01
+DOCKED_REST_S = 0.3
+#: ... and, for the score, the UGV's centre within this distance (m) of the frame along its axis.
+DOCKED_AXIAL_TOL = 0.05
+#: The run ends as "calibration failed" when the UGV has not been placed this long (s) after
+#: the calibration time.
+CALIBRATION_TIMEOUT_S = 10.0
+
+
+def link_usable(health) -> bool:
+    """Whether the system may drive on this link health: OK, or STARTING (running, no
+    UGV_STATUS yet, within the status timeout of the start)."""
+    from recovery.can.link import LinkState
+
+    return health.state in (LinkState.OK, LinkState.STARTING)
+
+
+@dataclass
+class _Run:
+    """The loop's state: simulated time (s), the frame log and the run's milestones."""
+
+    t: float = 0.0
+    frames: list[FrameLog] = field(default_factory=list)
+    approach_t0: float | None = None   #: when the UGV was placed at its start pose (s)
+    rest_since: float | None = None    #: DOCKED and at rest since (s)
+    reason: str = "timeout"
+    docked_state: bool = False         #: ended DOCKED and at rest
+
+    @property
+    def placed(self) -> bool:
+        return self.approach_t0 is not None
+
 
 @dataclass(frozen=True)
 class ScenarioParams:
@@ -267,112 +304,141 @@ class Scenario:
 
     def _loop(self, system, plant, ecu, link, camera, scene: Scene, start, rng, mode_stop,
               track_mode) -> ScenarioResult:
-        from recovery.can.link import LinkState
-
         p = self.params
         frame_dt = 1.0 / p.camera_rate_hz
         steps_per_frame = max(1, int(round(frame_dt / p.physics_dt)))
         dt = frame_dt / steps_per_frame
-        t, frames, detected_frames, placed = 0.0, [], 0, False
-        approach_t0 = None
-        rest_since = None
-        reason = "timeout"
-        docked_state = False
-        if self.recording is not None:
-            self.recording.write("/calibration", 0.0, {
-                "T_world_cam_true": invert_transform(scene.T_cam_world)})
-            self.recording.write_transform(0.0, invert_transform(scene.T_cam_world), "world",
-                                           "camera_true")
+        run = _Run()
+        self._record_truth(scene)
         while True:
-            # A saved calibration ("mount") needs no CALIBRATE frames: the UGV starts coming
-            # back at once (on the frame it would be seen docked before it ever left).
-            calibrating = p.calibration == "detect" and t < p.calibration_s
-            if not placed and system.calibration is not None and not calibrating:
-                plant.set_pose(*start)
-                placed, approach_t0 = True, t
-                log.info("%.2f s calibrated; the UGV comes back from (%.2f, %.2f) m, yaw %.0f deg",
-                         t, start[0], start[1], math.degrees(start[2]))
-            x, y, yaw = plant.pose
-            T_true = scene.ugv_pose(x, y, yaw)
-            image = None
-            if camera is not None:
-                v = plant.state().v_forward
-                rendered = camera.capture(T_true, velocity=(-v * math.sin(yaw), v * math.cos(yaw),
-                                                            0.0))
-                image = rendered.image
-            health = link.health(t)
-            status = health.ugv_status
-            if status is not None and self.recording is not None:
-                self.recording.write("/tracks", t, {"left": status.left, "right": status.right})
-            if status is not None and system.tracker is not None:
-                system.observe_tracks(t, status.left, status.right)
-            link_ok = health.state in (LinkState.OK, LinkState.STARTING)
-            # The ECU reports HEARTBEAT until the link's first heartbeats reach it (start-up,
-            # not a fault of the run); after that every blocking fault holds the supervisor.
-            ugv_fault = bool(status is not None and status.stopped_by_fault and t > 0.5)
-            if image is not None:
-                step = system.step(image, t, link_ok=link_ok, ugv_fault=ugv_fault)
-            else:
-                truth_px, front = scene.project_corners(T_true)
-                in_view = front & scene.camera.in_image(np.nan_to_num(truth_px, nan=-1e6))
-                det = _synthetic_detection(rng, truth_px, in_view, p)
-                step = system.step_detection(det, t, link_ok=link_ok, ugv_fault=ugv_fault)
-            cmd = step.command
-            mode = track_mode.STOP if cmd.mode == mode_stop else track_mode.DRIVE
-            link.set_command(cmd.v_left, cmd.v_right, mode, stamp=t)
-            self.rearm.tick(mode, link.health(t))
-            detected = step.measurement == "corners"
-            detected_frames += detected
-            est = step.estimate
-            frame = FrameLog(
-                t=t, state=step.state.value, true_pose=(x, y, yaw),
-                estimate=None if est is None else (est.x, est.y, est.yaw),
-                cov_xy=None if est is None else np.asarray(est.cov)[:2, :2].tolist(),
-                command=(cmd.v_left, cmd.v_right, cmd.mode), detected=detected,
-                measurement=step.measurement, latency_ms=step.latency_ms)
-            frames.append(frame)
-            self._record(t, image, step, (x, y, yaw))
-            if self.on_frame is not None:
-                self.on_frame(frame, image, step)
-            if step.state is State.DOCKED:
-                moving = max(abs(s) for s in plant.track_speeds) > 0.01
-                rest_since = None if moving else (rest_since if rest_since is not None else t)
-                if rest_since is not None and t - rest_since > 0.3:
-                    reason, docked_state = "docked", True
-                    break
-            if step.state is State.ABORT:
-                reason = "abort"
-                break
-            if approach_t0 is not None and t - approach_t0 > p.max_time_s:
-                reason = f"timeout in {step.state.value}"
-                break
-            if approach_t0 is None and t > p.calibration_s + 10.0:
-                reason = "calibration failed"
+            self._place_when_calibrated(system, plant, start, run)
+            pose = plant.pose
+            step, image = self._perceive_and_step(system, plant, link, camera, scene, rng,
+                                                  run.t, pose)
+            self._command(link, step, mode_stop, track_mode, run.t)
+            self._log_frame(run, step, image, pose)
+            reason = self._stop_reason(step, plant, run)
+            if reason is not None:
+                run.reason = reason
                 break
             for _ in range(steps_per_frame):
-                link.service(t)
-                ecu.step(t)
-                self._record_can(t)
+                link.service(run.t)
+                ecu.step(run.t)
+                self._record_can(run.t)
                 plant.step(dt)
-                t += dt
+                run.t += dt
+        return self._score(system, plant, run)
+
+    def _record_truth(self, scene: Scene) -> None:
+        """The true camera pose, once at the start of a recording."""
+        if self.recording is None:
+            return
+        T_world_cam = invert_transform(scene.T_cam_world)
+        self.recording.write("/calibration", 0.0, {"T_world_cam_true": T_world_cam})
+        self.recording.write_transform(0.0, T_world_cam, "world", "camera_true")
+
+    def _place_when_calibrated(self, system, plant, start, run: _Run) -> None:
+        """Put the UGV at its start pose once the system has its calibration and the CALIBRATE
+        frames are over. A saved calibration ("mount") needs no CALIBRATE frames: the UGV starts
+        coming back at once (on the frame it would be seen docked before it ever left)."""
+        calibrating = self.params.calibration == "detect" and run.t < self.params.calibration_s
+        if run.placed or system.calibration is None or calibrating:
+            return
+        plant.set_pose(*start)
+        run.approach_t0 = run.t
+        log.info("%.2f s calibrated; the UGV comes back from (%.2f, %.2f) m, yaw %.0f deg",
+                 run.t, start[0], start[1], math.degrees(start[2]))
+
+    def _perceive_and_step(self, system, plant, link, camera, scene: Scene, rng, t: float,
+                           pose) -> tuple[Any, np.ndarray | None]:
+        """One camera frame at ``t``: render it (or draw the synthetic corners), feed the UGV's
+        track speeds and the link's health, and step the system; returns (StepResult, image)."""
+        x, y, yaw = pose
+        T_true = scene.ugv_pose(x, y, yaw)
+        image = None
+        if camera is not None:
+            v = plant.state().v_forward
+            image = camera.capture(T_true, velocity=(-v * math.sin(yaw), v * math.cos(yaw),
+                                                     0.0)).image
+        health = link.health(t)
+        status = health.ugv_status
+        if status is not None and self.recording is not None:
+            self.recording.write("/tracks", t, {"left": status.left, "right": status.right})
+        if status is not None and system.tracker is not None:
+            system.observe_tracks(t, status.left, status.right)
+        link_ok = link_usable(health)
+        ugv_fault = bool(status is not None and status.stopped_by_fault and t > ECU_STARTUP_S)
+        if image is not None:
+            return system.step(image, t, link_ok=link_ok, ugv_fault=ugv_fault), image
+        truth_px, front = scene.project_corners(T_true)
+        in_view = front & scene.camera.in_image(np.nan_to_num(truth_px, nan=-1e6))
+        det = _synthetic_detection(rng, truth_px, in_view, self.params)
+        return system.step_detection(det, t, link_ok=link_ok, ugv_fault=ugv_fault), None
+
+    def _command(self, link, step, mode_stop, track_mode, t: float) -> None:
+        """Send the step's command on the link and tick the re-arm policy with its mode."""
+        cmd = step.command
+        mode = track_mode.STOP if cmd.mode == mode_stop else track_mode.DRIVE
+        link.set_command(cmd.v_left, cmd.v_right, mode, stamp=t)
+        self.rearm.tick(mode, link.health(t))
+
+    def _log_frame(self, run: _Run, step, image, pose) -> None:
+        """The frame's log entry, its recording and the ``on_frame`` callback."""
+        est, cmd = step.estimate, step.command
+        frame = FrameLog(
+            t=run.t, state=step.state.value, true_pose=tuple(pose),
+            estimate=None if est is None else (est.x, est.y, est.yaw),
+            cov_xy=None if est is None else np.asarray(est.cov)[:2, :2].tolist(),
+            command=(cmd.v_left, cmd.v_right, cmd.mode),
+            detected=step.measurement == "corners",
+            measurement=step.measurement, latency_ms=step.latency_ms)
+        run.frames.append(frame)
+        self._record(run.t, image, step, tuple(pose))
+        if self.on_frame is not None:
+            self.on_frame(frame, image, step)
+
+    def _stop_reason(self, step, plant, run: _Run) -> str | None:
+        """Why the run ends after this frame, or None: docked and at rest, abort, timeout of
+        the approach, or no calibration."""
+        t, p = run.t, self.params
+        if step.state is State.DOCKED:
+            moving = max(abs(v) for v in plant.track_speeds) > DOCKED_REST_SPEED
+            if moving:
+                run.rest_since = None
+            elif run.rest_since is None:
+                run.rest_since = t
+            if run.rest_since is not None and t - run.rest_since > DOCKED_REST_S:
+                run.docked_state = True
+                return "docked"
+        if step.state is State.ABORT:
+            return "abort"
+        if run.placed and t - run.approach_t0 > p.max_time_s:
+            return f"timeout in {step.state.value}"
+        if not run.placed and t > p.calibration_s + CALIBRATION_TIMEOUT_S:
+            return "calibration failed"
+        return None
+
+    def _score(self, system, plant, run: _Run) -> ScenarioResult:
+        """The result: docked within the supervisor's tolerances, errors, detection rate over
+        the approach, the transitions and the last reference path."""
         x, y, yaw = plant.pose
-        frame_geom = system.controller.frame
-        lateral, _, yaw_err = frame_geom.dock_errors(x, y, yaw)
+        lateral, _, yaw_err = system.controller.frame.dock_errors(x, y, yaw)
         tol = self.config.supervisor
-        docked = bool(docked_state and abs(lateral) <= tol.docked_lateral_tol
+        docked = bool(run.docked_state and abs(lateral) <= tol.docked_lateral_tol
                       and abs(math.degrees(yaw_err)) <= tol.docked_yaw_tol_deg
-                      and abs(y) <= 0.05)
-        if docked_state and not docked:
+                      and abs(y) <= DOCKED_AXIAL_TOL)
+        reason = run.reason
+        if run.docked_state and not docked:
             reason = "docked off tolerance"
-        moving_frames = [f for f in frames if f.t >= (approach_t0 or 0.0)]
+        moving_frames = [f for f in run.frames if f.t >= (run.approach_t0 or 0.0)]
         rate = (sum(f.detected for f in moving_frames) / len(moving_frames)) if moving_frames \
             else 0.0
         ref = system.controller.reference_path
         return ScenarioResult(
-            params=p, docked=docked, reason=reason, lateral_err_cm=100 * lateral,
+            params=self.params, docked=docked, reason=reason, lateral_err_cm=100 * lateral,
             yaw_err_deg=math.degrees(yaw_err),
-            time_s=t - (approach_t0 if approach_t0 is not None else t), detection_rate=rate,
-            frames=frames,
+            time_s=run.t - (run.approach_t0 if run.placed else run.t), detection_rate=rate,
+            frames=run.frames,
             transitions=[(tr.t, tr.source.value, tr.target.value, tr.reason)
                          for tr in system.supervisor.transitions],
             reference_path=None if ref is None else np.column_stack([ref.x, ref.y]))
