@@ -1,11 +1,10 @@
-"""Dataset samples from a COCO file, a tiny resumable training run, ONNX export equivalence."""
+"""Dataset samples from a COCO file, a tiny resumable training run (its export: test_export.py)."""
 
 from __future__ import annotations
 
 import json
 
 import numpy as np
-import onnxruntime as ort
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
@@ -47,10 +46,7 @@ def test_whole_frame_validation_input_is_the_letterbox(tiny_coco):
     assert np.all(err < 1.0)
 
 
-def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
-    pytest.importorskip("onnx")
-    from recovery.kpnet.export import export_checkpoint
-
+def test_tiny_training_run_resumes(tiny_coco, tmp_path):
     cfg = TrainConfig(data=str(tiny_coco), val=str(tiny_coco), out=str(tmp_path / "run"),
                       model="star", epochs=2, epoch_size=4, batch=2, crop=(64, 96),
                       input_hw=(96, 160), val_limit=2, seed=1, warmup_steps=1, stages=1,
@@ -67,17 +63,6 @@ def test_tiny_training_run_resumes_and_exports(tiny_coco, tmp_path):
     assert [r["epoch"] for r in log["epochs"]] == [1, 2]
     assert (tmp_path / "run" / "log.csv").read_text().count("\n") == 3
     assert np.isfinite(log["epochs"][-1]["val_loss"])
-    out = tmp_path / "m.onnx"
-    diffs = export_checkpoint(tmp_path / "run" / "last.pt", out)
-    assert max(diffs.values()) <= 1e-4
-    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
-    meta = sess.get_modelmeta().custom_metadata_map
-    assert meta["stride"] == "8" and meta["variant"] == "star"
-    assert meta["input_height"] == "96" and meta["input_width"] == "160"
-    hm, paf = sess.run(["heatmaps", "pafs"], {"image": np.zeros((1, 3, 360, 640), np.float32)})
-    assert hm.shape == (1, 5, 45, 80) and paf.shape == (1, 8, 45, 80)  # dynamic height/width
-    import onnx
-    assert onnx.load(str(out)).opset_import[0].version >= 17
 
 
 def test_init_starts_a_fresh_run_from_the_weights(tiny_coco, tmp_path):

@@ -1,21 +1,25 @@
-"""An untrained UGV-KPNet* from recovery.kpnet, exported to ONNX: run by the detector, the same
-outputs in OpenCV's DNN module, and the graph's MAC count equal to recovery.kpnet.flops."""
+"""recovery.kpnet.export: an untrained UGV-KPNet* exported to ONNX runs in the detector with the
+same outputs in OpenCV's DNN module, the graph's MAC count equals recovery.kpnet.flops, and a
+training checkpoint exports to a dynamic-size ONNX that matches torch and carries its metadata."""
 
 from __future__ import annotations
 
 import cv2
 import numpy as np
+import onnxruntime as ort
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch exports the untrained network")
 pytest.importorskip("onnx", reason="the exporter needs onnx")
-kpnet_model = pytest.importorskip("recovery.kpnet.model", reason="recovery.kpnet not built yet")
+
+from recovery.kpnet import export, flops  # noqa: E402  (after the torch skip)
+from recovery.kpnet import model as kpnet_model  # noqa: E402
+from recovery.kpnet.train import TrainConfig, Trainer  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def star_onnx(tmp_path_factory):
     """An untrained UGV-KPNet* exported by the project's own exporter (recovery.kpnet.export)."""
-    export = pytest.importorskip("recovery.kpnet.export", reason="kpnet exporter not built yet")
     torch.manual_seed(0)
     net = kpnet_model.build_model("star").eval()
     path = tmp_path_factory.mktemp("kpnet") / "star.onnx"
@@ -51,11 +55,29 @@ def test_detector_runs_untrained_kpnet_and_opencv_agrees(star_onnx):
 
 
 def test_graph_macs_match_kpnet_count(star_onnx):
-    from recovery.keypoints.graph_stats import graph_stats
+    from recovery.offline.keypoint_eval.graph_stats import graph_stats
 
-    flops = pytest.importorskip("recovery.kpnet.flops")
     net, path = star_onnx
     g = graph_stats(path, 360, 640)
     assert g["macs"] == flops.count_macs(net, 360, 640)
     # BatchNorm is folded into the convolutions on export: slightly fewer parameters.
     assert 0.9 * flops.count_params(net) < g["params"] <= flops.count_params(net)
+
+
+def test_checkpoint_exports_and_matches_torch(tiny_coco, tmp_path):
+    cfg = TrainConfig(data=str(tiny_coco), val=str(tiny_coco), out=str(tmp_path / "run"),
+                      model="star", epochs=1, epoch_size=4, batch=2, crop=(64, 96),
+                      input_hw=(96, 160), val_limit=2, seed=1, warmup_steps=1, stages=1,
+                      threads=1)
+    Trainer(cfg).run(progress=False)
+    out = tmp_path / "m.onnx"
+    diffs = export.export_checkpoint(tmp_path / "run" / "last.pt", out)
+    assert max(diffs.values()) <= 1e-4
+    sess = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    meta = sess.get_modelmeta().custom_metadata_map
+    assert meta["stride"] == "8" and meta["variant"] == "star"
+    assert meta["input_height"] == "96" and meta["input_width"] == "160"
+    hm, paf = sess.run(["heatmaps", "pafs"], {"image": np.zeros((1, 3, 360, 640), np.float32)})
+    assert hm.shape == (1, 5, 45, 80) and paf.shape == (1, 8, 45, 80)  # dynamic height/width
+    import onnx
+    assert onnx.load(str(out)).opset_import[0].version >= 17
