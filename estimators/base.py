@@ -24,9 +24,10 @@ from abc import ABC, abstractmethod
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from estimators.angles import wrap_angle
 from estimators.camera import CornerCamera
-from estimators.ground_init import solve_ground_pose
-from estimators.motion import IAV, IAW, IV, IW, IYAW, STATE_DIM, MotionModel, wrap_angle
+from estimators.ground import NoGroundIntersection, solve_ground_pose
+from estimators.motion import IAV, IAW, IV, IW, IYAW, STATE_DIM, MotionModel
 from estimators.types import Estimate, TrackerStats, UpdateOutcome
 
 FloatArray = NDArray[np.float64]
@@ -192,7 +193,12 @@ class Tracker(ABC):
     def _start_from_corners(self, px: FloatArray, vis: NDArray[np.bool_], sigma: FloatArray
                             ) -> tuple[FloatArray, FloatArray] | None:
         """A ground-plane solve good enough to start from, or None (too few or bad corners)."""
-        solve = solve_ground_pose(self.camera, px, vis, float(sigma[vis].max()))
+        if vis.sum() < 3:  # 2 corners fit any pose of a pair; a start needs a check
+            return None
+        try:
+            solve = solve_ground_pose(self.camera, px, vis, float(sigma[vis].max()))
+        except NoGroundIntersection:
+            return None
         if solve is None or solve.rms_px > 4.0 * float(sigma[vis].max()):
             return None
         return solve.pose, solve.cov

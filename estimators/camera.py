@@ -1,4 +1,6 @@
-"""The corner camera: projection of the UGV's top corners from a ground-plane state, with Jacobians.
+"""The camera model (:class:`CameraModel`, the one lens of the project) and the corner camera
+(:class:`CornerCamera`): projection of the UGV's top corners from a ground-plane state, with
+Jacobians.
 
 Frames (as in docs/architecture.md): F^W world (X starboard, Y forward, Z up), F^R robot (origin at
 the UGV's centre), F^C camera (OpenCV: X right, Y down, Z along the optical axis). ``T_cam_world``
@@ -99,98 +101,69 @@ def distort_points(ab: FloatArray, dist: FloatArray, model: str = "pinhole"
     return out, J
 
 
-def _frozen(a: ArrayLike, shape: tuple[int, ...], name: str) -> FloatArray:
+def _frozen(a: ArrayLike, shape: tuple[int, ...], name: str, owner: str) -> FloatArray:
     arr = np.array(a, dtype=float)
     if arr.shape != shape:
-        raise ValueError(f"CornerCamera.{name}: expected shape {shape}, got {arr.shape}")
+        raise ValueError(f"{owner}.{name}: expected shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"CornerCamera.{name}: must be finite, got {arr.tolist()}")
+        raise ValueError(f"{owner}.{name}: must be finite, got {arr.tolist()}")
     arr.setflags(write=False)
     return arr
 
 
 @dataclass(frozen=True)
-class CornerCamera:
-    """A fixed camera looking at the UGV's 4 top-surface corners.
+class CameraModel:
+    """The one camera model: intrinsics and OpenCV distortion at ``width`` x ``height`` pixels.
 
-    Attributes:
-        K: 3x3 intrinsics at the working image size, pixels.
-        dist: OpenCV distortion: for ``model="pinhole"`` 4, 5, 8, 12 or 14 coefficients (k1, k2,
-            p1, p2[, k3[, k4, k5, k6[, s1, s2, s3, s4[, tau_x, tau_y]]]]); for "fisheye" 4
-            (k1..k4 of cv2.fisheye).
-        T_cam_world: 4x4 rigid transform mapping world points (m) into the camera frame.
-        corners_ugv: (4, 3) corners k1..k4 in F^R, metres.
-        frame_half_width: half the hanging frame's extent along world X, m.
-        frame_half_length: half its extent along world Y, m.
-        frame_height: how much higher the UGV's centre stands on the frame than on the ground, m.
-        width, height: image size in pixels (used for visibility checks only).
-        model: "pinhole" (cv2) or "fisheye" (cv2.fisheye).
+    Every projection of the project goes through it: the renderer's ground truth, the
+    detector's expected corners, PnP, the calibration and the trackers (through
+    :class:`CornerCamera`). ``model`` "pinhole": ``distortion`` of 4, 5, 8, 12 or 14
+    coefficients in OpenCV's order (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tau_x tau_y]]]]),
+    exactly ``cv2.projectPoints``; "fisheye": cv2.fisheye's equidistant model, k1..k4. Points
+    are in F^C (OpenCV: X right, Y down, Z along the optical axis), metres; pixels use the
+    pixel-centre convention of OpenCV.
     """
 
     K: FloatArray
-    dist: FloatArray
-    T_cam_world: FloatArray
-    corners_ugv: FloatArray
-    frame_half_width: float
-    frame_half_length: float
-    frame_height: float
-    width: int = 640
-    height: int = 360
+    distortion: FloatArray
+    width: int
+    height: int
     model: str = "pinhole"
-    _R: FloatArray = field(init=False, repr=False, compare=False)
-    _t: FloatArray = field(init=False, repr=False, compare=False)
-    _Rl: tuple = field(init=False, repr=False, compare=False)
-    _tl: tuple = field(init=False, repr=False, compare=False)
-    _cl: tuple = field(init=False, repr=False, compare=False)
-    _dl: tuple = field(init=False, repr=False, compare=False)
+    _dl: tuple | None = field(init=False, repr=False, compare=False)
     _dfull: tuple = field(init=False, repr=False, compare=False)
     _tilt: tuple | None = field(init=False, repr=False, compare=False)
     _kl: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        K = _frozen(self.K, (3, 3), "K")
+        K = _frozen(self.K, (3, 3), "K", "CameraModel")
         if K[0, 0] <= 0 or K[1, 1] <= 0 or K[2, 2] != 1.0 or K[1, 0] != 0 or K[2, 0] != 0 \
                 or K[2, 1] != 0:
-            raise ValueError(f"CornerCamera.K: not an intrinsics matrix: {K.tolist()}")
-        T = _frozen(self.T_cam_world, (4, 4), "T_cam_world")
-        R = T[:3, :3]
-        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 \
-                or not np.allclose(T[3], (0, 0, 0, 1)):
-            raise ValueError("CornerCamera.T_cam_world: not a rigid transform")
-        for name in ("frame_half_width", "frame_half_length", "frame_height"):
-            value = getattr(self, name)
-            if not math.isfinite(value) or value < 0:
-                raise ValueError(f"CornerCamera.{name}: must be finite and >= 0, got {value!r}")
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError(f"CornerCamera: image size must be > 0, "
+            raise ValueError(f"CameraModel.K: not an intrinsics matrix: {K.tolist()}")
+        if self.model not in CAMERA_MODELS:
+            raise ValueError(f"CameraModel.model must be 'pinhole' or 'fisheye', "
+                             f"got {self.model!r}")
+        n = int(np.size(self.distortion))
+        if self.model == "fisheye" and n != 4:
+            raise ValueError(f"CameraModel: a fisheye camera needs 4 distortion coefficients "
+                             f"(k1..k4), got {n}")
+        if self.model == "pinhole" and n not in PINHOLE_DIST_LENGTHS:
+            raise ValueError(f"CameraModel: OpenCV's pinhole model takes 4, 5, 8, 12 or 14 "
+                             f"distortion coefficients, got {n}")
+        if int(self.width) <= 0 or int(self.height) <= 0:
+            raise ValueError(f"CameraModel: image size must be > 0, "
                              f"got {self.width}x{self.height}")
         object.__setattr__(self, "K", K)
-        if self.model not in CAMERA_MODELS:
-            raise ValueError(f"CornerCamera.model: must be one of {CAMERA_MODELS}, "
-                             f"got {self.model!r}")
-        n_dist = np.size(self.dist)
-        allowed = (4,) if self.model == "fisheye" else PINHOLE_DIST_LENGTHS
-        if n_dist not in allowed:
-            raise ValueError(f"CornerCamera.dist: a {self.model} camera needs "
-                             f"{' / '.join(map(str, allowed))} coefficients, got shape "
-                             f"{np.shape(self.dist)}")
-        object.__setattr__(self, "dist", _frozen(np.ravel(self.dist), (n_dist,), "dist"))
-        object.__setattr__(self, "T_cam_world", T)
-        object.__setattr__(self, "corners_ugv", _frozen(self.corners_ugv, (4, 3), "corners_ugv"))
-        object.__setattr__(self, "_R", R)
-        object.__setattr__(self, "_t", T[:3, 3])
-        # plain-float copies for the scalar path
-        object.__setattr__(self, "_Rl", tuple(float(v) for v in R.reshape(-1)))
-        object.__setattr__(self, "_tl", tuple(float(v) for v in T[:3, 3]))
-        object.__setattr__(self, "_cl", tuple(tuple(float(v) for v in row)
-                                              for row in self.corners_ugv))
-        # the scalar path inlines the 5-coefficient pinhole model; others go through
-        # distort_points
-        simple = self.model == "pinhole" and n_dist <= 5
-        object.__setattr__(self, "_dl", tuple(float(v) for v in np.pad(self.dist, (0, 5 - n_dist)))
+        object.__setattr__(self, "distortion",
+                           _frozen(np.ravel(self.distortion), (n,), "distortion", "CameraModel"))
+        object.__setattr__(self, "width", int(self.width))
+        object.__setattr__(self, "height", int(self.height))
+        # plain-float copies for the scalar path (distort_one)
+        simple = self.model == "pinhole" and n <= 5
+        object.__setattr__(self, "_dl", tuple(float(v) for v in
+                                              np.pad(self.distortion, (0, 5 - n)))
                            if simple else None)
         full = np.zeros(14)
-        full[:n_dist] = self.dist
+        full[:n] = self.distortion
         object.__setattr__(self, "_dfull", tuple(float(v) for v in full))
         tilted = self.model == "pinhole" and (full[12] != 0.0 or full[13] != 0.0)
         object.__setattr__(self, "_tilt", tuple(float(v) for v in
@@ -199,130 +172,42 @@ class CornerCamera:
         object.__setattr__(self, "_kl", (float(K[0, 0]), float(K[0, 1]), float(K[0, 2]),
                                          float(K[1, 1]), float(K[1, 2])))
 
-    # ----------------------------------------------------------------------------------- heights
-    def centre_z(self, x: float, y: float) -> float:
-        """World z of the UGV's centre at (x, y), m: 0 on the frame's footprint, else
-        -frame_height."""
-        if abs(x) <= self.frame_half_width and abs(y) <= self.frame_half_length:
-            return 0.0
-        return -self.frame_height
+    @property
+    def is_fisheye(self) -> bool:
+        return self.model == "fisheye"
 
-    def T_world_ugv(self, x: float, y: float, yaw: float) -> FloatArray:
-        """4x4 pose of the level UGV at (x, y) m, heading yaw rad, at the height rule's z."""
-        c, s = math.cos(yaw), math.sin(yaw)
-        T = np.eye(4)
-        T[:2, :2] = ((c, -s), (s, c))
-        T[:3, 3] = (x, y, self.centre_z(x, y))
-        return T
+    def scaled(self, width: int, height: int) -> CameraModel:
+        """The same camera at another image size: fx, cx scale by the width ratio, fy, cy by the
+        height ratio (pixel-centre convention: c' = (c + 0.5) s - 0.5); the distortion is
+        unchanged (it acts on normalised coordinates)."""
+        sx, sy = width / self.width, height / self.height
+        K = np.array(self.K)
+        K[0, 0] *= sx
+        K[0, 1] *= sx
+        K[1, 1] *= sy
+        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
+        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
+        return CameraModel(K=K, distortion=np.array(self.distortion), width=int(width),
+                           height=int(height), model=self.model)
 
-    # -------------------------------------------------------------------------------- projection
-    def corners_cam(self, x: float, y: float, yaw: float) -> tuple[FloatArray, FloatArray]:
-        """Corners in F^C (4, 3) m, and their derivative w.r.t. yaw (4, 3)."""
-        c, s = math.cos(yaw), math.sin(yaw)
-        cu = self.corners_ugv
-        rx = c * cu[:, 0] - s * cu[:, 1]
-        ry = s * cu[:, 0] + c * cu[:, 1]
-        pw = np.column_stack((x + rx, y + ry, self.centre_z(x, y) + cu[:, 2]))
-        dpw = np.column_stack((-ry, rx, np.zeros(4)))
-        return pw @ self._R.T + self._t, dpw @ self._R.T
-
-    def distort(self, ab: FloatArray) -> tuple[FloatArray, FloatArray]:
+    # ------------------------------------------------------------------------------- the lens
+    def distort(self, ab: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Normalised coords (N, 2) -> distorted normalised (N, 2) and d(out)/d(in) (N, 2, 2)."""
-        return distort_points(ab, self.dist, self.model)
+        return distort_points(np.asarray(ab, dtype=float), self.distortion, self.model)
 
-    def project_cam(self, p_cam: FloatArray) -> tuple[FloatArray, FloatArray, BoolArray]:
-        """Project (N, 3) camera-frame points: pixels (N, 2), d(pixel)/d(point) (N, 2, 3), in front.
-
-        Points with depth below :data:`MIN_DEPTH` get NaN pixels and zero Jacobians.
-        """
-        p = np.asarray(p_cam, dtype=float).reshape(-1, 3)
-        front = p[:, 2] > MIN_DEPTH
-        Z = np.where(front, p[:, 2], 1.0)
-        ab = p[:, :2] / Z[:, None]
-        d, Jd = self.distort(ab)
-        K = self.K
-        u = K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2]
-        v = K[1, 1] * d[:, 1] + K[1, 2]
-        px = np.column_stack((u, v))
-        # d(ab)/d(p): [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]]
-        Jab = np.zeros((len(p), 2, 3))
-        Jab[:, 0, 0] = 1.0 / Z
-        Jab[:, 1, 1] = 1.0 / Z
-        Jab[:, 0, 2] = -ab[:, 0] / Z
-        Jab[:, 1, 2] = -ab[:, 1] / Z
-        JK = K[:2, :2]
-        J = np.einsum("ij,njk,nkl->nil", JK, Jd, Jab)
-        px[~front] = np.nan
-        J[~front] = 0.0
-        return px, J, front
-
-    def project(self, x: float, y: float, yaw: float) -> tuple[FloatArray, FloatArray, BoolArray]:
-        """Pixels of k1..k4 for the state (x, y, yaw), the Jacobian (4, 2, 3) w.r.t. (x, y, yaw),
-        and which corners lie in front of the camera (others: NaN pixels, zero Jacobian)."""
-        pc, dpc = self.corners_cam(x, y, yaw)
-        px, Jp, front = self.project_cam(pc)
-        # d p_cam / d(x, y, yaw): columns R[:, 0], R[:, 1], dpc
-        Jstate = np.empty((4, 2, 3))
-        Jstate[:, :, 0] = Jp @ self._R[:, 0]
-        Jstate[:, :, 1] = Jp @ self._R[:, 1]
-        Jstate[:, :, 2] = np.einsum("nij,nj->ni", Jp, dpc)
-        return px, Jstate, front
-
-    def project_one(self, j: int, x: float, y: float, yaw: float
-                    ) -> tuple[float, float, tuple[float, ...]] | None:
-        """Pixel (u, v) of corner j and its Jacobian w.r.t. (x, y, yaw) as a flat 6-tuple
-        (du/dx, du/dy, du/dyaw, dv/dx, dv/dy, dv/dyaw); None if behind the camera.
-
-        Scalar code path of :meth:`project` for one corner (the smoother's factors call it
-        often); the two agree to rounding.
-        """
-        R = self._Rl
-        t = self._tl
-        cx_, cy_, cz_ = self._cl[j]
-        c, s = math.cos(yaw), math.sin(yaw)
-        rx = c * cx_ - s * cy_
-        ry = s * cx_ + c * cy_
-        wx, wy, wz = x + rx, y + ry, self.centre_z(x, y) + cz_
-        X = R[0] * wx + R[1] * wy + R[2] * wz + t[0]
-        Y = R[3] * wx + R[4] * wy + R[5] * wz + t[1]
-        Z = R[6] * wx + R[7] * wy + R[8] * wz + t[2]
-        if Z <= MIN_DEPTH:
-            return None
-        # derivative of the camera point w.r.t. x, y, yaw (world derivative: (1,0,0), (0,1,0),
-        # (-ry, rx, 0))
-        dX = (R[0], R[1], -R[0] * ry + R[1] * rx)
-        dY = (R[3], R[4], -R[3] * ry + R[4] * rx)
-        dZ = (R[6], R[7], -R[6] * ry + R[7] * rx)
-        iz = 1.0 / Z
-        a, b = X * iz, Y * iz
-        if self._dl is not None:
+    def distort_one(self, a: float, b: float
+                    ) -> tuple[float, float, float, float, float, float]:
+        """Scalar :meth:`distort` of one point: (xd, yd, j00, j01, j10, j11)."""
+        if self._dl is not None:  # the 5-coefficient pinhole model, inlined
             k1, k2, p1, p2, k3 = self._dl
             r2 = a * a + b * b
             radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
             dradial = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-            xd = a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a)
-            yd = b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b
-            j00 = radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a
             j01 = 2.0 * a * b * dradial + 2.0 * p1 * a + 2.0 * p2 * b
-            j10 = j01
-            j11 = radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a
-        else:
-            xd, yd, j00, j01, j10, j11 = self._distort_one(a, b)
-        fx, sk, u0, fy, v0 = self._kl
-        u = fx * xd + sk * yd + u0
-        v = fy * yd + v0
-        out = []
-        for i in range(3):
-            da = (dX[i] - a * dZ[i]) * iz
-            db = (dY[i] - b * dZ[i]) * iz
-            dxd = j00 * da + j01 * db
-            dyd = j10 * da + j11 * db
-            out.append((fx * dxd + sk * dyd, fy * dyd))
-        return u, v, (out[0][0], out[1][0], out[2][0], out[0][1], out[1][1], out[2][1])
-
-    def _distort_one(self, a: float, b: float
-                     ) -> tuple[float, float, float, float, float, float]:
-        """Scalar :func:`distort_points` for one point: (xd, yd, j00, j01, j10, j11)."""
+            return (a * radial + 2.0 * p1 * a * b + p2 * (r2 + 2.0 * a * a),
+                    b * radial + p1 * (r2 + 2.0 * b * b) + 2.0 * p2 * a * b,
+                    radial + 2.0 * a * a * dradial + 2.0 * p1 * b + 6.0 * p2 * a, j01, j01,
+                    radial + 2.0 * b * b * dradial + 6.0 * p1 * b + 2.0 * p2 * a)
         d = self._dfull
         if self.model == "fisheye":
             k1, k2, k3, k4 = d[:4]
@@ -364,16 +249,54 @@ class CornerCamera:
         return (ox, oy, t00 * j00 + t01 * j10, t00 * j01 + t01 * j11,
                 t10 * j00 + t11 * j10, t10 * j01 + t11 * j11)
 
-    def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> BoolArray:
-        """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""
-        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
-        with np.errstate(invalid="ignore"):
-            return ((px[:, 0] >= margin) & (px[:, 0] <= self.width - 1 - margin)
-                    & (px[:, 1] >= margin) & (px[:, 1] <= self.height - 1 - margin))
+    def pixel_one(self, a: float, b: float, derivatives: tuple[tuple[float, float], ...]
+                  ) -> tuple[float, float, list[tuple[float, float]]]:
+        """Scalar projection of one normalised point (a, b) = (X/Z, Y/Z): its pixel (u, v) and,
+        for each given derivative (da, db) of (a, b) w.r.t. some parameter, that of (u, v)."""
+        xd, yd, j00, j01, j10, j11 = self.distort_one(a, b)
+        fx, sk, u0, fy, v0 = self._kl
+        out = []
+        for da, db in derivatives:
+            dxd = j00 * da + j01 * db
+            dyd = j10 * da + j11 * db
+            out.append((fx * dxd + sk * dyd, fy * dyd))
+        return fx * xd + sk * yd + u0, fy * yd + v0, out
 
-    def undistort(self, pixels: ArrayLike, iterations: int = 20) -> FloatArray:
-        """Pixels (N, 2) -> undistorted normalised coordinates (N, 2), by Newton iteration on
-        the distortion (its analytic Jacobian), at most ``iterations`` steps."""
+    # ----------------------------------------------------------------------------- projection
+    def project_with_jacobian(self, points_cam: ArrayLike
+                              ) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Project (N, 3) points in F^C (m): pixels (N, 2), d(pixel)/d(point) (N, 2, 3), and
+        which lie in front. Points with depth below :data:`MIN_DEPTH` get NaN pixels and zero
+        Jacobians, never a mirrored position."""
+        p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
+        front = p[:, 2] > MIN_DEPTH
+        Z = np.where(front, p[:, 2], 1.0)
+        ab = p[:, :2] / Z[:, None]
+        d, Jd = self.distort(ab)
+        K = self.K
+        px = np.column_stack((K[0, 0] * d[:, 0] + K[0, 1] * d[:, 1] + K[0, 2],
+                              K[1, 1] * d[:, 1] + K[1, 2]))
+        # d(ab)/d(p): [[1/Z, 0, -a/Z], [0, 1/Z, -b/Z]]
+        Jab = np.zeros((len(p), 2, 3))
+        Jab[:, 0, 0] = 1.0 / Z
+        Jab[:, 1, 1] = 1.0 / Z
+        Jab[:, 0, 2] = -ab[:, 0] / Z
+        Jab[:, 1, 2] = -ab[:, 1] / Z
+        J = np.einsum("ij,njk,nkl->nil", K[:2, :2], Jd, Jab)
+        px[~front] = np.nan
+        J[~front] = 0.0
+        return px, J, front
+
+    def project(self, points_cam: ArrayLike) -> tuple[FloatArray, BoolArray]:
+        """Project (N, 3) points in F^C (m) to (N, 2) pixels; also ``in_front`` (depth above
+        :data:`MIN_DEPTH`). Points behind the camera get NaN pixels."""
+        px, _, front = self.project_with_jacobian(points_cam)
+        return px, front
+
+    def unproject(self, pixels: ArrayLike, iterations: int = 20) -> FloatArray:
+        """Undistort (N, 2) pixels to (N, 3) rays in F^C with z = 1 (normalised coordinates),
+        by Newton iteration on the distortion (its analytic Jacobian), at most ``iterations``
+        steps."""
         px = np.asarray(pixels, dtype=float).reshape(-1, 2)
         K = self.K
         yd = (px[:, 1] - K[1, 2]) / K[1, 1]
@@ -392,7 +315,144 @@ class CornerCamera:
             ab = ab + np.where(ok[:, None], step, err)
             if np.max(np.abs(err), initial=0.0) < 1e-14:
                 break
-        return ab
+        return np.column_stack((ab, np.ones(len(ab))))
+
+    def pnp_inputs(self, pixels: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(image_points (N, 1, 2), K, distortion)`` for cv2.solvePnP* (pinhole-only OpenCV
+        functions): the pixels and the camera as they are for a pinhole camera; for a fisheye
+        camera the pixels undistorted to the ideal pinhole image of the same K, and no
+        distortion."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        if not self.is_fisheye:
+            return px.reshape(-1, 1, 2), np.array(self.K), np.array(self.distortion)
+        rays = self.unproject(px)
+        ideal = rays[:, :2] @ self.K[:2, :2].T + self.K[:2, 2]
+        return ideal.reshape(-1, 1, 2), np.array(self.K), np.zeros(5)
+
+    def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> BoolArray:
+        """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""
+        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
+        with np.errstate(invalid="ignore"):
+            return ((px[:, 0] >= margin) & (px[:, 0] <= self.width - 1 - margin)
+                    & (px[:, 1] >= margin) & (px[:, 1] <= self.height - 1 - margin))
+
+
+@dataclass(frozen=True)
+class CornerCamera:
+    """A fixed camera looking at the UGV's 4 top-surface corners, for ground-plane states.
+
+    Attributes:
+        camera: the lens and image (:class:`CameraModel`); all projection goes through it.
+        T_cam_world: 4x4 rigid transform mapping world points (m) into the camera frame.
+        corners_ugv: (4, 3) corners k1..k4 in F^R, metres.
+        frame_half_width: half the hanging frame's extent along world X, m.
+        frame_half_length: half its extent along world Y, m.
+        frame_height: how much higher the UGV's centre stands on the frame than on the ground, m.
+    """
+
+    camera: CameraModel
+    T_cam_world: FloatArray
+    corners_ugv: FloatArray
+    frame_half_width: float
+    frame_half_length: float
+    frame_height: float
+    _R: FloatArray = field(init=False, repr=False, compare=False)
+    _t: FloatArray = field(init=False, repr=False, compare=False)
+    _Rl: tuple = field(init=False, repr=False, compare=False)
+    _tl: tuple = field(init=False, repr=False, compare=False)
+    _cl: tuple = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.camera, CameraModel):
+            raise TypeError(f"CornerCamera.camera: a CameraModel, got {type(self.camera)!r}")
+        T = _frozen(self.T_cam_world, (4, 4), "T_cam_world", "CornerCamera")
+        R = T[:3, :3]
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0 \
+                or not np.allclose(T[3], (0, 0, 0, 1)):
+            raise ValueError("CornerCamera.T_cam_world: not a rigid transform")
+        for name in ("frame_half_width", "frame_half_length", "frame_height"):
+            value = getattr(self, name)
+            if not math.isfinite(value) or value < 0:
+                raise ValueError(f"CornerCamera.{name}: must be finite and >= 0, got {value!r}")
+        object.__setattr__(self, "T_cam_world", T)
+        object.__setattr__(self, "corners_ugv",
+                           _frozen(self.corners_ugv, (4, 3), "corners_ugv", "CornerCamera"))
+        object.__setattr__(self, "_R", R)
+        object.__setattr__(self, "_t", T[:3, 3])
+        object.__setattr__(self, "_Rl", tuple(float(v) for v in R.reshape(-1)))
+        object.__setattr__(self, "_tl", tuple(float(v) for v in T[:3, 3]))
+        object.__setattr__(self, "_cl", tuple(tuple(float(v) for v in row)
+                                              for row in self.corners_ugv))
+
+    # ----------------------------------------------------------------------------------- heights
+    def centre_z(self, x: float, y: float) -> float:
+        """World z of the UGV's centre at (x, y), m: 0 on the frame's footprint, else
+        -frame_height."""
+        if abs(x) <= self.frame_half_width and abs(y) <= self.frame_half_length:
+            return 0.0
+        return -self.frame_height
+
+    def T_world_ugv(self, x: float, y: float, yaw: float) -> FloatArray:
+        """4x4 pose of the level UGV at (x, y) m, heading yaw rad, at the height rule's z."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        T = np.eye(4)
+        T[:2, :2] = ((c, -s), (s, c))
+        T[:3, 3] = (x, y, self.centre_z(x, y))
+        return T
+
+    # -------------------------------------------------------------------------------- projection
+    def corners_cam(self, x: float, y: float, yaw: float) -> tuple[FloatArray, FloatArray]:
+        """Corners in F^C (4, 3) m, and their derivative w.r.t. yaw (4, 3)."""
+        c, s = math.cos(yaw), math.sin(yaw)
+        cu = self.corners_ugv
+        rx = c * cu[:, 0] - s * cu[:, 1]
+        ry = s * cu[:, 0] + c * cu[:, 1]
+        pw = np.column_stack((x + rx, y + ry, self.centre_z(x, y) + cu[:, 2]))
+        dpw = np.column_stack((-ry, rx, np.zeros(4)))
+        return pw @ self._R.T + self._t, dpw @ self._R.T
+
+    def project(self, x: float, y: float, yaw: float) -> tuple[FloatArray, FloatArray, BoolArray]:
+        """Pixels of k1..k4 for the state (x, y, yaw), the Jacobian (4, 2, 3) w.r.t. (x, y, yaw),
+        and which corners lie in front of the camera (others: NaN pixels, zero Jacobian)."""
+        pc, dpc = self.corners_cam(x, y, yaw)
+        px, Jp, front = self.camera.project_with_jacobian(pc)
+        # d p_cam / d(x, y, yaw): columns R[:, 0], R[:, 1], dpc
+        Jstate = np.empty((4, 2, 3))
+        Jstate[:, :, 0] = Jp @ self._R[:, 0]
+        Jstate[:, :, 1] = Jp @ self._R[:, 1]
+        Jstate[:, :, 2] = np.einsum("nij,nj->ni", Jp, dpc)
+        return px, Jstate, front
+
+    def project_one(self, j: int, x: float, y: float, yaw: float
+                    ) -> tuple[float, float, tuple[float, ...]] | None:
+        """Pixel (u, v) of corner j and its Jacobian w.r.t. (x, y, yaw) as a flat 6-tuple
+        (du/dx, du/dy, du/dyaw, dv/dx, dv/dy, dv/dyaw); None if behind the camera.
+
+        Scalar code path of :meth:`project` for one corner (the smoother's factors call it
+        often); the two agree to rounding.
+        """
+        R = self._Rl
+        t = self._tl
+        cx_, cy_, cz_ = self._cl[j]
+        c, s = math.cos(yaw), math.sin(yaw)
+        rx = c * cx_ - s * cy_
+        ry = s * cx_ + c * cy_
+        wx, wy, wz = x + rx, y + ry, self.centre_z(x, y) + cz_
+        X = R[0] * wx + R[1] * wy + R[2] * wz + t[0]
+        Y = R[3] * wx + R[4] * wy + R[5] * wz + t[1]
+        Z = R[6] * wx + R[7] * wy + R[8] * wz + t[2]
+        if Z <= MIN_DEPTH:
+            return None
+        # derivative of the camera point w.r.t. x, y, yaw (world derivative: (1,0,0), (0,1,0),
+        # (-ry, rx, 0))
+        dX = (R[0], R[1], -R[0] * ry + R[1] * rx)
+        dY = (R[3], R[4], -R[3] * ry + R[4] * rx)
+        dZ = (R[6], R[7], -R[6] * ry + R[7] * rx)
+        iz = 1.0 / Z
+        a, b = X * iz, Y * iz
+        u, v, out = self.camera.pixel_one(a, b, tuple(
+            ((dX[i] - a * dZ[i]) * iz, (dY[i] - b * dZ[i]) * iz) for i in range(3)))
+        return u, v, (out[0][0], out[1][0], out[2][0], out[0][1], out[1][1], out[2][1])
 
     def camera_centre_world(self) -> FloatArray:
         """The optical centre in F^W, metres."""
@@ -400,6 +460,14 @@ class CornerCamera:
 
     def rays_world(self, pixels: ArrayLike) -> FloatArray:
         """Unit-free ray directions (N, 3) in F^W through the given pixels."""
-        ab = self.undistort(pixels)
-        rays_cam = np.column_stack((ab, np.ones(len(ab))))
-        return rays_cam @ self._R
+        return self.camera.unproject(pixels) @ self._R
+
+    def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> BoolArray:
+        """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""
+        return self.camera.in_image(pixels, margin)
+
+    def project_pose(self, T_world_ugv: ArrayLike) -> tuple[FloatArray, BoolArray]:
+        """Pixels (4, 2) of k1..k4 for any 6-DoF UGV pose in F^W, and which lie in front."""
+        T = np.asarray(T_world_ugv, dtype=float)
+        pw = self.corners_ugv @ T[:3, :3].T + T[:3, 3]
+        return self.camera.project(pw @ self._R.T + self._t)

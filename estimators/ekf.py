@@ -22,6 +22,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
+from estimators.angles import wrap_angle
 from estimators.base import Tracker
 from estimators.camera import CornerCamera
 from estimators.measurement import (
@@ -33,7 +34,7 @@ from estimators.measurement import (
     pose_nis,
     pose_residual,
 )
-from estimators.motion import IYAW, STATE_DIM, CommandLog, MotionModel, TrackCommand, wrap_angle
+from estimators.motion import IYAW, STATE_DIM, CommandLog, MotionModel, TrackSpeeds
 from estimators.types import Estimate, NotInitialisedError, TrackerStats, UpdateOutcome
 
 FloatArray = NDArray[np.float64]
@@ -137,7 +138,7 @@ class EkfTracker(Tracker):
     def update_control(self, t: float, v_left: float, v_right: float) -> None:
         t = check_time(t)
         vl, vr = check_track_speeds(v_left, v_right)
-        self._commands.add(TrackCommand(t, vl, vr))
+        self._commands.add(TrackSpeeds(t, vl, vr))
         if not self._initialised:
             self._commands.prune(t)          # only the newest matters before the start
             return

@@ -18,8 +18,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
+from estimators.angles import wrap_angle
 from estimators.camera import CornerCamera
-from estimators.motion import IYAW, STATE_DIM, wrap_angle
+from estimators.motion import IYAW, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]

@@ -51,11 +51,6 @@ MAX_STEP_S = 0.1
 MAX_STEPS = 100
 
 
-def wrap_angle(a: float) -> float:
-    """Wrap an angle (rad) to (-pi, pi]."""
-    return -((-a + math.pi) % (2.0 * math.pi)) + math.pi
-
-
 def arc(x: float, y: float, yaw: float, v: float, w: float, dt: float
         ) -> tuple[float, float, float, FloatArray]:
     """Move along a constant-(v, w) arc for dt s: (x, y, yaw) and d(x, y)/d(yaw, v, w) (2x3).
@@ -84,8 +79,13 @@ def arc(x: float, y: float, yaw: float, v: float, w: float, dt: float
 
 
 @dataclass(frozen=True)
-class TrackCommand:
-    """Left and right track speeds (m/s, forward positive) that hold from time ``t`` (s)."""
+class TrackSpeeds:
+    """Left and right track speeds (m/s, forward positive) that hold from time ``t`` (s).
+
+    The motion model's input sample: the speeds measured on the UGV (UGV_STATUS) or commanded.
+    It is not a command type: guidance's ``TrackCommand`` is the one command from guidance to
+    CAN, and any object with ``t``, ``v_left`` and ``v_right`` serves where this is read.
+    """
 
     t: float
     v_left: float
@@ -97,7 +97,7 @@ class CommandLog:
 
     def __init__(self) -> None:
         self._times: list[float] = []
-        self._cmds: list[TrackCommand] = []
+        self._cmds: list[TrackSpeeds] = []
 
     def __len__(self) -> int:
         return len(self._cmds)
@@ -106,7 +106,7 @@ class CommandLog:
         """The commands in time order (a snapshot)."""
         return iter(list(self._cmds))
 
-    def add(self, cmd: TrackCommand) -> None:
+    def add(self, cmd: TrackSpeeds) -> None:
         """Insert a command in time order (a later one at the same time replaces it)."""
         i = bisect.bisect_right(self._times, cmd.t)
         if i > 0 and self._times[i - 1] == cmd.t:
@@ -115,7 +115,7 @@ class CommandLog:
         self._times.insert(i, cmd.t)
         self._cmds.insert(i, cmd)
 
-    def active(self, t: float) -> tuple[TrackCommand | None, float]:
+    def active(self, t: float) -> tuple[TrackSpeeds | None, float]:
         """The latest command at or before ``t`` and the time of the next one (inf if none)."""
         i = bisect.bisect_right(self._times, t)
         nxt = self._times[i] if i < len(self._times) else math.inf
@@ -176,7 +176,7 @@ class MotionModel:
                 raise ValueError(f"MotionModel.{name}: must be finite and > 0, got {value!r}")
 
     # ------------------------------------------------------------------------------ one step
-    def step(self, x: FloatArray, dt: float, cmd: TrackCommand | None
+    def step(self, x: FloatArray, dt: float, cmd: TrackSpeeds | None
              ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """One step of dt s from state x: new state, Jacobian F (7x7) and process noise Q (7x7).
 

@@ -34,6 +34,7 @@ import gtsam
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from estimators.angles import wrap_angle
 from estimators.base import Tracker
 from estimators.camera import CornerCamera
 from estimators.measurement import (
@@ -44,7 +45,7 @@ from estimators.measurement import (
     gate_corners,
     pose_nis,
 )
-from estimators.motion import IYAW, STATE_DIM, CommandLog, MotionModel, TrackCommand, wrap_angle
+from estimators.motion import IYAW, STATE_DIM, CommandLog, MotionModel, TrackSpeeds
 from estimators.types import Estimate, NotInitialisedError, TrackerStats, UpdateOutcome
 
 FloatArray = NDArray[np.float64]
@@ -227,7 +228,7 @@ class FixedLagSmootherTracker(Tracker):
         rewrite factors already in the graph)."""
         t = check_time(t)
         vl, vr = check_track_speeds(v_left, v_right)
-        self._commands.add(TrackCommand(t, vl, vr))
+        self._commands.add(TrackSpeeds(t, vl, vr))
         self._commands.prune(self._times[0] if self._initialised else t)
 
     def _robust(self, base: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:

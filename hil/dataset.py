@@ -35,7 +35,8 @@ from hil.render.photos import BACKDROP_PHOTOS, photos_available
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
-from recovery.geometry import CORNER_NAMES, EDGES, CameraModel, Scene, ground_z, invert_transform
+from estimators.camera import CameraModel
+from recovery.geometry import CORNER_NAMES, EDGES, Scene, ground_z, invert_transform
 
 log = logging.getLogger(__name__)
 

@@ -12,12 +12,12 @@ frame a (``p_a = T_a_b @ p_b``). Lengths in metres, angles in radians, image poi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from estimators.camera import CameraModel, CornerCamera
 from recovery.config import CameraConfig, Config, FrameConfig, MountConfig, UgvConfig
 
 FloatArray = NDArray[np.float64]
@@ -26,13 +26,6 @@ FloatArray = NDArray[np.float64]
 CORNER_NAMES = ("k1", "k2", "k3", "k4")
 #: The 4 edges k1->k2, k2->k3, k3->k4, k4->k1 as index pairs (one PAF of 2 channels each).
 EDGES = ((0, 1), (1, 2), (2, 3), (3, 0))
-
-
-def wrap_angle(angle: ArrayLike) -> FloatArray | float:
-    """Wrap angles (rad) to (-pi, pi]."""
-    a = np.asarray(angle, dtype=float)
-    wrapped = -np.remainder(-a + np.pi, 2 * np.pi) + np.pi
-    return float(wrapped) if wrapped.ndim == 0 else wrapped
 
 
 def rot_x(angle: float) -> FloatArray:
@@ -164,129 +157,41 @@ def ugv_pose_in_world(T_world_cam: ArrayLike, R: ArrayLike, T: ArrayLike) -> Flo
                           Tc + Rc @ np.asarray(T, dtype=float).reshape(3))
 
 
-@dataclass(frozen=True)
-class CameraModel:
-    """Camera with OpenCV distortion; pixel coordinates at ``width`` x ``height``.
-
-    ``model`` "pinhole" (default): OpenCV's cv2 model, ``distortion`` of 4, 5, 8, 12 or 14
-    coefficients (k1 k2 p1 p2 [k3 [k4 k5 k6 [s1 s2 s3 s4 [tau_x tau_y]]]]); "fisheye": the
-    cv2.fisheye equidistant model, 4 coefficients k1..k4. The same model is used by the
-    renderer, the detector's ground truth, PnP, calibration and the trackers
-    (:class:`estimators.camera.CornerCamera` through ``recovery.tracking``).
-    """
-
-    K: FloatArray
-    distortion: FloatArray
-    width: int
-    height: int
-    model: str = "pinhole"
-
-    def __post_init__(self) -> None:
-        n = int(np.size(self.distortion))
-        if self.model == "fisheye":
-            if n != 4:
-                raise ValueError(f"CameraModel: a fisheye camera needs 4 distortion coefficients "
-                                 f"(k1..k4), got {n}")
-        elif self.model == "pinhole":
-            if n not in (4, 5, 8, 12, 14):
-                raise ValueError(f"CameraModel: OpenCV's pinhole model takes 4, 5, 8, 12 or 14 "
-                                 f"distortion coefficients, got {n}")
-        else:
-            raise ValueError(f"CameraModel.model must be 'pinhole' or 'fisheye', "
-                             f"got {self.model!r}")
-
-    @classmethod
-    def from_config(cls, camera: CameraConfig) -> CameraModel:
-        K = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
-        return cls(K=K, distortion=np.asarray(camera.distortion, dtype=float),
-                   width=camera.width, height=camera.height,
-                   model=getattr(camera, "model", "pinhole"))
-
-    @property
-    def is_fisheye(self) -> bool:
-        return self.model == "fisheye"
-
-    def scaled(self, width: int, height: int) -> CameraModel:
-        """The same camera at another image size: fx, cx scale by width ratio, fy, cy by height
-        ratio (pixel-centre convention: c' = (c + 0.5) s - 0.5); distortion is unchanged (it acts
-        on normalised coordinates)."""
-        sx, sy = width / self.width, height / self.height
-        K = self.K.copy()
-        K[0, 0] *= sx
-        K[0, 1] *= sx
-        K[1, 1] *= sy
-        K[0, 2] = (K[0, 2] + 0.5) * sx - 0.5
-        K[1, 2] = (K[1, 2] + 0.5) * sy - 0.5
-        return CameraModel(K=K, distortion=self.distortion.copy(), width=int(width),
-                           height=int(height), model=self.model)
-
-    def project(self, points_cam: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """Project (N, 3) points in F^C (m) to (N, 2) pixels; also returns ``in_front`` (z > 0).
-
-        Points behind the camera get NaN pixels, never a mirrored position.
-        """
-        p = np.asarray(points_cam, dtype=float).reshape(-1, 3)
-        in_front = p[:, 2] > 1e-6
-        px = np.full((len(p), 2), np.nan)
-        if in_front.any():
-            if self.is_fisheye:
-                proj, _ = cv2.fisheye.projectPoints(p[in_front].reshape(-1, 1, 3), np.zeros(3),
-                                                    np.zeros(3), self.K, self.distortion)
-            else:
-                proj, _ = cv2.projectPoints(p[in_front], np.zeros(3), np.zeros(3), self.K,
-                                            self.distortion)
-            px[in_front] = proj.reshape(-1, 2)
-        return px, in_front
-
-    def unproject(self, pixels: ArrayLike) -> FloatArray:
-        """Undistort (N, 2) pixels to (N, 3) rays in F^C with z = 1 (normalised coordinates)."""
-        px = np.asarray(pixels, dtype=float).reshape(-1, 1, 2)
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-10)
-        if self.is_fisheye:
-            norm = cv2.fisheye.undistortPoints(px, self.K, self.distortion, criteria=criteria)
-        else:
-            norm = cv2.undistortPoints(px, self.K, self.distortion, None, None,
-                                       criteria=criteria)
-        xy = norm.reshape(-1, 2)
-        return np.column_stack([xy, np.ones(len(xy))])
-
-    def pnp_inputs(self, pixels: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(image_points (N, 1, 2), K, distortion)`` for cv2.solvePnP* (pinhole-only OpenCV
-        functions): the pixels and the camera as they are for a pinhole camera; for a fisheye
-        camera the pixels undistorted to the ideal pinhole image of the same K, and no
-        distortion."""
-        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
-        if not self.is_fisheye:
-            return px.reshape(-1, 1, 2), self.K, self.distortion
-        rays = self.unproject(px)
-        ideal = rays[:, :2] @ self.K[:2, :2].T + self.K[:2, 2]
-        return ideal.reshape(-1, 1, 2), self.K, np.zeros(5)
-
-    def in_image(self, pixels: ArrayLike, margin: float = 0.0) -> NDArray[np.bool_]:
-        """Whether (N, 2) pixels lie inside the image, at least ``margin`` px from its border."""
-        px = np.asarray(pixels, dtype=float).reshape(-1, 2)
-        with np.errstate(invalid="ignore"):
-            return ((px[:, 0] >= margin) & (px[:, 0] <= self.width - 1 - margin)
-                    & (px[:, 1] >= margin) & (px[:, 1] <= self.height - 1 - margin))
+def camera_model(camera: CameraConfig) -> CameraModel:
+    """The configured camera (``[camera]``: intrinsics in pixels at ``width`` x ``height``, the
+    OpenCV distortion and its model) as the project's one :class:`estimators.camera.CameraModel`."""
+    K = np.array([[camera.fx, 0.0, camera.cx], [0.0, camera.fy, camera.cy], [0.0, 0.0, 1.0]])
+    return CameraModel(K=K, distortion=np.asarray(camera.distortion, dtype=float),
+                       width=camera.width, height=camera.height, model=camera.model)
 
 
 @dataclass(frozen=True)
 class Scene:
-    """The fixed geometry of one setup: UGV corner model, camera model and ``T_cam_world``."""
+    """The fixed geometry of one setup: UGV corner model, camera model and ``T_cam_world``.
+
+    ``corner_camera`` is the same setup as the trackers' :class:`estimators.camera.CornerCamera`
+    (the UGV level on the ground or on the hanging frame); every projection goes through it.
+    """
 
     corners_ugv: FloatArray
     camera: CameraModel
     T_cam_world: FloatArray
     ugv: UgvConfig
     frame: FrameConfig
+    corner_camera: CornerCamera = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "corner_camera", CornerCamera(
+            camera=self.camera, T_cam_world=np.asarray(self.T_cam_world, dtype=float),
+            corners_ugv=self.corners_ugv, frame_half_width=self.frame.width / 2,
+            frame_half_length=self.frame.length / 2, frame_height=self.frame.height))
 
     @classmethod
     def from_config(cls, config: Config, T_world_cam: ArrayLike | None = None) -> Scene:
         """From the configured mount, or from a calibrated ``T_world_cam``."""
         Twc = camera_pose_from_mount(config.mount) if T_world_cam is None else np.asarray(
             T_world_cam, dtype=float)
-        return cls(corners_ugv=ugv_corners(config.ugv),
-                   camera=CameraModel.from_config(config.camera),
+        return cls(corners_ugv=ugv_corners(config.ugv), camera=camera_model(config.camera),
                    T_cam_world=invert_transform(Twc), ugv=config.ugv, frame=config.frame)
 
     def ugv_pose(self, x: float, y: float, yaw: float) -> FloatArray:
@@ -295,5 +200,4 @@ class Scene:
 
     def project_corners(self, T_world_ugv: ArrayLike) -> tuple[FloatArray, NDArray[np.bool_]]:
         """Pixels (4, 2) of k1..k4 for a UGV pose in F^W, and which of them lie in front."""
-        points_cam = transform_points(self.T_cam_world @ np.asarray(T_world_ugv), self.corners_ugv)
-        return self.camera.project(points_cam)
+        return self.corner_camera.project_pose(T_world_ugv)

@@ -35,14 +35,13 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from estimators.ground import MIN_CORNERS, NoGroundIntersection, solve_ground_pose
 from recovery.geometry import (
     FloatArray,
     Scene,
     invert_transform,
     make_transform,
     matrix_to_euler_zxy,
-    rot_z,
-    ugv_centre_z,
 )
 
 #: A corner set whose spread (smallest principal extent) is below this is degenerate, pixels.
@@ -252,49 +251,6 @@ def solve_epnp(pixels: ArrayLike, scene: Scene, sigma_px: float = 2.2) -> PnpRes
     return _result_6dof("epnp", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px, None)
 
 
-def _ground_points(scene: Scene, rays_world: FloatArray, origin: FloatArray,
-                   z_plane: float) -> FloatArray | None:
-    """Intersections of world rays from the camera centre with the plane z = z_plane."""
-    dz = rays_world[:, 2]
-    if np.any(dz >= -1e-9) and origin[2] > z_plane:
-        return None
-    s = (z_plane - origin[2]) / dz
-    if np.any(s <= 0):
-        return None
-    return origin + s[:, None] * rays_world
-
-
-def _kabsch_2d(model: FloatArray, measured: FloatArray) -> tuple[float, float, float]:
-    """(x, y, yaw) that maps 2-D model points onto measured points in least squares."""
-    mc, sc = model.mean(axis=0), measured.mean(axis=0)
-    a, b = model - mc, measured - sc
-    yaw = math.atan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]),
-                     np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
-    t = sc - rot_z(yaw)[:2, :2] @ mc
-    return float(t[0]), float(t[1]), yaw
-
-
-def _ground_initial(scene: Scene, px: FloatArray, vis: NDArray[np.bool_]) -> tuple[
-        float, float, float]:
-    """Closed-form start: corner rays cut with the top-surface plane, then 2-D Kabsch."""
-    T_world_cam = invert_transform(scene.T_cam_world)
-    rays = scene.camera.unproject(px[vis]) @ T_world_cam[:3, :3].T
-    origin = T_world_cam[:3, 3]
-    half_h = float(scene.corners_ugv[0, 2])
-    best: tuple[float, tuple[float, float, float]] | None = None
-    for z_centre in (0.0, -scene.frame.height):
-        pts = _ground_points(scene, rays, origin, z_centre + half_h)
-        if pts is None:
-            continue
-        guess = _kabsch_2d(scene.corners_ugv[vis, :2], pts[:, :2])
-        err = _reprojection_rms(scene, scene.ugv_pose(*guess), px, vis)
-        if best is None or err < best[0]:
-            best = (err, guess)
-    if best is None:
-        raise PoseError("corner rays do not meet the ground plane (corners above the horizon)")
-    return best[1]
-
-
 def solve_ground(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
                  init: ArrayLike | None = None, sigma_px: float = 2.2,
                  iterations: int = 15) -> PnpResult:
@@ -302,50 +258,25 @@ def solve_ground(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
 
     z, roll and pitch are fixed: the UGV stands level with its centre at
     :func:`recovery.geometry.ugv_centre_z` (0 m on the frame, -frame.height on the ground). The
-    residual is taken on undistorted normalised image coordinates scaled by (fx, fy), minimised by
-    Gauss-Newton with the analytic Jacobian, started from ``init`` or from a closed-form guess.
+    solve is the estimators' :func:`estimators.ground.solve_ground_pose` (pixel residuals, lens
+    distortion included, Gauss-Newton with the analytic Jacobian, started from ``init`` or from a
+    closed form); its covariance is scaled by the a-posteriori variance factor.
 
     Raises:
         PoseError: NaN pixels for a visible corner, fewer than 2 visible corners, degenerate
             corners, or corner rays that never meet the ground.
     """
-    px, vis = _check_pixels(pixels, visible, 2)
-    cam = scene.camera
-    x, y, yaw = (_ground_initial(scene, px, vis) if init is None
-                 else (float(v) for v in np.asarray(init, dtype=float).reshape(3)))
-    measured = cam.unproject(px[vis])[:, :2]
-    model = scene.corners_ugv[vis]
-    R_cw, t_cw = scene.T_cam_world[:3, :3], scene.T_cam_world[:3, 3]
-    f = np.array([cam.K[0, 0], cam.K[1, 1]])
-    J = np.empty((2 * len(model), 3))
-    for _ in range(iterations):
-        z = float(ugv_centre_z(x, y, scene.frame))
-        c, s = math.cos(yaw), math.sin(yaw)
-        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        dRz = np.array([[-s, -c, 0.0], [c, -s, 0.0], [0.0, 0.0, 0.0]])
-        P_c = (model @ Rz.T + (x, y, z)) @ R_cw.T + t_cw
-        if np.any(P_c[:, 2] <= 1e-6):
-            return _failed("ground", int(vis.sum()), 3)
-        inv_z = 1.0 / P_c[:, 2]
-        residual = ((P_c[:, :2] * inv_z[:, None] - measured) * f).reshape(-1)
-        dP = np.stack([np.broadcast_to(R_cw[:, 0], P_c.shape),
-                       np.broadcast_to(R_cw[:, 1], P_c.shape),
-                       (model @ dRz.T) @ R_cw.T], axis=2)  # (n, 3 coords, 3 params)
-        du = (dP[:, 0, :] - P_c[:, 0:1] * inv_z[:, None] * dP[:, 2, :]) * inv_z[:, None] * f[0]
-        dv = (dP[:, 1, :] - P_c[:, 1:2] * inv_z[:, None] * dP[:, 2, :]) * inv_z[:, None] * f[1]
-        J[0::2], J[1::2] = du, dv
-        step, *_ = np.linalg.lstsq(J, -residual, rcond=None)
-        x, y, yaw = x + step[0], y + step[1], yaw + step[2]
-        if np.max(np.abs(step)) < 1e-9:
-            break
-    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-    T_world_ugv = scene.ugv_pose(x, y, yaw)
-    err = _reprojection_rms(scene, T_world_ugv, px, vis)
-    if not math.isfinite(err):
+    px, vis = _check_pixels(pixels, visible, MIN_CORNERS)
+    try:
+        solve = solve_ground_pose(scene.corner_camera, np.where(vis[:, None], px, 0.0), vis,
+                                  sigma_px, init=init, iterations=iterations)
+    except NoGroundIntersection as exc:
+        raise PoseError(str(exc)) from None
+    if solve is None:
         return _failed("ground", int(vis.sum()), 3)
-    JtJ = J.T @ J
-    cov = sigma_px**2 * (np.linalg.inv(JtJ) if np.linalg.cond(JtJ) < 1e12 else np.linalg.pinv(JtJ))
-    cov = cov * _variance_factor(err, int(vis.sum()), 3, sigma_px)
+    x, y, yaw = (float(v) for v in solve.pose)
+    T_world_ugv = scene.ugv_pose(x, y, yaw)
+    cov = solve.cov * _variance_factor(solve.rms_px, solve.n_corners, 3, sigma_px)
     return PnpResult(True, "ground", scene.T_cam_world @ T_world_ugv, T_world_ugv,
-                     np.array([x, y, yaw]), cov, cov.copy(), err, None, int(vis.sum()))
-
+                     np.array([x, y, yaw]), cov, cov.copy(), solve.rms_px, None,
+                     solve.n_corners)

@@ -1,7 +1,7 @@
 """The adapter between the recovery system and ``estimators/``: trackers from a Scene and Config.
 
 ``estimators`` knows nothing of ``recovery``; this is the one place that turns a calibrated
-:class:`recovery.geometry.Scene` and the configuration into its camera description and tracker.
+:class:`recovery.geometry.Scene` (its ``corner_camera``) and the configuration into a tracker.
 """
 
 from __future__ import annotations
@@ -10,19 +10,6 @@ from typing import Any
 
 from recovery.config import Config
 from recovery.geometry import Scene
-
-
-def corner_camera_from_scene(scene: Scene) -> Any:
-    """The estimators' :class:`estimators.camera.CornerCamera` for a (calibrated) ``Scene``."""
-    from estimators.camera import CornerCamera
-
-    return CornerCamera(K=scene.camera.K, dist=scene.camera.distortion,
-                        T_cam_world=scene.T_cam_world, corners_ugv=scene.corners_ugv,
-                        frame_half_width=scene.frame.width / 2,
-                        frame_half_length=scene.frame.length / 2,
-                        frame_height=scene.frame.height,
-                        width=scene.camera.width, height=scene.camera.height,
-                        model=scene.camera.model)
 
 
 def tracker_kwargs(config: Config) -> dict[str, Any]:
@@ -42,5 +29,5 @@ def make_tracker(kind: str, scene: Scene, config: Config) -> Any:
     """An EKF ("ekf") or GTSAM fixed-lag smoother ("smoother") for ``scene`` and ``config``."""
     from estimators import make_tracker as make
 
-    return make(kind, corner_camera_from_scene(scene), lag_s=config.tracker.lag_s,
+    return make(kind, scene.corner_camera, lag_s=config.tracker.lag_s,
                 **tracker_kwargs(config))

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from recovery.geometry import CameraModel
+from estimators.camera import CameraModel
 
 FloatArray = NDArray[np.float64]
 

@@ -22,10 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from estimators.camera import CameraModel
 from hil.render.crawler import APPEARANCE_FAMILIES, livery_index
 from hil.render.textures import GROUND_KINDS
 from recovery.geometry import (
-    CameraModel,
     Scene,
     ground_z,
     invert_transform,

@@ -18,7 +18,8 @@ from collections.abc import Callable
 import numpy as np
 
 from recovery.config import load_config
-from recovery.geometry import Scene, wrap_angle
+from estimators.angles import wrap_angle
+from recovery.geometry import Scene
 from recovery.pose import PnpResult, PoseError, solve_epnp, solve_ground, solve_lm
 
 DISTANCE_BINS_M = (2.0, 3.0, 5.0, 8.0)

@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from recovery.tracking import corner_camera_from_scene, tracker_kwargs
+from recovery.tracking import tracker_kwargs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -135,7 +135,7 @@ def run(args: argparse.Namespace) -> dict:
 
     config = load_config()
     scene = Scene.from_config(config)
-    camera = corner_camera_from_scene(scene)
+    camera = scene.corner_camera
     kwargs = tracker_kwargs(config)
     methods = [m.strip() for m in args.methods.split(",") if m.strip()]
     known = {"pnp6", "ground", "ekf_pose", "ekf_corners", "smoother_corners", "smoother_lagged"}

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from estimators.camera import CornerCamera
+from estimators.camera import CameraModel, CornerCamera
 
 L, W, H = 0.72, 0.48, 0.23
 
@@ -31,7 +31,8 @@ def default_camera(dist: tuple[float, ...] = (-0.05, 0.01, 0.0, 0.0, 0.0)) -> Co
     T_cw[:3, 3] = -R_wc.T @ T_wc[:3, 3]
     corners = np.array([[-W / 2, L / 2, H / 2], [-W / 2, -L / 2, H / 2],
                         [W / 2, -L / 2, H / 2], [W / 2, L / 2, H / 2]])
-    return CornerCamera(K=K, dist=np.array(dist), T_cam_world=T_cw, corners_ugv=corners,
+    lens = CameraModel(K=K, distortion=np.array(dist), width=640, height=360)
+    return CornerCamera(camera=lens, T_cam_world=T_cw, corners_ugv=corners,
                         frame_half_width=0.65 / 2, frame_half_length=0.90 / 2, frame_height=0.05)
 
 

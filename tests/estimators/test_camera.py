@@ -1,4 +1,5 @@
-"""Corner camera: projection against OpenCV, analytic Jacobians against finite differences."""
+"""The camera model and the corner camera: projection against OpenCV, analytic Jacobians against
+finite differences."""
 
 import math
 
@@ -6,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from estimators.camera import CornerCamera
+from estimators.camera import CameraModel, CornerCamera
 from tests.estimators.fixtures import default_camera
 
 FULL_DIST = (-0.08, 0.02, 0.004, -0.003, 0.006)
@@ -16,7 +17,7 @@ def _cv_project(cam: CornerCamera, x: float, y: float, yaw: float) -> np.ndarray
     T = cam.T_world_ugv(x, y, yaw)
     pw = cam.corners_ugv @ T[:3, :3].T + T[:3, 3]
     pc = pw @ cam.T_cam_world[:3, :3].T + cam.T_cam_world[:3, 3]
-    px, _ = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), cam.K, cam.dist)
+    px, _ = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), cam.camera.K, cam.camera.distortion)
     return px.reshape(-1, 2)
 
 
@@ -47,12 +48,12 @@ def test_jacobian_matches_finite_differences(dist, pose):
 def test_distortion_jacobian_matches_finite_differences():
     cam = default_camera(FULL_DIST)
     ab = np.array([[0.3, -0.2], [-0.5, 0.4], [0.05, 0.01]])
-    _, J = cam.distort(ab)
+    _, J = cam.camera.distort(ab)
     h = 1e-7
     for i in range(2):
         d = np.zeros(2)
         d[i] = h
-        num = (cam.distort(ab + d)[0] - cam.distort(ab - d)[0]) / (2 * h)
+        num = (cam.camera.distort(ab + d)[0] - cam.camera.distort(ab - d)[0]) / (2 * h)
         np.testing.assert_allclose(J[:, :, i], num, rtol=1e-6, atol=1e-8)
 
 
@@ -88,30 +89,32 @@ def test_behind_camera_gives_nan_and_flag():
 def test_undistort_round_trip():
     cam = default_camera(FULL_DIST)
     ab = np.array([[0.3, -0.2], [-0.4, 0.25]])
-    d, _ = cam.distort(ab)
-    px = d @ cam.K[:2, :2].T + cam.K[:2, 2]
-    np.testing.assert_allclose(cam.undistort(px), ab, atol=1e-9)
+    d, _ = cam.camera.distort(ab)
+    px = d @ cam.camera.K[:2, :2].T + cam.camera.K[:2, 2]
+    np.testing.assert_allclose(cam.camera.unproject(px)[:, :2], ab, atol=1e-9)
 
 
 def test_bad_camera_is_rejected():
     good = default_camera()
-    with pytest.raises(ValueError, match="dist"):
-        CornerCamera(good.K, np.zeros(6), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05)
-    with pytest.raises(ValueError, match="dist"):
-        CornerCamera(good.K, np.zeros(5), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05,
-                     model="fisheye")
+    K, d = good.camera.K, good.camera.distortion
+    with pytest.raises(ValueError, match="distortion"):
+        CameraModel(K, np.zeros(6), 640, 360)
+    with pytest.raises(ValueError, match="distortion"):
+        CameraModel(K, np.zeros(5), 640, 360, model="fisheye")
     with pytest.raises(ValueError, match="model"):
-        CornerCamera(good.K, np.zeros(5), good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05,
-                     model="orthographic")
+        CameraModel(K, np.zeros(5), 640, 360, model="orthographic")
     with pytest.raises(ValueError, match="K"):
-        CornerCamera(np.full((3, 3), np.nan), good.dist, good.T_cam_world, good.corners_ugv,
-                     0.3, 0.4, 0.05)
+        CameraModel(np.full((3, 3), np.nan), d, 640, 360)
+    with pytest.raises(ValueError, match="size"):
+        CameraModel(K, d, 0, 360)
     T = good.T_cam_world.copy()
     T[0, 0] = 2.0
     with pytest.raises(ValueError, match="rigid"):
-        CornerCamera(good.K, good.dist, T, good.corners_ugv, 0.3, 0.4, 0.05)
+        CornerCamera(good.camera, T, good.corners_ugv, 0.3, 0.4, 0.05)
     with pytest.raises(ValueError, match="frame_height"):
-        CornerCamera(good.K, good.dist, good.T_cam_world, good.corners_ugv, 0.3, 0.4, -1.0)
+        CornerCamera(good.camera, good.T_cam_world, good.corners_ugv, 0.3, 0.4, -1.0)
+    with pytest.raises(TypeError, match="CameraModel"):
+        CornerCamera(K, good.T_cam_world, good.corners_ugv, 0.3, 0.4, 0.05)
 
 
 # OpenCV's longer pinhole vectors (rational, thin prism, tilted sensor) and cv2.fisheye.
@@ -127,20 +130,20 @@ FISHEYE = (-0.02, 0.004, -0.001, 0.0002)
 
 def _camera(dist, model="pinhole") -> CornerCamera:
     cam = default_camera()
-    return CornerCamera(cam.K, np.array(dist), cam.T_cam_world, cam.corners_ugv,
-                        cam.frame_half_width, cam.frame_half_length, cam.frame_height,
-                        model=model)
+    lens = CameraModel(cam.camera.K, np.array(dist), 640, 360, model=model)
+    return CornerCamera(lens, cam.T_cam_world, cam.corners_ugv, cam.frame_half_width,
+                        cam.frame_half_length, cam.frame_height)
 
 
 def _cv_project_any(cam: CornerCamera, x: float, y: float, yaw: float) -> np.ndarray:
     T = cam.T_world_ugv(x, y, yaw)
     pw = cam.corners_ugv @ T[:3, :3].T + T[:3, 3]
     pc = pw @ cam.T_cam_world[:3, :3].T + cam.T_cam_world[:3, 3]
-    if cam.model == "fisheye":
-        px, _ = cv2.fisheye.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), cam.K,
-                                          cam.dist)
+    if cam.camera.model == "fisheye":
+        px, _ = cv2.fisheye.projectPoints(pc.reshape(-1, 1, 3), np.zeros(3), np.zeros(3),
+                                          cam.camera.K, cam.camera.distortion)
     else:
-        px, _ = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), cam.K, cam.dist)
+        px, _ = cv2.projectPoints(pc, np.zeros(3), np.zeros(3), cam.camera.K, cam.camera.distortion)
     return px.reshape(-1, 2)
 
 
@@ -172,12 +175,12 @@ def test_every_opencv_model_projects_like_opencv(dist, model, pose):
 def test_every_model_distortion_jacobian_and_undistort(dist, model):
     cam = _camera(dist, model)
     ab = np.array([[0.3, -0.2], [-0.5, 0.4], [0.05, 0.01], [0.0, 0.0]])
-    d, J = cam.distort(ab)
+    d, J = cam.camera.distort(ab)
     h = 1e-7
     for i in range(2):
         e = np.zeros(2)
         e[i] = h
-        num = (cam.distort(ab + e)[0] - cam.distort(ab - e)[0]) / (2 * h)
+        num = (cam.camera.distort(ab + e)[0] - cam.camera.distort(ab - e)[0]) / (2 * h)
         np.testing.assert_allclose(J[:, :, i], num, rtol=1e-6, atol=1e-7)
-    px = d @ cam.K[:2, :2].T + cam.K[:2, 2]
-    np.testing.assert_allclose(cam.undistort(px), ab, atol=1e-9)
+    px = d @ cam.camera.K[:2, :2].T + cam.camera.K[:2, 2]
+    np.testing.assert_allclose(cam.camera.unproject(px)[:, :2], ab, atol=1e-9)

@@ -8,7 +8,7 @@ import pytest
 
 from estimators import make_tracker
 from estimators.consistency import chi2_interval, nees, nis, state_error
-from estimators.motion import CommandLog, MotionModel, TrackCommand
+from estimators.motion import CommandLog, MotionModel, TrackSpeeds
 from estimators.simulate import sample_drive
 from tests.estimators.fixtures import default_camera, noisy_corners
 
@@ -22,7 +22,7 @@ def _command_log(times, rng):
     for t in times:
         vc = 0.3 + 0.1 * math.sin(0.9 * t + phase)
         wc = 0.6 * math.sin(0.6 * t + phase)
-        log.add(TrackCommand(float(t), vc - 0.2 * wc, vc + 0.2 * wc))
+        log.add(TrackSpeeds(float(t), vc - 0.2 * wc, vc + 0.2 * wc))
     return log
 
 

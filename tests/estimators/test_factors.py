@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from estimators.measurement import corner_model
-from estimators.motion import CommandLog, MotionModel, TrackCommand
+from estimators.motion import CommandLog, MotionModel, TrackSpeeds
 from estimators.smoother import _corner_error, _motion_error, _pose_error
 from tests.estimators.fixtures import default_camera
 
@@ -42,7 +42,7 @@ def _check(func, keys, xs, h=1e-6, atol=1e-5):
 def test_motion_factor_jacobians(commanded):
     log = CommandLog()
     if commanded:
-        log.add(TrackCommand(0.0, 0.3, 0.45))
+        log.add(TrackSpeeds(0.0, 0.3, 0.45))
     _check(_motion_error(MotionModel(), 0.0, 0.2, log), [1, 2], [X0, X1])
 
 

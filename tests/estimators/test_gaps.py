@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from estimators import make_tracker
-from estimators.motion import MAX_STEP_S, MAX_STEPS, CommandLog, MotionModel, TrackCommand
+from estimators.motion import MAX_STEP_S, MAX_STEPS, CommandLog, MotionModel, TrackSpeeds
 from tests.estimators.fixtures import default_camera, noisy_corners, straight_drive
 
 KINDS = ["ekf", "smoother"]
@@ -32,7 +32,7 @@ def test_propagate_over_a_huge_gap_is_bounded_and_finite(monkeypatch):
     calls = _count_steps(monkeypatch)
     x = np.array([0.3, 4.0, 3.0, 0.4, 0.1, 1.0, 1.0])
     commands = CommandLog()
-    commands.add(TrackCommand(0.5, 0.3, 0.35))
+    commands.add(TrackSpeeds(0.5, 0.3, 0.35))
     xn, F, Q = MotionModel().propagate(x, 0.0, 1e6, commands)
     assert calls[0] <= 3 * (MAX_STEPS + 1)
     assert np.all(np.isfinite(xn)) and np.all(np.isfinite(F)) and np.all(np.isfinite(Q))

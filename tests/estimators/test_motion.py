@@ -11,7 +11,7 @@ from estimators.motion import (
     STATE_DIM,
     CommandLog,
     MotionModel,
-    TrackCommand,
+    TrackSpeeds,
     arc,
 )
 
@@ -43,7 +43,7 @@ def test_arc_geometry():
     assert (x, y, yaw) == pytest.approx((-1.0, 1.0, math.pi / 2))
 
 
-@pytest.mark.parametrize("cmd", [None, TrackCommand(0.0, 0.3, 0.5)])
+@pytest.mark.parametrize("cmd", [None, TrackSpeeds(0.0, 0.3, 0.5)])
 def test_step_jacobian(cmd):
     m = MotionModel()
     x0 = np.array([0.2, 1.5, 0.4, 0.35, -0.6, 0.95, 0.8])
@@ -55,7 +55,7 @@ def test_step_jacobian(cmd):
 def test_propagate_matches_chained_steps_and_switches_on_staleness():
     m = MotionModel(command_timeout_s=0.3)
     log = CommandLog()
-    log.add(TrackCommand(0.0, 0.4, 0.4))
+    log.add(TrackSpeeds(0.0, 0.4, 0.4))
     x0 = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.9, 1.0])
     x1, F, _ = m.propagate(x0, 0.0, 1.0, log)
     # commanded for 0.3 s at a_v * 0.4 = 0.36 m/s, then constant velocity at that speed
@@ -72,7 +72,7 @@ def test_propagate_matches_chained_steps_and_switches_on_staleness():
 def test_commands_turn_the_right_way():
     m = MotionModel(track_gauge=0.4)
     log = CommandLog()
-    log.add(TrackCommand(0.0, 0.1, 0.3))       # right track faster: turn to port, omega > 0
+    log.add(TrackSpeeds(0.0, 0.1, 0.3))       # right track faster: turn to port, omega > 0
     x = np.zeros(STATE_DIM)
     x[5:] = 1.0
     x1, _, _ = m.propagate(x, 0.0, 0.2, log)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from estimators import EkfTracker, MotionModel
-from estimators.motion import CommandLog, TrackCommand
+from estimators.motion import CommandLog, TrackSpeeds
 from tests.estimators.fixtures import default_camera, noisy_corners
 
 GAUGE = 0.4
@@ -25,7 +25,7 @@ def _truth(duration: float, rate: float = 50.0):
     log = CommandLog()
     times = np.arange(int(duration * rate) + 1) / rate
     for t in times:
-        log.add(TrackCommand(float(t), *_commands(float(t))))
+        log.add(TrackSpeeds(float(t), *_commands(float(t))))
     x = np.array([0.3, 5.5, math.pi, 0.0, 0.0, *TRUE_SLIP])
     states = [x]
     for k in range(1, len(times)):

@@ -8,10 +8,10 @@ import dataclasses
 import numpy as np
 import pytest
 
+from estimators.camera import CameraModel
 from recovery.config import ConfigError, load_config, replace
-from recovery.geometry import CameraModel, Scene
+from recovery.geometry import Scene
 from recovery.pose import solve_ground, solve_lm
-from recovery.tracking import corner_camera_from_scene
 
 DISTS = {
     "pinhole4": ((-0.06, 0.015, 0.002, -0.001), "pinhole"),
@@ -43,7 +43,7 @@ def test_camera_model_round_trip_and_tracker_agree(name):
     rays = cam.unproject(px)
     np.testing.assert_allclose(rays[:, :2], pts[:, :2] / pts[:, 2:], atol=1e-7)
     # the trackers' camera projects exactly like the system's
-    corner_cam = corner_camera_from_scene(scene)
+    corner_cam = scene.corner_camera
     for pose in ((0.3, 2.5, 0.7), (-0.5, 4.0, 2.0)):
         want, _ = scene.project_corners(scene.ugv_pose(*pose))
         got, _, _ = corner_cam.project(*pose)

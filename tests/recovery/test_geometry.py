@@ -7,10 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from estimators.angles import wrap_angle
 from recovery.config import load_config
 from recovery.geometry import (
-    CameraModel,
     Scene,
+    camera_model,
     camera_pose_from_mount,
     euler_zxy_to_matrix,
     invert_transform,
@@ -23,7 +24,6 @@ from recovery.geometry import (
     ugv_corners,
     ugv_pose_in_world,
     world_from_initial_pose,
-    wrap_angle,
 )
 
 angles = st.floats(-math.pi, math.pi, allow_nan=False)
@@ -89,7 +89,7 @@ def test_camera_looks_back_and_down_at_the_frame():
 
 
 def test_project_unproject_round_trip_with_distortion():
-    cam = CameraModel.from_config(load_config().camera)
+    cam = camera_model(load_config().camera)
     rng = np.random.default_rng(2)
     pts = np.column_stack([rng.uniform(-2, 2, 50), rng.uniform(-1, 1, 50), rng.uniform(1, 10, 50)])
     px, front = cam.project(pts)
@@ -99,7 +99,7 @@ def test_project_unproject_round_trip_with_distortion():
 
 
 def test_points_behind_the_camera_get_no_pixels():
-    cam = CameraModel.from_config(load_config().camera)
+    cam = camera_model(load_config().camera)
     px, front = cam.project([[0.0, 0.0, -1.0], [0.0, 0.0, 2.0]])
     assert not front[0] and np.isnan(px[0]).all() and front[1]
     assert list(cam.in_image([[10, 10], [-1, 10], [639, 359], [640, 0]])) == [True, False, True,

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from recovery.config import load_config
-from recovery.geometry import Scene, wrap_angle
+from estimators.angles import wrap_angle
+from recovery.geometry import Scene
 from recovery.pose import PoseError, solve_epnp, solve_ground, solve_lm
 
 
