@@ -90,3 +90,41 @@ def test_cli_help_lists_every_subcommand():
     for name in ("demo", "detect", "eval", "render", "train", "export", "replay", "tune",
                  "sweep", "hil", "bench"):
         assert name in out
+
+
+# ---------------------------------------------------------------- one of each basic thing
+PACKAGES = ("recovery", "estimators", "guidance", "hil")
+
+
+def definitions(kind: type, name: str) -> list[str]:
+    """``path:line`` of every top-level or nested definition ``name`` of ``kind`` (ast.FunctionDef
+    or ast.ClassDef) in the packages."""
+    found = []
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+                if isinstance(node, kind) and node.name == name:
+                    found.append(f"{path.relative_to(ROOT)}:{node.lineno}")
+    return found
+
+
+def test_at_most_two_angle_wraps():
+    # estimators/angles.py for estimators and recovery; guidance keeps its own (it imports
+    # neither)
+    assert len(definitions(ast.FunctionDef, "wrap_angle")) <= 2, definitions(ast.FunctionDef,
+                                                                            "wrap_angle")
+
+
+@pytest.mark.parametrize("name", ["CameraModel", "TrackCommand", "GroundSolve"])
+def test_one_class_of_each(name):
+    assert len(definitions(ast.ClassDef, name)) == 1, definitions(ast.ClassDef, name)
+
+
+def test_one_class_projects_through_the_lens():
+    # cv2's projection is the reference of the tests only; the code projects with
+    # estimators.camera.CameraModel (analytic, with Jacobians)
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            text = path.read_text(encoding="utf-8")
+            assert "projectPoints(" not in text, f"{path} calls cv2's projectPoints"
+            assert "def distort_one" not in text or path.name == "camera.py", path
