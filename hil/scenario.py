@@ -240,12 +240,11 @@ class Scenario:
         from hil.ecu_faults import FaultInjector
         from hil.plant import CrawlerPlant, PlantParams
         from hil.render import SimulatedCamera, jitter_camera
+        from recovery import components
         from recovery.calibration import Calibration
-        from recovery.can.link import CommandLink
-        from recovery.can.protocol import Protocol, TrackMode
-        from recovery.can.rearm import RearmParams, RearmPolicy
+        from recovery.can.protocol import Protocol
         from recovery.offline.canlog import CanRecorder
-        from recovery.system import MODE_STOP, RecoverySystem
+        from recovery.system import RecoverySystem
 
         c, p = self.config, self.params
         rng = np.random.default_rng([p.seed, 0x5CE])
@@ -273,8 +272,8 @@ class Scenario:
         faults = None if p.can_faults is None else FaultInjector(p.can_faults)
         ecu = UgvEcu(ugv_bus, plant, EcuParams.from_config(c), protocol, step_plant=False,
                      faults=faults)
-        link = CommandLink.from_config(carrier_bus, c.can, c.limits)
-        self.rearm = RearmPolicy(link, RearmParams.from_config(c.can))
+        link = components.make_link(carrier_bus, c)
+        self.rearm = components.make_rearm(link, c)
         camera = None
         if p.perception == "rendered":
             camera = SimulatedCamera(true_scene, seed=p.seed, kind=p.kind)
@@ -287,8 +286,7 @@ class Scenario:
             system.set_calibration(Calibration(invert_transform(mount_scene.T_cam_world), 0.0, 0))
         self.system = system
         try:
-            result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng,
-                                MODE_STOP, TrackMode)
+            result = self._loop(system, plant, ecu, link, camera, true_scene, start, rng)
             result.rearms = [a.as_dict() for a in self.rearm.attempts]
             if system.calibration is not None:
                 result.calibration_error_cm = 100 * float(np.linalg.norm(
@@ -302,8 +300,8 @@ class Scenario:
             for bus in buses:
                 bus.shutdown()
 
-    def _loop(self, system, plant, ecu, link, camera, scene: Scene, start, rng, mode_stop,
-              track_mode) -> ScenarioResult:
+    def _loop(self, system, plant, ecu, link, camera, scene: Scene, start, rng
+              ) -> ScenarioResult:
         p = self.params
         frame_dt = 1.0 / p.camera_rate_hz
         steps_per_frame = max(1, int(round(frame_dt / p.physics_dt)))
@@ -315,7 +313,7 @@ class Scenario:
             pose = plant.pose
             step, image = self._perceive_and_step(system, plant, link, camera, scene, rng,
                                                   run.t, pose)
-            self._command(link, step, mode_stop, track_mode, run.t)
+            self._command(link, step, run.t)
             self._log_frame(run, step, image, pose)
             reason = self._stop_reason(step, plant, run)
             if reason is not None:
@@ -375,12 +373,12 @@ class Scenario:
         det = _synthetic_detection(rng, truth_px, in_view, self.params)
         return system.step_detection(det, t, link_ok=link_ok, ugv_fault=ugv_fault), None
 
-    def _command(self, link, step, mode_stop, track_mode, t: float) -> None:
+    def _command(self, link, step, t: float) -> None:
         """Send the step's command on the link and tick the re-arm policy with its mode."""
-        cmd = step.command
-        mode = track_mode.STOP if cmd.mode == mode_stop else track_mode.DRIVE
-        link.set_command(cmd.v_left, cmd.v_right, mode, stamp=t)
-        self.rearm.tick(mode, link.health(t))
+        from recovery.loop.commands import send_command, track_mode
+
+        send_command(link, step.command, stamp=t)
+        self.rearm.tick(track_mode(step.command), link.health(t))
 
     def _log_frame(self, run: _Run, step, image, pose) -> None:
         """The frame's log entry, its recording and the ``on_frame`` callback."""
@@ -493,7 +491,8 @@ class Scenario:
                 scene.ugv_pose(float(x), float(y), float(a))
                 for x, y, a in zip(path.x, path.y, path.yaw, strict=True)])
         rec.write("/command", t, {"v_left": step.command.v_left, "v_right": step.command.v_right,
-                                  "mode": step.command.mode, "status": step.command.status,
+                                  "mode": step.command.mode,
+                                  "status": step.command.reason or step.command.status,
                                   "state": step.state.value})
         transitions = self.system.supervisor.transitions
         done = getattr(self, "_transitions_recorded", 0)

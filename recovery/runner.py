@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from recovery.system import MODE_STOP, Command, RecoverySystem
+from guidance.controller import TrackCommand
+from recovery.system import RecoverySystem
 
 log = logging.getLogger(__name__)
 
@@ -56,7 +57,7 @@ class ThreadedRunner:
     """
 
     def __init__(self, system: RecoverySystem, grab: Callable[[], Frame | None],
-                 send: Callable[[Command], Any],
+                 send: Callable[[TrackCommand], Any],
                  link_status: Callable[[], tuple[bool, bool]] | None = None,
                  control_period: float = 0.05, camera_poll_s: float = 0.002,
                  clock: Callable[[], float] = time.monotonic, rearm: Any = None) -> None:
@@ -91,7 +92,7 @@ class ThreadedRunner:
             self._frame_ready.notify_all()
         for thread in self._threads:
             thread.join(timeout)
-        self.send(Command.stop(self.clock(), "runner stopped"))
+        self.send(TrackCommand.stop(self.clock(), "runner stopped"))
 
     def __enter__(self) -> ThreadedRunner:
         return self.start()
@@ -135,7 +136,7 @@ class ThreadedRunner:
 
     def _control(self) -> None:
         if self.rearm is not None:
-            from recovery.can.protocol import TrackMode  # python-can only with a policy
+            from recovery.loop.commands import track_mode  # python-can only with a policy
         next_t = self.clock()
         while not self._stop.is_set():
             link_ok, ugv_fault = self.link_status()
@@ -143,8 +144,7 @@ class ThreadedRunner:
             self.send(command)
             self.commands_sent += 1
             if self.rearm is not None:
-                self.rearm.tick(TrackMode.STOP if command.mode == MODE_STOP
-                                else TrackMode.DRIVE)
+                self.rearm.tick(track_mode(command))
             next_t += self.control_period
             delay = next_t - self.clock()
             if delay > 0:

@@ -1,0 +1,110 @@
+"""CALIBRATE: gated detections of the docked UGV averaged into the camera-to-world calibration.
+
+Before the first UGV track the UGV stands on the frame, and ``frames`` complete detections give
+the camera-to-world transform (the paper's definition, :mod:`recovery.calibration`). The
+configured mount says where the docked UGV's corners must appear
+(:func:`expected_docked_corners`): only detections whose four corners all lie within
+``gate_px`` of those pixels count, so a stray detection elsewhere never enters the calibration.
+Pixels are those of the camera's working size (``camera.width`` x ``camera.height``).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any
+
+import numpy as np
+
+from recovery.calibration import Calibration, calibrate
+
+log = logging.getLogger(__name__)
+
+
+def expected_docked_corners(scene: Any) -> np.ndarray:
+    """Pixels (4, 2) of k1..k4 of the UGV docked on the frame, seen from ``scene``'s camera."""
+    px, _ = scene.project_corners(np.eye(4))  # F^W is F^R of the docked UGV
+    return px
+
+
+class CalibrationStep:
+    """Collects the CALIBRATE frames and computes the calibration and its covariance.
+
+    Args:
+        frames: complete gated detections averaged (``[supervisor] calibration_frames``).
+        gate_px: each corner within this many px of where the mount puts it
+            (``[supervisor] calibration_gate_px``).
+        bias_px: the detector's systematic corner error (px, per coordinate) that averaging
+            does not remove; it enters the covariance (``[noise] calibration_bias_px``).
+    """
+
+    def __init__(self, frames: int, gate_px: float, bias_px: float) -> None:
+        if int(frames) < 1:
+            raise ValueError(f"calibration_frames must be >= 1, got {frames}")
+        if not gate_px > 0:
+            raise ValueError(f"calibration_gate_px must be > 0, got {gate_px}")
+        if not (math.isfinite(bias_px) and bias_px >= 0):
+            raise ValueError(f"calibration_bias_px must be finite and >= 0, got {bias_px}")
+        self.frames, self.gate_px, self.bias_px = int(frames), float(gate_px), float(bias_px)
+        self._collected: list[np.ndarray] = []
+        self._gate_warned = False
+
+    def offer(self, px: np.ndarray, visible: np.ndarray, scene: Any) -> np.ndarray | None:
+        """One detection's corners ``px`` (4, 2) with their ``visible`` mask; returns the
+        collected frames (n, 4, 2) once there are enough, else None."""
+        gap = np.linalg.norm(px - expected_docked_corners(scene), axis=1)
+        if visible.all() and bool(np.all(gap <= self.gate_px)):
+            self._collected.append(px)
+        elif visible.all() and not self._gate_warned:
+            self._gate_warned = True
+            log.warning("CALIBRATE: a complete detection lies %.0f px from where the configured "
+                        "[mount] puts the docked UGV (gate %.0f px); it is not used. Check the "
+                        "mount if calibration does not complete.", float(gap.max()), self.gate_px)
+        if len(self._collected) >= self.frames:
+            return np.stack(self._collected)
+        return None
+
+    @staticmethod
+    def calibrate(frames: np.ndarray, scene: Any) -> Calibration:
+        """The camera-to-world calibration from the collected frames (recovery.calibration)."""
+        return calibrate(frames, scene)
+
+    def covariance(self, frames: np.ndarray, calibrated_scene: Any) -> np.ndarray:
+        """6x6 covariance of the calibrated camera pose (recovery.calibration_cov), for the
+        scene of the calibrated camera."""
+        from recovery.calibration_cov import calibration_covariance
+
+        return calibration_covariance(frames, calibrated_scene, bias_px=self.bias_px)
+
+
+def check_covariance(cov: Any) -> np.ndarray | None:
+    """A saved calibration's 6x6 covariance as floats (None: unknown); ValueError otherwise."""
+    if cov is None:
+        return None
+    cov = np.asarray(cov, float)
+    if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
+        raise ValueError(f"calibration covariance must be a finite 6x6, got {cov.shape}")
+    return cov
+
+
+def log_calibration(calibration: Calibration) -> None:
+    log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames)",
+             np.round(calibration.T_world_cam[:3, 3], 3), calibration.reproj_px,
+             calibration.n_frames)
+
+
+def with_calibration_cov(estimate: Any, scene: Any, cov: np.ndarray | None) -> Any:
+    """The tracker's estimate with the calibration's uncertainty added to its (x, y, yaw)
+    covariance (:func:`recovery.calibration_cov.world_pose_covariance`): the trackers work in
+    the F^W the calibration defines, so their covariance leaves out how far that F^W may lie
+    from the real one. Unchanged when the calibration's 6x6 covariance ``cov`` is unknown."""
+    import dataclasses
+
+    from recovery.calibration_cov import world_pose_covariance
+
+    if cov is None:
+        return estimate
+    full = np.array(estimate.cov, float)
+    full[:3, :3] += world_pose_covariance(scene, cov, estimate.x, estimate.y, estimate.yaw)
+    full.setflags(write=False)
+    return dataclasses.replace(estimate, cov=full)

@@ -1,0 +1,74 @@
+"""Frame intake: a camera frame's stamp check, then its detection to CALIBRATE or the tracker.
+
+Per frame (under the system's lock): a bad stamp is a counted drop (:mod:`recovery.loop.clock`);
+an accepted one goes, with its detection's corners converted to the camera's working pixels,
+to the calibration step while there is no calibration, to the tracker afterwards
+(:mod:`recovery.loop.corners`). The intake also keeps the detection streak the supervisor
+sees: whether a detection was accepted since the last control tick (each is seen once, so a
+camera that stops loses the track) and how many frames in a row had one (a drop ends a run).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from recovery.loop.calibration_step import CalibrationStep
+from recovery.loop.clock import TOO_OLD, FrameClock
+from recovery.loop.corners import update_tracker
+
+
+class FrameIntake:
+    """Stamps, CALIBRATE frames and tracker updates of the camera frames (see the module
+    docstring); ``corner_sigma_px``: per-axis noise of a detected corner (px)."""
+
+    def __init__(self, clock: FrameClock, calibration: CalibrationStep,
+                 corner_sigma_px: float) -> None:
+        self.clock, self.calibration, self.corner_sigma_px = clock, calibration, corner_sigma_px
+        self.pending = False     # a detection accepted since the last control tick
+        self.consecutive = 0     # frames in a row with an accepted detection
+
+    def check(self, t: Any, future_ref: float | None) -> str | None:
+        """Why the frame stamp ``t`` is dropped (counted), or None to go on."""
+        bad = self.clock.stamp_fault(t, future_ref)
+        if bad is not None:
+            self._drop(bad)
+        return bad
+
+    def observe(self, detection: Any, t: Any, image_size: tuple[int, int] | None,
+                future_ref: float | None, scene: Any, tracker: Any
+                ) -> tuple[str, dict[str, float], np.ndarray | None]:
+        """One frame's detection (None: nothing seen) taken at ``t``; ``tracker`` None while
+        calibrating. Returns (measurement string, latencies in ms, the CALIBRATE frames
+        (n, 4, 2) once there are enough, else None)."""
+        from recovery.keypoints.posing import to_camera_pixels
+
+        bad = self.check(t, future_ref)
+        if bad is not None:
+            return bad, {}, None
+        t = self.clock.accept(t)
+        measurement, latency, accepted, frames = "none", {}, False, None
+        if detection is not None:
+            size = image_size or (scene.camera.width, scene.camera.height)
+            px = to_camera_pixels(detection.corners, size, scene)
+            if tracker is None:
+                measurement = "calibrating"
+                frames = self.calibration.offer(px, detection.visible_mask(), scene)
+            else:
+                measurement, latency, accepted = update_tracker(
+                    tracker, t, px, detection.visible_mask(), self.corner_sigma_px)
+        if measurement == TOO_OLD:
+            self._drop(TOO_OLD)
+        self.consecutive = self.consecutive + 1 if accepted else 0
+        self.pending = self.pending or accepted
+        return measurement, latency, frames
+
+    def take(self) -> tuple[bool, int]:
+        """For a control tick: (a detection accepted since the last tick, frames in a row)."""
+        detected, self.pending = self.pending, False
+        return detected, self.consecutive
+
+    def _drop(self, reason: str) -> None:
+        self.clock.drop(reason)
+        self.consecutive = 0

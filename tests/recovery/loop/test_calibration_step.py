@@ -1,0 +1,62 @@
+"""recovery.loop.calibration_step: gated CALIBRATE frames, the calibration and its covariance."""
+
+import numpy as np
+import pytest
+
+from recovery.calibration import Calibration
+from recovery.config import load_config
+from recovery.geometry import Scene
+from recovery.loop.calibration_step import (
+    CalibrationStep,
+    check_covariance,
+    expected_docked_corners,
+)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return Scene.from_config(load_config())
+
+
+ALL = np.ones(4, bool)
+
+
+def test_only_detections_near_the_docked_corners_count(scene):
+    step = CalibrationStep(frames=2, gate_px=10.0, bias_px=1.0)
+    px = expected_docked_corners(scene)
+    assert step.offer(px + 30.0, ALL, scene) is None          # outside the gate: not used
+    assert step.offer(px + 3.0, ~ALL, scene) is None          # incomplete: not used
+    assert step.offer(px + 3.0, ALL, scene) is None           # 1 of 2
+    frames = step.offer(px - 3.0, ALL, scene)
+    assert frames.shape == (2, 4, 2)
+
+
+def test_the_calibration_of_the_mounts_own_pixels_is_the_mount(scene):
+    step = CalibrationStep(frames=3, gate_px=40.0, bias_px=0.0)
+    px = expected_docked_corners(scene)
+    frames = None
+    for _ in range(3):
+        frames = step.offer(px, ALL, scene)
+    cal = step.calibrate(frames, scene)
+    assert isinstance(cal, Calibration) and cal.n_frames == 3
+    np.testing.assert_allclose(cal.T_world_cam, np.linalg.inv(scene.T_cam_world), atol=1e-6)
+    cov = step.covariance(frames, Scene.from_config(load_config(),
+                                                    T_world_cam=cal.T_world_cam))
+    assert cov.shape == (6, 6) and np.all(np.isfinite(cov))
+
+
+@pytest.mark.parametrize("kw", [dict(frames=0, gate_px=40.0, bias_px=1.0),
+                                dict(frames=1, gate_px=0.0, bias_px=1.0),
+                                dict(frames=1, gate_px=40.0, bias_px=-1.0)])
+def test_bad_settings_are_refused(kw):
+    with pytest.raises(ValueError):
+        CalibrationStep(**kw)
+
+
+def test_a_saved_covariance_must_be_a_finite_6x6():
+    assert check_covariance(None) is None
+    assert check_covariance(np.eye(6).tolist()).dtype == float
+    with pytest.raises(ValueError, match="finite 6x6"):
+        check_covariance(np.eye(3))
+    with pytest.raises(ValueError, match="finite 6x6"):
+        check_covariance(np.full((6, 6), np.nan))
