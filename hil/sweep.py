@@ -148,8 +148,8 @@ def run_one(index: int, params: ScenarioParams, config_path: str | None = None
         detector = None
         if params.perception == "rendered":
             if not _DETECTOR:
-                from recovery.keypoints.detector import KeypointDetector
-                _DETECTOR.append(KeypointDetector.from_config(config.detector))
+                from recovery.components import make_detector
+                _DETECTOR.append(make_detector(config))
             detector = _DETECTOR[0]
         result = Scenario(config, params, detector=detector).run()
     except Exception as exc:  # a crash is a failed run with its reason, not a lost sweep

@@ -138,38 +138,25 @@ def _run_controller(make, starts, plants, frame, limits, period, t_max, seed):
 
 
 def run(args: argparse.Namespace) -> dict:
-    from guidance.factory import make_controller
-    from guidance.frame import FrameGeometry
-    from guidance.kinematics import TrackLimits, TrackParams
+    from recovery.components import frame_geometry, make_controller, track_model
     from recovery.config import load_config
 
     if args.n < 1:
         raise SystemExit("bench guidance: --n must be >= 1")
     cfg = load_config()
-    lim_cfg, g_cfg, sup = cfg.limits, cfg.guidance, cfg.supervisor
-    frame = FrameGeometry(frame_length=cfg.frame.length, frame_width=cfg.frame.width,
-                          ugv_length=cfg.ugv.length, ugv_width=cfg.ugv.width,
-                          staging_distance=g_cfg.staging_distance, entry=g_cfg.entry)
-    track = TrackParams(gauge=lim_cfg.track_gauge)
-    limits = TrackLimits(speed_max=lim_cfg.track_speed_max, accel_max=lim_cfg.track_accel_max)
-    horizon = args.horizon or g_cfg.horizon_steps
-    dt = args.dt or g_cfg.dt
+    frame = frame_geometry(cfg)
+    track, limits = track_model(cfg)
+    horizon = args.horizon or cfg.guidance.horizon_steps
+    dt = args.dt or cfg.guidance.dt
     deadline = args.deadline_ms / 1e3 if args.deadline_ms > 0 else None
-    common = dict(frame_length=cfg.frame.length, frame_width=cfg.frame.width,
-                  ugv_length=cfg.ugv.length, ugv_width=cfg.ugv.width,
-                  track_speed_max=lim_cfg.track_speed_max, track_accel_max=lim_cfg.track_accel_max,
-                  approach_speed=lim_cfg.approach_speed, track_gauge=lim_cfg.track_gauge,
-                  entry=g_cfg.entry, staging_distance=g_cfg.staging_distance,
-                  max_solver_failures=g_cfg.max_solver_failures, period=args.period,
-                  delay=args.delay, lateral_tol=sup.docked_lateral_tol,
-                  yaw_tol=math.radians(sup.docked_yaw_tol_deg), measurement_blend=args.blend)
+    common = dict(period=args.period, delay=args.delay, measurement_blend=args.blend)
 
     def make_mpc(solver: str):
-        return lambda: make_controller("mpc", horizon_steps=horizon, dt=dt, solver=solver,
+        return lambda: make_controller(cfg, "mpc", horizon_steps=horizon, dt=dt, solver=solver,
                                        deadline_s=deadline, jit=args.jit, **common)
 
     def make_baseline():
-        return make_controller("baseline", **common)
+        return make_controller(cfg, "baseline", **common)
 
     starts = _starts(args.n, args.seed, frame)
     plants = _plants(args.n, args.seed, track, args.slip, args.delay, args.pos_noise,

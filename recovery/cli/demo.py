@@ -92,13 +92,8 @@ def run(args: argparse.Namespace) -> int:
         video.release()
     summary = result.summary()
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    from guidance.frame import FrameGeometry
-    g = config.guidance
-    plot_top_down(result, FrameGeometry(frame_length=config.frame.length,
-                                        frame_width=config.frame.width,
-                                        ugv_length=config.ugv.length, ugv_width=config.ugv.width,
-                                        staging_distance=g.staging_distance, entry=g.entry),
-                  out / "topdown.png")
+    from recovery.components import frame_geometry
+    plot_top_down(result, frame_geometry(config), out / "topdown.png")
     status = "DOCKED" if summary["docked"] else f"NOT DOCKED ({summary['reason']})"
     print(f"{status}: lateral {summary['lateral_err_cm']:+.2f} cm, yaw "
           f"{summary['yaw_err_deg']:+.2f} deg, {summary['time_s']:.1f} s, detection rate "

@@ -66,9 +66,9 @@ def run(args: argparse.Namespace) -> int:
     except (ConfigError, ValueError) as exc:
         return fail(str(exc))
     if args.perception == "rendered":
-        from recovery.keypoints.detector import KeypointDetector
+        from recovery.components import make_detector
         try:  # the detector must load before any run needs it
-            KeypointDetector.from_config(load_config(args.config).detector)
+            make_detector(load_config(args.config))
         except Exception as exc:
             return fail(f"--perception rendered: cannot load the detector: {exc}")
     if not getattr(args, "verbose", False):  # one line per run, not the system's own log
