@@ -45,7 +45,7 @@ CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle", "keypoints": lis
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
 #: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
-RENDERER_VERSION = 11
+RENDERER_VERSION = 12
 
 
 class DatasetError(ValueError):
@@ -180,8 +180,11 @@ def sample_domain_inputs(scene: Scene, sample: FrameSample, seed: int, filt: Dom
         camera, Twc = dom.camera, dom.T_world_cam
         ugvs = []
         for _ in sample.ugvs:
-            placed = place_in_view(rng, scene, camera, Twc, need=1 if sample.kind == "edge"
-                                   else 3)
+            edge = sample.kind == "edge"
+            placed = place_in_view(rng, scene, camera, Twc, need=1 if edge else dom.need,
+                                   distance_m=dom.distance_m, margin=0.0 if edge else dom.margin,
+                                   elevation_deg=None if edge else dom.elevation_deg,
+                                   tries=40 if dom.elevation_deg is None else 120)
             if placed is not None:
                 x, y, yaw = placed
                 speed = rng.uniform(0.0, 0.6) if rng.random() < 0.5 else 0.0
@@ -189,11 +192,13 @@ def sample_domain_inputs(scene: Scene, sample: FrameSample, seed: int, filt: Dom
     height = float(Twc[2, 3] - ground_z(scene.ugv, scene.frame))
     spec = random_scene(rng, [(u.x, u.y) for u in ugvs],
                         camera_xy=(float(Twc[0, 3]), float(Twc[1, 3])),
-                        kind=dom.ground, occlude=sample.occluded and bool(ugvs),
+                        kind=dom.ground, occlude=sample.occluded and bool(ugvs) and dom.occluders,
                         negative=not ugvs, seed=int(rng.integers(0, 2**31 - 1)),
                         camera_height=height)
     backdrop = BACKDROP_PHOTOS[int(rng.integers(len(BACKDROP_PHOTOS)))] \
         if rng.random() < BACKDROP_SHARE else ""
+    if not dom.backdrops:
+        backdrop = ""
     spec = dataclasses.replace(spec, liveries=liveries_for(rng, dom.appearance, len(ugvs)),
                                backdrop=backdrop, backdrop_seed=int(rng.integers(0, 2**31 - 1)),
                                show_frame=spec.show_frame if dom.camera is None

@@ -26,7 +26,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
-from hil.render.mesh import Part, box, extrude_x, quad
+from hil.render.mesh import Face, Part, box, extrude_x, quad
 from hil.render.noise import periodic_noise
 
 #: Livery base colours (BGR): olive, dark green, sand, black, grey, safety orange, navy, white.
@@ -188,6 +188,44 @@ def _track_texture(profile: np.ndarray) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def _paper_track_texture(profile: np.ndarray, grey: float) -> np.ndarray:
+    """The real UGV's track side: black rubber band with tread lugs, light road wheels in
+    pairs along the bottom, a toothed drive sprocket and an idler at the ends."""
+    ymin, zmin = profile.min(axis=0)
+    ymax, zmax = profile.max(axis=0)
+    w, h = int((ymax - ymin) * PX_PER_M), int((zmax - zmin) * PX_PER_M)
+    img = np.full((h, w, 3), 24, np.float32)
+    to_px = lambda y, z: (int(round((y - ymin) * PX_PER_M)), int(round((zmax - z) * PX_PER_M)))  # noqa: E731
+    poly = np.array([to_px(y, z) for y, z in profile], np.int32)
+    cv2.polylines(img, [poly], True, (14, 14, 15), 14, cv2.LINE_AA)
+    for i in range(len(poly)):   # tread lugs
+        p, q = poly[i].astype(float), poly[(i + 1) % len(poly)].astype(float)
+        n = int(np.linalg.norm(q - p) / 9)
+        for t in np.linspace(0, 1, max(n, 1), endpoint=False):
+            c = p + (q - p) * t
+            cv2.circle(img, (int(c[0]), int(c[1])), 2, (48, 48, 50), -1, cv2.LINE_AA)
+    g = float(grey)
+    r = int(0.027 * PX_PER_M)
+    zc = zmin + 0.032
+    centres = np.linspace(ymin + 0.13, ymax - 0.13, 4)
+    for yb in centres:                  # bogies: two wheels each
+        for dy in (-0.031, 0.031):
+            c = to_px(yb + dy, zc)
+            cv2.circle(img, c, r, (g, g, g * 1.02), -1, cv2.LINE_AA)
+            cv2.circle(img, c, r, (g * 0.45,) * 3, 2, cv2.LINE_AA)
+            cv2.circle(img, c, r // 3, (g * 0.6,) * 3, -1, cv2.LINE_AA)
+    for yw, rr, teeth in ((ymin + 0.05, 0.04, 12), (ymax - 0.05, 0.036, 0)):
+        c = to_px(yw, zmin + 0.07)
+        rp = int(rr * PX_PER_M)
+        cv2.circle(img, c, rp, (g * 0.5,) * 3, -1, cv2.LINE_AA)
+        for k in range(teeth):
+            a = 2 * np.pi * k / teeth
+            e = (int(c[0] + (rp + 3) * np.cos(a)), int(c[1] + (rp + 3) * np.sin(a)))
+            cv2.line(img, c, e, (g * 0.35,) * 3, 3, cv2.LINE_AA)
+        cv2.circle(img, c, rp // 2, (g * 0.75,) * 3, -1, cv2.LINE_AA)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
 def _diagonal_tape(img: np.ndarray, x0: int, y0: int, x1: int, y1: int, period: int,
                    colours: tuple[tuple[float, float, float], tuple[float, float, float]],
                    angle_sign: int) -> None:
@@ -302,6 +340,159 @@ def _family_side_texture(rng: np.random.Generator, family: str, colour, length: 
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+@dataclass(frozen=True)
+class PaperLayout:
+    """Where things sit on the top plate of one "paper" UGV (the authors' real crawler, from
+    the UGVKP frames), metres in F^R (x starboard, y forward).
+
+    Red-and-white reflective tape in blocks along both long edges (each side its own stretch,
+    rarely the full length), two large white target discs side by side a little behind the
+    middle (they overlap the tape's inner edge), a black sensor with a dark red top between
+    them, a dark screen panel at the front (port of the centre), a red stop button and a row of
+    small black knobs behind the discs, and a thin top plate with a chamfered edge over a black
+    hull on two black tracks with light road wheels.
+    """
+
+    tape_w: float
+    tape_block: float
+    tape_slant: float                                  # block edge offset across the tape, m
+    tape_span: tuple[tuple[float, float], tuple[float, float]]   # (y0, y1) port, starboard
+    tape_red_first: tuple[bool, bool]
+    disc_r: float
+    disc_x: float
+    disc_y: float
+    sensor: tuple[float, float, float, float]          # x, y, half size, height
+    sensor_top: tuple[float, float]                    # half size, height
+    panel: tuple[float, float, float, float]           # x, y, half width, half depth
+    button: tuple[float, float, float]                 # x, y, half size
+    knobs: tuple[tuple[float, float, float, float], ...]   # x, y, half size, height
+    bevel: float
+    deck_h: float
+    track_w: float
+    wheel_grey: float
+
+
+@lru_cache(maxsize=64)
+def paper_layout(index: int, W: float = 0.48, L: float = 0.72) -> PaperLayout:
+    """The deterministic top-plate layout of "paper" livery ``index``."""
+    rng = np.random.default_rng([int(index), 0x9A9E])
+    tape_w = float(rng.uniform(0.05, 0.07))
+    spans = []
+    for _ in range(2):
+        if rng.random() < 0.2:
+            spans.append((-L / 2, L / 2))
+        else:
+            spans.append((float(-L / 2 + rng.uniform(0.0, 0.14)),
+                          float(L / 2 - rng.uniform(0.0, 0.2))))
+    disc_r = float(rng.uniform(0.082, 0.095))
+    disc_x = float(W / 2 - tape_w - disc_r + rng.uniform(0.005, 0.03))
+    disc_y = float(rng.uniform(-0.07, 0.03))
+    s_half = float(rng.uniform(0.025, 0.036))
+    sensor = (float(rng.uniform(-0.02, 0.02)), float(disc_y + rng.uniform(0.0, 0.05)), s_half,
+              float(rng.uniform(0.03, 0.05)))
+    sensor_top = (float(s_half * rng.uniform(0.6, 0.85)), float(rng.uniform(0.015, 0.035)))
+    panel = (float(rng.uniform(-0.08, 0.0)), float(L / 2 - rng.uniform(0.075, 0.11)),
+             float(rng.uniform(0.06, 0.085)), float(rng.uniform(0.035, 0.05)))
+    button = (float(rng.uniform(-0.12, 0.02)), float(-L / 2 + rng.uniform(0.04, 0.08)),
+              float(rng.uniform(0.012, 0.018)))
+    knobs = []
+    ky = disc_y - disc_r - rng.uniform(0.0, 0.04)
+    for kx in np.linspace(-0.1, 0.1, int(rng.integers(2, 5))):
+        knobs.append((float(kx + rng.uniform(-0.015, 0.015)), float(ky + rng.uniform(-0.01, 0.01)),
+                      float(rng.uniform(0.008, 0.015)), float(rng.uniform(0.008, 0.02))))
+    return PaperLayout(
+        tape_w=tape_w, tape_block=float(rng.uniform(0.085, 0.12)),
+        tape_slant=float(rng.uniform(-0.03, 0.03)), tape_span=(spans[0], spans[1]),
+        tape_red_first=(bool(rng.random() < 0.5), bool(rng.random() < 0.5)),
+        disc_r=disc_r, disc_x=disc_x, disc_y=disc_y, sensor=sensor, sensor_top=sensor_top,
+        panel=panel, button=button, knobs=tuple(knobs), bevel=float(rng.uniform(0.008, 0.016)),
+        deck_h=float(rng.uniform(0.07, 0.09)), track_w=float(rng.uniform(0.07, 0.09)),
+        wheel_grey=float(rng.uniform(120, 190)))
+
+
+def _block_tape(img: np.ndarray, c0: int, c1: int, r0: int, r1: int, block: int, slant: int,
+                colours, red_first: bool) -> None:
+    """Reflective tape on texture columns [c0, c1) and rows [r0, r1): blocks of ``block`` px
+    along the rows, their edges slanted by ``slant`` px across the tape."""
+    if c1 <= c0 or r1 <= r0:
+        return
+    rr, cc = np.mgrid[r0:r1, c0:c1].astype(np.float32)
+    t = rr - r0 + slant * (cc - c0) / max(c1 - c0, 1)
+    first = ((t // max(block, 1)) % 2 == 0)
+    if not red_first:
+        first = ~first
+    roi = img[r0:r1, c0:c1]
+    roi[first] = colours[0]
+    roi[~first] = colours[1]
+
+
+def _paper_disc(img: np.ndarray, c: tuple[int, int], r: int, rng: np.random.Generator) -> None:
+    """The real UGV's target disc: white, a thin grey ring near the rim, grey laurel arcs and
+    a small blue-and-red emblem in the middle."""
+    white = tuple(float(v) for v in rng.uniform(225, 252) * np.ones(3) + rng.normal(0, 3, 3))
+    cv2.circle(img, c, r, white, -1, cv2.LINE_AA)
+    grey = tuple(float(v) * 0.82 for v in white)
+    cv2.circle(img, c, int(r * 0.88), grey, max(r // 20, 1), cv2.LINE_AA)
+    for side in (-1, 1):   # laurel arcs
+        cv2.ellipse(img, c, (int(r * 0.55), int(r * 0.55)), 90 - side * 90, -55, 55,
+                    tuple(float(v) * 0.85 for v in white), max(r // 12, 1), cv2.LINE_AA)
+    cv2.ellipse(img, c, (int(r * 0.3), int(r * 0.22)), 0, 0, 360, (170.0, 110.0, 60.0), -1,
+                cv2.LINE_AA)
+    cv2.ellipse(img, c, (int(r * 0.3), int(r * 0.08)), 0, 0, 360, (60.0, 50.0, 190.0), -1,
+                cv2.LINE_AA)
+
+
+def _paper_top_texture(rng: np.random.Generator, lay: PaperLayout, colour, W: float, L: float
+                       ) -> np.ndarray:
+    """Top plate of the paper family (texture x = UGV x, up = front)."""
+    w, h = int(W * PX_PER_M), int(L * PX_PER_M)
+    img = _paint(rng, w, h, colour)
+
+    def row(yr: float) -> int:
+        return int(round((L / 2 - yr) * PX_PER_M))
+
+    def col(xr: float) -> int:
+        return int(round((xr + W / 2) * PX_PER_M))
+
+    lighter = tuple(min(255.0, float(c) * 1.35 + 6) for c in colour)
+    darker = tuple(float(c) * 0.55 for c in colour)
+    # Raised rear panel outline and the hinge line behind the discs.
+    ry = lay.disc_y - lay.disc_r - 0.012
+    cv2.rectangle(img, (col(-0.14), row(ry)), (col(0.1), row(-L / 2 + 0.025)), lighter, 1,
+                  cv2.LINE_AA)
+    cv2.line(img, (col(-W / 2 + lay.tape_w + 0.01), row(ry)),
+             (col(W / 2 - lay.tape_w - 0.01), row(ry)), darker, 2, cv2.LINE_AA)
+    # Front screen panel: dark glass in a lighter frame.
+    px, py, phw, phd = lay.panel
+    cv2.rectangle(img, (col(px - phw), row(py + phd)), (col(px + phw), row(py - phd)), lighter,
+                  -1, cv2.LINE_AA)
+    m = 0.012
+    cv2.rectangle(img, (col(px - phw + m), row(py + phd - m)), (col(px + phw - m), row(py - phd + m)),
+                  (22.0, 24.0, 24.0), -1, cv2.LINE_AA)
+    # Tape along both long edges.
+    red = (float(rng.uniform(30, 60)), float(rng.uniform(30, 60)), float(rng.uniform(185, 235)))
+    white = tuple(float(v) for v in rng.uniform(215, 245) * np.ones(3) + rng.normal(0, 4, 3))
+    tw = int(round(lay.tape_w * PX_PER_M))
+    blk = int(round(lay.tape_block * PX_PER_M))
+    sl = int(round(lay.tape_slant * PX_PER_M))
+    for (y0, y1), red_first, c0 in zip(lay.tape_span, lay.tape_red_first, (0, w - tw),
+                                       strict=True):
+        _block_tape(img, c0, c0 + tw, row(y1), row(y0), blk, sl if c0 == 0 else -sl,
+                    (red, white), red_first)
+    # The two discs, over the tape's inner edge.
+    r = int(round(lay.disc_r * PX_PER_M))
+    for xs in (-lay.disc_x, lay.disc_x):
+        _paper_disc(img, (col(xs), row(lay.disc_y)), r, rng)
+    if rng.random() < 0.5:   # dust
+        dust = np.clip(periodic_noise(rng, (h, w), 2.0) - 0.6, 0, None)[..., None]
+        img = img * (1 - 0.4 * dust) + np.array([120, 135, 150], np.float32) * 0.4 * dust
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+#: Top plate colours (BGR) of the paper's UGV: dark olive grey, dark grey, grey-green.
+PAPER_PLATE = ((52, 60, 55), (46, 50, 50), (58, 66, 62), (40, 46, 43), (62, 64, 64))
+
+
 #: Body colours (BGR) of the paper's UGV: black, dark grey, dark olive grey.
 PAPER_BODY = ((28, 28, 30), (42, 44, 46), (52, 60, 58), (36, 44, 40), (60, 62, 64))
 #: Saturated body colours (BGR) of the "bright" family: yellow, red, blue, orange, lime.
@@ -326,6 +517,19 @@ def livery(index: int, W: float = 0.48, L: float = 0.72, deck_h: float = 0.085) 
     colour cycles through LIVERY_COLOURS)."""
     rng = np.random.default_rng([int(index), 0x06A7])
     family = family_of(index)
+    if family == "paper":
+        base = np.asarray(PAPER_PLATE[int(rng.integers(len(PAPER_PLATE)))], float)
+        colour = tuple(float(c) for c in np.clip(base * rng.uniform(0.95, 1.45)
+                                                + rng.normal(0, 3, 3), 10, 255))
+        black = tuple(float(v) for v in rng.uniform(22, 34) * np.ones(3))
+        tex = {"top": _paper_top_texture(rng, paper_layout(index, W, L), colour, W, L),
+               "front": np.clip(_paint(rng, int(W * PX_PER_M), int(deck_h * PX_PER_M), black),
+                                0, 255).astype(np.uint8),
+               "rear": np.clip(_paint(rng, int(W * PX_PER_M), int(deck_h * PX_PER_M), black),
+                               0, 255).astype(np.uint8),
+               "side": np.clip(_paint(rng, int(L * PX_PER_M), int(deck_h * PX_PER_M), black),
+                               0, 255).astype(np.uint8)}
+        return Livery(index=int(index), body=colour, textures=tex)
     if family != "classic":
         colour = _family_colour(rng, family)
         tex = {"top": _family_top_texture(rng, family, colour, W, L),
@@ -364,6 +568,8 @@ class CrawlerShape:
     antenna_len: float          # 0: no antenna
     hatch: bool = True
     mast: bool = True
+    #: the sensor head at the front (the paper family has its sensor among the payloads)
+    head: bool = True
     #: small boxes on the top: (x0, x1, y0, y1, height) m in F^R and a BGR colour
     payloads: tuple[tuple[tuple[float, ...], tuple[float, float, float]], ...] = ()
 
@@ -388,10 +594,31 @@ def _payloads(rng: np.random.Generator, family: str, W: float = 0.48, L: float =
     return tuple(out)
 
 
+def _paper_payloads(lay: PaperLayout):
+    """The paper UGV's small things on the top: the black sensor with its dark red top, the red
+    stop button and the knobs ((x0, x1, y0, y1, height[, base above the top]), BGR)."""
+    x, y, a, hgt = lay.sensor
+    b, htop = lay.sensor_top
+    out = [((x - a, x + a, y - a, y + a, hgt), (24.0, 24.0, 26.0)),
+           ((x - b, x + b, y - b, y + b, htop, hgt), (45.0, 48.0, 120.0))]
+    bx, by, bh = lay.button
+    out.append(((bx - bh, bx + bh, by - bh, by + bh, 0.018), (35.0, 35.0, 205.0)))
+    for kx, ky, kh, kz in lay.knobs:
+        out.append(((kx - kh, kx + kh, ky - kh, ky + kh, kz), (22.0, 22.0, 24.0)))
+    return tuple(out)
+
+
 @lru_cache(maxsize=64)
 def crawler_shape(livery_index: int) -> CrawlerShape:
     """Deterministic shape variant of livery ``livery_index``; index 0 is the nominal shape."""
     family = family_of(livery_index)
+    if family == "paper":
+        lay = paper_layout(livery_index)
+        return CrawlerShape(
+            deck_h=lay.deck_h, track_w=lay.track_w, head_half_w=0.0, head_depth=0.0, head_h=0.0,
+            head_dx=0.0, hatch_half_w=0.0, hatch_len=0.0, handle=False, mast_side=1, mast_h=0.0,
+            beacon=False, antenna_side=1, antenna_len=0.0, hatch=False, mast=False, head=False,
+            payloads=_paper_payloads(lay))
     if family != "classic":
         rng = np.random.default_rng([int(livery_index), 0x5A9F])
         side = 1 if rng.random() < 0.5 else -1
@@ -435,23 +662,31 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     white = (255.0, 255.0, 255.0)
     parts: list[Part] = []
     tw = sh.track_w
+    paper = family_of(livery_index) == "paper"
     # Lower hull between the tracks (only its ends show).
     hull = box(-W / 2 + tw + 0.006, W / 2 - tw - 0.006, -L / 2 + 0.04, L / 2 - 0.04,
-               -h2 + 0.045, deck_bottom, (40, 42, 44), skip=("top", "left", "right"), tag="hull")
+               -h2 + 0.045, deck_bottom, (26, 26, 28) if paper else (40, 42, 44),
+               skip=("top", "left", "right"), tag="hull")
     parts.append(Part(tuple(hull), "hull", layer=0))
     # Tracks.
     prof = track_profile(L, H, deck_bottom)
-    ttex = _track_texture(prof)
+    ttex = _paper_track_texture(prof, paper_layout(livery_index).wheel_grey) if paper \
+        else _track_texture(prof)
     for sign in (-1, 1):
         x_in, x_out = W / 2 - 0.004 - tw, W / 2 - 0.004
         x0, x1 = (x_in, x_out) if sign > 0 else (-x_out, -x_in)
-        faces = extrude_x(prof, x0, x1, (36, 36, 38), side_color=white, side_texture=ttex,
+        faces = extrude_x(prof, x0, x1, (22, 22, 24) if paper else (36, 36, 38),
+                          side_color=white, side_texture=ttex,
                           texture_side="+x" if sign > 0 else "-x", tag=f"track{sign:+d}")
         inner = ".side-x" if sign > 0 else ".side+x"
         faces = [f for f in faces if not f.tag.endswith(inner)]
         parts.append(Part(tuple(faces), f"track{sign:+d}", layer=1))
     # Deck with textured faces, and coplanar decals (lamps) after their host face.
     t = lv.textures
+    if paper:
+        parts.append(Part(tuple(bevelled_deck(W, L, deck_bottom, h2, paper_layout(livery_index).bevel,
+                                              t)), "deck", layer=2))
+        return _top_details(parts, sh, W, L, h2, lv, lights_on)
     deck = box(-W / 2, W / 2, -L / 2, L / 2, deck_bottom, h2, white, skip=("bottom",),
                textures={"top": t["top"], "front": t["front"], "rear": t["rear"],
                          "right": t["side"], "left": t["side"]}, tag="deck")
@@ -466,6 +701,41 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
         deck.append(quad([a, -L / 2 - eps, zl0], [b, -L / 2 - eps, zl0], [b, -L / 2 - eps, zl1],
                          [a, -L / 2 - eps, zl1], tail, emissive=lights_on, tag="taillight"))
     parts.append(Part(tuple(deck), "deck", layer=2))
+    return _top_details(parts, sh, W, L, h2, lv, lights_on)
+
+
+def bevelled_deck(W: float, L: float, z0: float, z1: float, bevel: float,
+                  textures: dict[str, np.ndarray]) -> list:
+    """A deck whose top face spans exactly [-W/2, W/2] x [-L/2, L/2] at z1 (its corners are the
+    keypoints) and whose edges are chamfered: four sloped faces go ``bevel`` out and down to
+    vertical sides that reach z0. Faces tagged "deck.top", "deck.bevel_*", "deck.<side>"."""
+    b = float(bevel)
+    zb = z1 - b
+    x0, x1, y0, y1 = -W / 2, W / 2, -L / 2, L / 2
+    X0, X1, Y0, Y1 = x0 - b, x1 + b, y0 - b, y1 + b
+    white = (255.0, 255.0, 255.0)
+    top = textures["top"]
+    faces = [Face(np.array([[x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], float),
+                  white, texture=top,
+                  tex_quad=np.array([[x0, y1, z1], [x1, y1, z1], [x1, y0, z1], [x0, y0, z1]],
+                                    float), tag="deck.top")]
+    edge = (16.0, 16.0, 18.0)
+    faces += [
+        quad([x1, y1, z1], [x0, y1, z1], [X0, Y1, zb], [X1, Y1, zb], edge, tag="deck.bevel_front"),
+        quad([x0, y0, z1], [x1, y0, z1], [X1, Y0, zb], [X0, Y0, zb], edge, tag="deck.bevel_rear"),
+        quad([x1, y0, z1], [x1, y1, z1], [X1, Y1, zb], [X1, Y0, zb], edge, tag="deck.bevel_right"),
+        quad([x0, y1, z1], [x0, y0, z1], [X0, Y0, zb], [X0, Y1, zb], edge, tag="deck.bevel_left"),
+    ]
+    faces += [f for f in box(X0, X1, Y0, Y1, z0, zb, white, skip=("top", "bottom"),
+                             textures={"front": textures["front"], "rear": textures["rear"],
+                                       "right": textures["side"], "left": textures["side"]},
+                             tag="deck")]
+    return faces
+
+
+def _top_details(parts: list, sh: CrawlerShape, W: float, L: float, h2: float, lv: Livery,
+                 lights_on: bool) -> tuple[Part, ...]:
+    white = (255.0, 255.0, 255.0)
     dark = (48, 50, 52)
     body = lv.body
     # Rear hatch (flat, lies on the deck: drawn before the tall details).
@@ -474,20 +744,23 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
         hatch = box(-hw, hw, -L / 2 + 0.05, -L / 2 + 0.05 + hl, h2, h2 + 0.012,
                     tuple(float(c) * 0.85 for c in body), skip=("bottom",), tag="hatch")
         parts.append(Part(tuple(hatch), "hatch", layer=3))
-    for (x0, x1, y0, y1, hgt), colour in sh.payloads:
-        payload = box(x0, x1, y0, y1, h2, h2 + hgt, colour, skip=("bottom",), tag="payload")
-        parts.append(Part(tuple(payload), "payload", layer=4))
+    for dims, colour in sh.payloads:
+        x0, x1, y0, y1, hgt = dims[:5]
+        base = h2 + (dims[5] if len(dims) > 5 else 0.0)
+        payload = box(x0, x1, y0, y1, base, base + hgt, colour, skip=("bottom",), tag="payload")
+        parts.append(Part(tuple(payload), "payload", layer=4 if len(dims) <= 5 else 5))
     # Details on top, sorted by distance at draw time.
     lens_tex = np.full((40, 90, 3), 45, np.uint8)
     cv2.circle(lens_tex, (45, 20), 14, (15, 15, 15), -1, cv2.LINE_AA)
     cv2.circle(lens_tex, (45, 20), 14, (120, 120, 120), 2, cv2.LINE_AA)
     cv2.circle(lens_tex, (40, 15), 3, (210, 210, 210), -1, cv2.LINE_AA)
     cv2.circle(lens_tex, (75, 20), 4, (40, 200, 40) if lights_on else (30, 60, 30), -1)
-    dx = sh.head_dx
-    sensor = box(dx - sh.head_half_w, dx + sh.head_half_w, L / 2 - 0.03 - sh.head_depth,
-                 L / 2 - 0.03, h2, h2 + sh.head_h, dark, textures={"front": lens_tex},
-                 colors={"front": white}, skip=("bottom",), tag="sensor")
-    parts.append(Part(tuple(sensor), "sensor", layer=4))
+    if sh.head:
+        dx = sh.head_dx
+        sensor = box(dx - sh.head_half_w, dx + sh.head_half_w, L / 2 - 0.03 - sh.head_depth,
+                     L / 2 - 0.03, h2, h2 + sh.head_h, dark, textures={"front": lens_tex},
+                     colors={"front": white}, skip=("bottom",), tag="sensor")
+        parts.append(Part(tuple(sensor), "sensor", layer=4))
     if sh.handle:
         yh = -L / 2 + 0.05 + hl * 0.5
         for xp in (-0.065, 0.065):

@@ -17,6 +17,7 @@ pure function of (seed, frame index). World frame F^W, metres, radians, pixels.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -69,6 +70,18 @@ PROTOCOL_HOLD_OUT = {"appearance": ("bright",), "ground": ("mud",), "mount": ("l
 BACKDROP_SHARE = 0.6
 #: UGV centre distance from the camera (m) for free mounts.
 DISTANCE_M = (0.7, 9.0)
+#: The "paper" appearance (the authors' real UGV) is seen as in their UGVKP photographs: mostly
+#: from a hand-held camera, the whole UGV in view 1.8-6 m away, a 70-110 deg lens.
+PAPER_MOUNT_WEIGHTS = {"carrier": 0.15, "handheld": 0.7, "low": 0.05, "high": 0.1}
+PAPER_DISTANCE_M = (1.8, 6.0)
+#: ... seen from 18-50 deg above (the elevation of the UGV centre from the camera; the UGVKP
+#: frames are near 30 deg)
+PAPER_ELEVATION_DEG = (18.0, 50.0)
+PAPER_HFOV_DEG = (70.0, 110.0)
+#: ... with every corner at least this share of the image size inside the image.
+PAPER_MARGIN = 0.03
+#: ... without the occluded samples' blocking object and the photographic backdrops (the
+#: UGVKP frames show neither).
 
 
 class DomainError(ValueError):
@@ -123,9 +136,13 @@ def parse_domain_list(text: str, option: str) -> dict[str, tuple[str, ...]]:
     return {k: tuple(v) for k, v in out.items()}
 
 
-def _choose(rng: np.random.Generator, axis: str, filt: DomainFilter) -> str:
+def _choose(rng: np.random.Generator, axis: str, filt: DomainFilter,
+            weights: dict[str, float] | None = None) -> str:
     values = filt.allowed(axis)
-    w = np.array([WEIGHTS[axis][v] for v in values], float)
+    table = weights or WEIGHTS[axis]
+    w = np.array([table[v] for v in values], float)
+    if not w.sum() > 0:
+        w = np.array([WEIGHTS[axis][v] for v in values], float)
     return str(values[int(rng.choice(len(values), p=w / w.sum()))])
 
 
@@ -138,6 +155,16 @@ class Domain:
     mount: str
     camera: CameraModel | None = None
     T_world_cam: np.ndarray | None = None
+    #: how a free mount places the UGVs (:func:`place_in_view`): corners needed in view,
+    #: distance range (m), margin (share of the image size)
+    need: int = 3
+    distance_m: tuple[float, float] = DISTANCE_M
+    margin: float = 0.0
+    elevation_deg: tuple[float, float] | None = None
+    #: an object between the camera and the UGV in the occluded samples
+    occluders: bool = True
+    #: photographs above the horizon in some frames
+    backdrops: bool = True
 
     def record(self) -> dict:
         return {"appearance": self.appearance, "ground": self.ground, "mount": self.mount}
@@ -180,10 +207,15 @@ def free_camera_pose(rng: np.random.Generator, family: MountFamily, ground_z: fl
 
 
 def place_in_view(rng: np.random.Generator, scene: Scene, camera: CameraModel,
-                  T_world_cam: np.ndarray, need: int = 3, tries: int = 40
+                  T_world_cam: np.ndarray, need: int = 3, tries: int = 40,
+                  distance_m: tuple[float, float] = DISTANCE_M, margin: float = 0.0,
+                  elevation_deg: tuple[float, float] | None = None
                   ) -> tuple[float, float, float] | None:
-    """A UGV pose (x, y, yaw) on the ground whose centre is 0.7-9 m from the camera and with at
-    least ``need`` corners in the image; None when none was found in ``tries`` draws."""
+    """A UGV pose (x, y, yaw) on the ground whose centre is ``distance_m`` (0.7-9 m) from the
+    camera and with at least ``need`` corners in the image, ``margin`` (a share of the image
+    size) inside its border and, when ``elevation_deg`` is given, seen from that many degrees
+    above the ground (the elevation of its centre from the camera); None when none was found
+    in ``tries`` draws."""
     T_cam_world = invert_transform(T_world_cam)
     C = T_world_cam[:3, 3]
     for _ in range(tries):
@@ -195,12 +227,22 @@ def place_in_view(rng: np.random.Generator, scene: Scene, camera: CameraModel,
         z_centre = scene.ugv_pose(0.0, 99.0, 0.0)[2, 3]   # on the ground, off the frame
         t = (z_centre - C[2]) / ray[2]
         x, y = C[0] + t * ray[0], C[1] + t * ray[1]
-        if not DISTANCE_M[0] <= math.hypot(x - C[0], y - C[1]) <= DISTANCE_M[1]:
+        horizontal = math.hypot(x - C[0], y - C[1])
+        if not distance_m[0] <= horizontal <= distance_m[1]:
+            continue
+        if elevation_deg is not None and not (
+                elevation_deg[0] <= math.degrees(math.atan2(C[2] - z_centre, horizontal))
+                <= elevation_deg[1]):
             continue
         yaw = rng.uniform(-math.pi, math.pi)
         T = scene.ugv_pose(x, y, yaw)
         px, front = camera.project(transform_points(T_cam_world @ T, scene.corners_ugv))
-        if int(np.count_nonzero(front & camera.in_image(px))) >= need:
+        inside = front & camera.in_image(px)
+        if margin > 0:
+            mx, my = margin * camera.width, margin * camera.height
+            inside &= ((px[:, 0] >= mx) & (px[:, 0] <= camera.width - mx)
+                       & (px[:, 1] >= my) & (px[:, 1] <= camera.height - my))
+        if int(np.count_nonzero(inside)) >= need:
             return float(x), float(y), float(yaw)
     return None
 
@@ -209,13 +251,19 @@ def sample_domain(rng: np.random.Generator, scene: Scene, filt: DomainFilter) ->
     """The domain of one frame (axis values; for a free mount also its camera and pose)."""
     appearance = _choose(rng, "appearance", filt)
     ground = _choose(rng, "ground", filt)
-    mount = _choose(rng, "mount", filt)
+    paper = appearance == "paper"
+    mount = _choose(rng, "mount", filt, PAPER_MOUNT_WEIGHTS if paper else None)
     family = MOUNT_FAMILIES[mount]
     if family is None:
-        return Domain(appearance, ground, mount)
+        return Domain(appearance, ground, mount, occluders=not paper, backdrops=not paper)
+    place = {}
+    if paper:
+        family = dataclasses.replace(family, hfov_deg=PAPER_HFOV_DEG)
+        place = {"need": 4, "distance_m": PAPER_DISTANCE_M, "margin": PAPER_MARGIN,
+                 "elevation_deg": PAPER_ELEVATION_DEG, "occluders": False, "backdrops": False}
     cam = random_lens(rng, family, scene.camera.width, scene.camera.height)
     Twc = free_camera_pose(rng, family, ground_z(scene.ugv, scene.frame))
-    return Domain(appearance, ground, mount, camera=cam, T_world_cam=Twc)
+    return Domain(appearance, ground, mount, camera=cam, T_world_cam=Twc, **place)
 
 
 def liveries_for(rng: np.random.Generator, appearance: str, n: int) -> tuple[int, ...]:

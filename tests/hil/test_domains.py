@@ -167,3 +167,58 @@ def test_domains_without_scikit_image_is_a_clear_error(tmp_path, monkeypatch):
     with pytest.raises(DatasetError, match="scikit-image"):
         write_dataset(tmp_path / "d", 4, domains=DomainFilter(), workers=1, progress=False)
     assert not (tmp_path / "d").exists()   # nothing written
+
+
+def test_paper_ugv_has_a_bevelled_plate_on_tracks_with_the_real_layout():
+    from hil.render.crawler import crawler_shape, paper_layout
+    for k in (0, 3, 17):
+        idx = livery_index("paper", k)
+        parts = crawler_parts(0.48, 0.72, 0.23, idx, False)
+        deck = next(p for p in parts if p.name == "deck")
+        tags = {f.tag for f in deck.faces}
+        assert {"deck.top", "deck.bevel_front", "deck.bevel_rear", "deck.bevel_left",
+                "deck.bevel_right"} <= tags
+        top = next(f for f in deck.faces if f.tag == "deck.top")
+        # the top face is exactly the keypoint rectangle; the bevel lies outside and below it
+        np.testing.assert_allclose(np.sort(np.abs(top.verts[:, :2]), axis=0)[-1], [0.24, 0.36])
+        assert np.allclose(top.verts[:, 2], 0.115)
+        others = np.concatenate([f.verts for f in deck.faces if f.tag != "deck.top"])
+        assert others[:, 2].max() <= 0.115 + 1e-12
+        names = [p.name for p in parts]
+        assert not {"sensor", "mast", "hatch", "handle"} & set(names)
+        assert names.count("payload") >= 4        # sensor, its top, the stop button, knobs
+        red = [c for _, c in crawler_shape(idx).payloads if c[2] > 150 and c[0] < 80]
+        assert len(red) == 1                      # one red stop button
+        lay = paper_layout(idx)
+        assert lay.disc_y - lay.disc_r > -0.36 and lay.disc_x + lay.disc_r < 0.24 + 0.03
+        assert lay.button[1] < 0 < lay.panel[1]   # button at the rear, screen at the front
+        assert antenna_segment(0.48, 0.72, 0.23, idx) is None
+    # two paper liveries differ, one is deterministic
+    a = livery(livery_index("paper", 1)).textures["top"]
+    b = livery(livery_index("paper", 2)).textures["top"]
+    assert a.shape == b.shape and not np.array_equal(a, b)
+    livery.cache_clear()
+    assert np.array_equal(a, livery(livery_index("paper", 1)).textures["top"])
+
+
+def test_paper_frames_show_the_whole_ugv_from_above_without_occluders(scene):
+    from hil.render.domains import PAPER_DISTANCE_M, PAPER_ELEVATION_DEG
+    samples = sample_frames(40, 5, scene)
+    filt = DomainFilter(only={"appearance": ("paper",)}, hold_out={"mount": ("low",)})
+    placed = 0
+    for s in samples:
+        x = sample_domain_inputs(scene, s, 11, filt)
+        assert x.spec.backdrop == ""
+        assert not x.domain.occluders
+        if x.domain.camera is None or s.kind == "edge":
+            continue
+        C = invert_transform(x.T_cam_world)[:3, 3]
+        for T in x.poses:
+            placed += 1
+            horiz = np.hypot(*(T[:2, 3] - C[:2]))
+            assert PAPER_DISTANCE_M[0] - 1e-9 <= horiz <= PAPER_DISTANCE_M[1] + 1e-9
+            elev = np.degrees(np.arctan2(C[2] - T[2, 3], horiz))
+            assert PAPER_ELEVATION_DEG[0] - 1e-6 <= elev <= PAPER_ELEVATION_DEG[1] + 1e-6
+            px, front = x.camera.project(transform_points(x.T_cam_world @ T, scene.corners_ugv))
+            assert front.all() and x.camera.in_image(px).all()
+    assert placed >= 20
