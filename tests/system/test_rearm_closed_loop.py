@@ -62,15 +62,15 @@ def test_a_fault_that_returns_after_every_rearm_gives_up_and_holds():
     """After every re-arm the carrier's link stops for 0.3 s (WATCHDOG again): three attempts,
     then the policy gives up; the run ends in HOLD and the UGV stays where it stopped."""
     scenarios: list[Scenario] = []
-    state = {"cut_until": -1.0, "n": 0}
+    state = {"cut_until": -1.0, "n": 0, "wrapped": False}
 
     def on_frame(frame, image, step):
         scenario = scenarios[0]
         link = scenario.rearm.link
-        if not hasattr(link, "_real_service"):
-            link._real_service = link.service
-            link.service = lambda now: None if now < state["cut_until"] else \
-                link._real_service(now)
+        if not state["wrapped"]:                       # the link's service, cut while faulted
+            real_service = link.service
+            link.service = lambda now: None if now < state["cut_until"] else real_service(now)
+            state["wrapped"] = True
         granted = [a for a in scenario.rearm.attempts if a.outcome == "re-armed"]
         if len(granted) > state["n"]:                  # just re-armed: the fault comes back
             state["n"] = len(granted)
