@@ -22,6 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from estimators.camera import CameraModel
 from hil.poses import FrameSample, UgvPlacement, check_mix, sample_frames
 from hil.render.domains import (
     BACKDROP_SHARE,
@@ -35,7 +36,6 @@ from hil.render.photos import BACKDROP_PHOTOS, photos_available
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
-from estimators.camera import CameraModel
 from recovery.geometry import CORNER_NAMES, EDGES, Scene, ground_z, invert_transform
 
 log = logging.getLogger(__name__)
@@ -476,8 +476,10 @@ def _progress(total: int, enabled: bool):
 
 def _assemble(out: Path, samples: Sequence[FrameSample], split_of: list[str],
               opts: WriteOptions) -> dict[str, Path]:
+    # renderer_version: a re-render of the same seed by a renderer that draws differently is
+    # another test set; eval reports it beside every figure
     data = {name: {"info": {"description": "ugv-recovery synthetic renders", "seed": opts.seed,
-                            "version": FORMAT_VERSION},
+                            "version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION},
                    "licenses": [], "categories": [CATEGORY], "images": [], "annotations": []}
             for name in opts.splits}
     for s in samples:

@@ -85,6 +85,19 @@ def _print_breakdown(rows: dict, pct) -> None:
               f"{pc['within_tol']}/{pc['corners']} corners")
 
 
+def _data_info(path: str | Path) -> dict:
+    """The COCO file's ``info`` (seed, renderer_version of a render): which set a figure is of."""
+    with open(path, encoding="utf-8") as f:
+        info = json.load(f).get("info")
+    return info if isinstance(info, dict) else {}
+
+
+def _describe(info: dict) -> str:
+    keys = ("description", "seed", "renderer_version")
+    known = [f"{k} {info[k]}" for k in keys if k in info]
+    return ", ".join(known) if known else "no info (not a render of ours)"
+
+
 def run(args: argparse.Namespace) -> int:
     from recovery.coco import CocoError, load_coco_keypoints, to_coco_dict
     from recovery.json_safe import json_safe
@@ -154,6 +167,7 @@ def run(args: argparse.Namespace) -> int:
         "assembler": det.assembler.params(),
         "zoom": {"small_px": det.zoom.small_px, "factor": det.zoom.factor,
                  "max_passes": det.zoom.max_passes, **det.zoom_stats},
+        "data_info": _data_info(args.data),
     }
 
     def pct(v):
@@ -161,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
 
     print(f"model {row['model']} ({row['variant']}), {m.n_images} images, {m.n_gt} UGVs, "
           f"mode {row['mode']}, {args.threads} threads")
+    print(f"data {args.data}: {_describe(row['data_info'])}")
     print("| params M | GFLOPs | P % | R % | IoU % | Dist px | FPS | OKS AP |")
     print("|---|---|---|---|---|---|---|---|")
     pm = "n/a" if stats["params_m"] is None else f"{stats['params_m']:.2f}"

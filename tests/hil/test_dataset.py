@@ -10,7 +10,14 @@ import cv2
 import numpy as np
 import pytest
 
-from hil.dataset import DatasetError, assign_splits, parse_mix, parse_splits, write_dataset
+from hil.dataset import (
+    RENDERER_VERSION,
+    DatasetError,
+    assign_splits,
+    parse_mix,
+    parse_splits,
+    write_dataset,
+)
 from hil.poses import sample_frames
 from recovery.cli import main
 from recovery.coco import load_coco_keypoints
@@ -58,6 +65,7 @@ def test_reader_round_trip(dataset: Path) -> None:
     n_ann = n_neg = n_out = 0
     for split in ("train", "val"):
         raw = json.loads((dataset / f"{split}.json").read_text())
+        assert raw["info"]["renderer_version"] == RENDERER_VERSION  # which renderer drew it
         ds = load_coco_keypoints(dataset / f"{split}.json")
         assert len(ds.images) == len(raw["images"])
         anns = {a["id"]: a for a in raw["annotations"]}

@@ -88,6 +88,7 @@ def test_eval_prints_the_table_row(coco_set, capsys):
     else:
         assert row["gflops"] is None and row["params_m"] is None
     assert row["oks_ap"] > 0.9 and row["fps"] > 0
+    assert row["data_info"] == {}  # a hand-made file: no render info
 
 
 def test_eval_roi_mode_and_tune(coco_set, capsys):
