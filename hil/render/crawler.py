@@ -467,8 +467,8 @@ def _paper_top_texture(rng: np.random.Generator, lay: PaperLayout, colour, W: fl
     cv2.rectangle(img, (col(px - phw), row(py + phd)), (col(px + phw), row(py - phd)), lighter,
                   -1, cv2.LINE_AA)
     m = 0.012
-    cv2.rectangle(img, (col(px - phw + m), row(py + phd - m)), (col(px + phw - m), row(py - phd + m)),
-                  (22.0, 24.0, 24.0), -1, cv2.LINE_AA)
+    cv2.rectangle(img, (col(px - phw + m), row(py + phd - m)),
+                  (col(px + phw - m), row(py - phd + m)), (22.0, 24.0, 24.0), -1, cv2.LINE_AA)
     # Tape along both long edges.
     red = (float(rng.uniform(30, 60)), float(rng.uniform(30, 60)), float(rng.uniform(185, 235)))
     white = tuple(float(v) for v in rng.uniform(215, 245) * np.ones(3) + rng.normal(0, 4, 3))
@@ -684,8 +684,9 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     # Deck with textured faces, and coplanar decals (lamps) after their host face.
     t = lv.textures
     if paper:
-        parts.append(Part(tuple(bevelled_deck(W, L, deck_bottom, h2, paper_layout(livery_index).bevel,
-                                              t)), "deck", layer=2))
+        bevel = paper_layout(livery_index).bevel
+        parts.append(Part(tuple(bevelled_deck(W, L, deck_bottom, h2, bevel, t)), "deck",
+                          layer=2))
         return _top_details(parts, sh, W, L, h2, lv, lights_on)
     deck = box(-W / 2, W / 2, -L / 2, L / 2, deck_bottom, h2, white, skip=("bottom",),
                textures={"top": t["top"], "front": t["front"], "rear": t["rear"],

@@ -17,8 +17,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from recovery.config import load_config
 from estimators.angles import wrap_angle
+from recovery.config import load_config
 from recovery.geometry import Scene
 from recovery.pose import PnpResult, PoseError, solve_epnp, solve_ground, solve_lm
 

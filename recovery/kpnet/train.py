@@ -708,7 +708,7 @@ class Trainer:
             return True
         self.opt.zero_grad(set_to_none=True)
         with torch.no_grad():
-            for b, saved in zip(self.model.buffers(), buffers):
+            for b, saved in zip(self.model.buffers(), buffers, strict=True):
                 b.copy_(saved)
         self.skipped_steps += 1
         self.skipped_in_a_row += 1

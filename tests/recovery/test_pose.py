@@ -6,8 +6,8 @@ import cv2
 import numpy as np
 import pytest
 
-from recovery.config import load_config
 from estimators.angles import wrap_angle
+from recovery.config import load_config
 from recovery.geometry import Scene
 from recovery.pose import PoseError, solve_epnp, solve_ground, solve_lm
 

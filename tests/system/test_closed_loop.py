@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from recovery.offline.recording import RecordingWriter, read_recording
 from hil.scenario import Scenario, ScenarioParams
 from recovery.config import load_config
+from recovery.offline.recording import RecordingWriter, read_recording
 
 
 @pytest.mark.parametrize("tracker", ["ekf", "smoother"])

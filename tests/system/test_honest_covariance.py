@@ -10,13 +10,13 @@ import cv2
 import numpy as np
 import pytest
 
-from recovery.offline.recording import RecordingWriter
-from recovery.offline.replay import load_recording, replay
 from hil.scenario import Scenario, ScenarioParams
 from recovery.calibration import calibrate
 from recovery.calibration_cov import calibration_covariance, world_pose_covariance
 from recovery.config import load_config
 from recovery.geometry import Scene, invert_transform
+from recovery.offline.recording import RecordingWriter
+from recovery.offline.replay import load_recording, replay
 from recovery.pose import solve_ground
 
 #: The synthetic perception's corner noise (ScenarioParams.corner_noise_px): replays score the
