@@ -35,6 +35,8 @@ from typing import Any
 
 import numpy as np
 
+from recovery.can.e2e import COUNTER_MODULO, next_counter
+
 DT = 0.005            #: world step, s
 T_INJECT = 1.0        #: injection time, s
 T_END = 2.2           #: end of each run, s
@@ -280,14 +282,14 @@ def _second_sender(config: Any, seed: int) -> CaseResult:
     try:
         _warm(w)
         attacker = w.open()
-        counter = [(w.ecu.stats().command.counter + offset) % 16]
+        counter = [(w.ecu.stats().command.counter + offset) % COUNTER_MODULO]
         sent = [0]
 
         def attack(t: float) -> None:
             if t >= T_INJECT and round((t - T_INJECT) / DT) % 4 == phase_steps:
                 attacker.send(w.protocol.encode_track_cmd(0.6, -0.6, TrackMode.DRIVE,
                                                           counter[0]))
-                counter[0] = (counter[0] + 1) % 16
+                counter[0] = next_counter(counter[0])
                 sent[0] += 1
 
         w.pre = attack

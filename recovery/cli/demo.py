@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -81,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
                  f"cmd L {frame.command[0]:+.2f} R {frame.command[1]:+.2f} m/s"]
         if step.estimate is not None:
             lines.append(f"est x {step.estimate.x:+.2f} y {step.estimate.y:+.2f} m "
-                         f"yaw {step.estimate.yaw * 57.2958:+.0f} deg")
+                         f"yaw {math.degrees(step.estimate.yaw):+.0f} deg")
         video.write(draw_text(view, lines))
 
     with RecordingWriter(out / "run.mcap") as recording:
