@@ -23,8 +23,7 @@ from recovery.calibration import Calibration
 from recovery.config import Config
 from recovery.geometry import Scene
 from recovery.loop import calibration_step, commands, corners, roi, supervisor_input
-from recovery.loop.clock import STAMP_DROPS
-from recovery.loop.commands import MODE_DRIVE, MODE_STOP, TrackCommand
+from recovery.loop.commands import TrackCommand
 from recovery.loop.result import StepResult, step_result
 from recovery.supervisor import State
 
@@ -32,7 +31,7 @@ if TYPE_CHECKING:
     from estimators.types import Estimate
     from recovery.keypoints.types import DetectionResult, UgvDetection
 
-__all__ = ["MODE_DRIVE", "MODE_STOP", "STAMP_DROPS", "RecoverySystem", "StepResult"]
+__all__ = ["RecoverySystem", "StepResult"]
 
 
 class RecoverySystem:

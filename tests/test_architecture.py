@@ -128,3 +128,9 @@ def test_one_class_projects_through_the_lens():
             text = path.read_text(encoding="utf-8")
             assert "projectPoints(" not in text, f"{path} calls cv2's projectPoints"
             assert "def distort_one" not in text or path.name == "camera.py", path
+
+
+def test_recovery_system_is_a_thin_adapter():
+    # the named parts live in recovery/loop/ and recovery/components.py
+    lines = (ROOT / "recovery" / "system.py").read_text(encoding="utf-8").splitlines()
+    assert len(lines) <= 200, len(lines)

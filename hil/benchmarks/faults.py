@@ -129,7 +129,8 @@ class _World:
         from hil.ecu import EcuParams, UgvEcu
         from hil.ecu_faults import FaultInjector
         from hil.plant import CrawlerPlant, PlantParams
-        from recovery.can import CommandLink, Protocol
+        from recovery import components
+        from recovery.can import Protocol
 
         c = self.config
         self.channel = f"bench-faults-{uuid.uuid4().hex[:10]}"
@@ -149,8 +150,7 @@ class _World:
         self.plant = CrawlerPlant(PlantParams.from_config(c), seed=self.seed)
         self.ecu = UgvEcu(self.ecu_bus, self.plant, EcuParams.from_config(c), self.protocol,
                           faults=self.injector, on_apply=self._on_apply)
-        self.link = CommandLink.from_config(self.carrier, c.can, c.limits,
-                                            on_transmit=self._on_transmit)
+        self.link = components.make_link(self.carrier, c, on_transmit=self._on_transmit)
         self._sent_now: list[Any] = []
 
     # ------------------------------------------------------------ plumbing

@@ -558,12 +558,12 @@ class _Redetector:
 def make_detector(config: Config, model: str | None = None) -> tuple[Any, str]:
     """The configuration's detector, or ``model`` ("full", "star", "star-authors" or a path)
     instead of the configured one; and the model's name."""
+    from recovery import components
     from recovery.config import replace
-    from recovery.keypoints.detector import KeypointDetector
 
     det_cfg = config.detector if model is None else dataclasses.replace(config.detector,
                                                                          model=model)
-    detector = KeypointDetector.from_config(replace(config, detector=det_cfg).detector)
+    detector = components.make_detector(replace(config, detector=det_cfg))
     return detector, str(det_cfg.model or "full")
 
 
