@@ -36,12 +36,11 @@ from hil.render.photos import BACKDROP_PHOTOS, photos_available
 from hil.render.renderer import RenderedFrame, Renderer
 from hil.render.sampling import jitter_camera, random_scene
 from hil.render.spec import SceneSpec
-from recovery.geometry import CORNER_NAMES, EDGES, Scene, ground_z, invert_transform
+from recovery.coco import coco_document, corner_annotation, write_coco
+from recovery.geometry import EDGES, Scene, ground_z, invert_transform
 
 log = logging.getLogger(__name__)
 
-CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle", "keypoints": list(CORNER_NAMES),
-            "skeleton": [[a + 1, b + 1] for a, b in EDGES]}
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
 #: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
@@ -208,34 +207,6 @@ def sample_domain_inputs(scene: Scene, sample: FrameSample, seed: int, filt: Dom
     return DomainInputs(poses, spec, vel, invert_transform(Twc), camera, dom)
 
 
-def _clip_polygon(poly: np.ndarray, w: float, h: float) -> np.ndarray:
-    """Sutherland-Hodgman clip of a polygon (n, 2) to [0, w] x [0, h]."""
-    pts = [tuple(p) for p in poly]
-    for axis, bound, keep_less in ((0, 0.0, False), (0, w, True), (1, 0.0, False),
-                                   (1, h, True)):
-        if not pts:
-            break
-        out = []
-        for i in range(len(pts)):
-            a, b = pts[i], pts[(i + 1) % len(pts)]
-            ina = a[axis] <= bound if keep_less else a[axis] >= bound
-            inb = b[axis] <= bound if keep_less else b[axis] >= bound
-            if ina:
-                out.append(a)
-            if ina != inb:
-                t = (bound - a[axis]) / (b[axis] - a[axis])
-                out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
-        pts = out
-    return np.array(pts, dtype=float).reshape(-1, 2)
-
-
-def _poly_area(p: np.ndarray) -> float:
-    if len(p) < 3:
-        return 0.0
-    x, y = p[:, 0], p[:, 1]
-    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2)
-
-
 def coco_records(frame: RenderedFrame, image_id: int, file_name: str, seed: int
                  ) -> tuple[dict, list[dict]]:
     """The COCO image entry (with the ``ugv_gt`` record) and annotations of one frame.
@@ -247,27 +218,11 @@ def coco_records(frame: RenderedFrame, image_id: int, file_name: str, seed: int
     ugvs_gt: list[dict] = []
     for k, u in enumerate(frame.ugvs):
         px = u.corners_px
-        vis = u.visibility
         front = np.all(np.isfinite(px), axis=1)
-        quad = px[front]
-        clipped = _clip_polygon(quad, float(w), float(h)) if len(quad) >= 3 else np.zeros((0, 2))
-        area = _poly_area(clipped)
-        ann_id = None
-        if area > 0 and np.any(vis > 0):
-            ann_id = image_id * 10 + k + 1
-            kps: list[float] = []
-            for c in range(4):
-                if vis[c] > 0:
-                    kps += [round(float(px[c, 0]), 3), round(float(px[c, 1]), 3), int(vis[c])]
-                else:
-                    kps += [0.0, 0.0, 0]
-            x0, y0 = clipped.min(axis=0)
-            x1, y1 = clipped.max(axis=0)
-            anns.append({"id": ann_id, "image_id": image_id, "category_id": 1, "keypoints": kps,
-                         "num_keypoints": int(np.count_nonzero(vis > 0)),
-                         "bbox": [round(float(x0), 3), round(float(y0), 3),
-                                  round(float(x1 - x0), 3), round(float(y1 - y0), 3)],
-                         "area": round(area, 3), "iscrowd": 0})
+        ann = corner_annotation(image_id * 10 + k + 1, image_id, px, u.visibility, w, h)
+        if ann is not None:
+            anns.append(ann)
+        ann_id = None if ann is None else ann["id"]
         ugvs_gt.append({
             "annotation_id": ann_id,
             "T_world_ugv": np.round(u.T_world_ugv, 9).tolist(),
@@ -275,7 +230,7 @@ def coco_records(frame: RenderedFrame, image_id: int, file_name: str, seed: int
             "corners_px": [None if not front[c] else [round(float(px[c, 0]), 4),
                                                       round(float(px[c, 1]), 4)]
                            for c in range(4)],
-            "visibility": [int(v) for v in vis]})
+            "visibility": [int(v) for v in u.visibility]})
     return {"id": image_id, "file_name": file_name, "width": int(w), "height": int(h),
             "ugv_gt": {"scene": frame.spec.kind, "seed": int(seed), "ugvs": ugvs_gt,
                        "T_cam_world": np.round(frame.T_cam_world, 9).tolist()}}, anns
@@ -478,24 +433,19 @@ def _assemble(out: Path, samples: Sequence[FrameSample], split_of: list[str],
               opts: WriteOptions) -> dict[str, Path]:
     # renderer_version: a re-render of the same seed by a renderer that draws differently is
     # another test set; eval reports it beside every figure
-    data = {name: {"info": {"description": "ugv-recovery synthetic renders", "seed": opts.seed,
-                            "version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION},
-                   "licenses": [], "categories": [CATEGORY], "images": [], "annotations": []}
-            for name in opts.splits}
+    info = {"description": "ugv-recovery synthetic renders", "seed": opts.seed,
+            "version": FORMAT_VERSION, "renderer_version": RENDERER_VERSION}
+    images: dict[str, list[dict]] = {name: [] for name in opts.splits}
+    annotations: dict[str, list[dict]] = {name: [] for name in opts.splits}
     for s in samples:
         image_id = s.index + 1
         rec = json.loads((out / WORK_DIR / "records" / f"{image_id:06d}.json")
                          .read_text(encoding="utf-8"))
-        d = data[rec["split"]]
-        d["images"].append(rec["image"])
-        d["annotations"].extend(rec["annotations"])
-    paths = {}
-    for name, d in data.items():
-        path = out / f"{name}.json"
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(d), encoding="utf-8")
-        os.replace(tmp, path)
-        paths[name] = path
+        images[rec["split"]].append(rec["image"])
+        annotations[rec["split"]].extend(rec["annotations"])
+    paths = {name: write_coco(out / f"{name}.json",
+                              coco_document(images[name], annotations[name], info))
+             for name in opts.splits}
     return paths
 
 

@@ -1,4 +1,5 @@
-"""Reader of COCO keypoint files for the UGV (ours, with the ``ugv_gt`` record, or third-party).
+"""Reader and writer of COCO keypoint files for the UGV (ours, with the ``ugv_gt`` record, or
+third-party).
 
 Pure json + numpy (OpenCV only to decode images in :func:`check_coco_keypoints`). The contract is
 in docs/data.md: one category whose 4 keypoints are the top corners k1..k4, matched by *name*
@@ -11,7 +12,9 @@ COCO export) the export folder and its ``images/`` (and ``images/<subset>/``).
 and the image or annotation id (crowd annotations, ``iscrowd`` = 1, are skipped as COCO means
 them). :func:`check_coco_keypoints` reads the same file leniently and reports every item that
 the strict reader refuses or skips (:class:`CocoIssue`, reasons in :data:`REASONS`), with the
-usable rest as a dataset (``ugv-recovery data check``).
+usable rest as a dataset (``ugv-recovery data check``). The writer side
+(:func:`corner_annotation`, :func:`coco_document`, :func:`write_coco`) makes the files that the
+renderer (``hil.dataset``) and the tools write, in the same contract.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import re
 from collections import Counter
 from collections.abc import Callable
@@ -574,6 +578,84 @@ def check_coco_keypoints(path: str | Path, images_root: str | Path | None = None
     return _read(Path(path), images_root, True, read_images, lambda issue: None)
 
 
+# ---------------------------------------------------------------------- writer
+#: The one UGV category of the files we write: k1..k4 and the quad's edges as the skeleton.
+UGV_CATEGORY = {"id": 1, "name": "ugv", "supercategory": "vehicle",
+                "keypoints": list(KEYPOINT_NAMES), "skeleton": [[1, 2], [2, 3], [3, 4], [4, 1]]}
+
+
+def clip_polygon(poly: np.ndarray, w: float, h: float) -> np.ndarray:
+    """Sutherland-Hodgman clip of a polygon (n, 2) px to the image [0, w] x [0, h]."""
+    pts = [tuple(p) for p in poly]
+    for axis, bound, keep_less in ((0, 0.0, False), (0, w, True), (1, 0.0, False),
+                                   (1, h, True)):
+        if not pts:
+            break
+        out = []
+        for i in range(len(pts)):
+            a, b = pts[i], pts[(i + 1) % len(pts)]
+            ina = a[axis] <= bound if keep_less else a[axis] >= bound
+            inb = b[axis] <= bound if keep_less else b[axis] >= bound
+            if ina:
+                out.append(a)
+            if ina != inb:
+                t = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append((a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])))
+        pts = out
+    return np.array(pts, dtype=float).reshape(-1, 2)
+
+
+def polygon_area(p: np.ndarray) -> float:
+    """Area (px^2) of a simple polygon (n, 2); 0 for fewer than 3 points."""
+    if len(p) < 3:
+        return 0.0
+    x, y = p[:, 0], p[:, 1]
+    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2)
+
+
+def corner_annotation(ann_id: int, image_id: int, corners_px: np.ndarray,
+                      visibility: np.ndarray, width: int, height: int) -> dict | None:
+    """The COCO annotation of one UGV from its 4 corner pixels k1..k4 ((4, 2), NaN for a corner
+    behind the camera) and COCO visibilities (0, 1, 2); bbox and area are of the corner quad
+    clipped to the image. None when no part of the quad is in the image or no corner is
+    labelled."""
+    px = np.asarray(corners_px, dtype=float).reshape(4, 2)
+    vis = np.asarray(visibility).reshape(4)
+    quad = px[np.all(np.isfinite(px), axis=1)]
+    clipped = clip_polygon(quad, float(width), float(height)) if len(quad) >= 3 \
+        else np.zeros((0, 2))
+    area = polygon_area(clipped)
+    if area <= 0 or not np.any(vis > 0):
+        return None
+    kps: list[float] = []
+    for c in range(4):
+        kps += ([round(float(px[c, 0]), 3), round(float(px[c, 1]), 3), int(vis[c])]
+                if vis[c] > 0 else [0.0, 0.0, 0])
+    x0, y0 = clipped.min(axis=0)
+    x1, y1 = clipped.max(axis=0)
+    return {"id": int(ann_id), "image_id": int(image_id), "category_id": UGV_CATEGORY["id"],
+            "keypoints": kps, "num_keypoints": int(np.count_nonzero(vis > 0)),
+            "bbox": [round(float(x0), 3), round(float(y0), 3), round(float(x1 - x0), 3),
+                     round(float(y1 - y0), 3)],
+            "area": round(area, 3), "iscrowd": 0}
+
+
+def coco_document(images: list[dict], annotations: list[dict], info: dict) -> dict:
+    """A whole COCO keypoint file of ours: ``info`` (what made it), the UGV category, the
+    images and annotations as given."""
+    return {"info": dict(info), "licenses": [], "categories": [dict(UGV_CATEGORY)],
+            "images": list(images), "annotations": list(annotations)}
+
+
+def write_coco(path: str | Path, document: dict) -> Path:
+    """Write a COCO document atomically (a temporary file renamed over ``path``)."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(document), encoding="utf-8")
+    os.replace(tmp, path)
+    return path
+
+
 def to_coco_dict(dataset: CocoKeypointDataset, category_id: int = 1) -> dict:
     """The dataset as a COCO keypoint JSON dict in our canonical form (one category ``ugv`` with
     k1..k4, keypoints in that order): what pycocotools' OKS evaluation should compare with."""
@@ -592,6 +674,4 @@ def to_coco_dict(dataset: CocoKeypointDataset, category_id: int = 1) -> dict:
                          "num_keypoints": int(np.sum(np.asarray(u.visibility) > 0)),
                          "bbox": list(u.bbox), "area": area, "iscrowd": 0})
     return {"images": images, "annotations": anns,
-            "categories": [{"id": category_id, "name": "ugv", "supercategory": "vehicle",
-                            "keypoints": list(KEYPOINT_NAMES),
-                            "skeleton": [[1, 2], [2, 3], [3, 4], [4, 1]]}]}
+            "categories": [{**UGV_CATEGORY, "id": category_id}]}

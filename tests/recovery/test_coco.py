@@ -317,3 +317,38 @@ def test_several_four_point_categories(tmp_path: Path) -> None:
     path.write_text(json.dumps(d))
     with pytest.raises(CocoError, match="several 4-keypoint categories"):
         load_coco_keypoints(path)
+
+
+# ---------------------------------------------------------------------- writer
+def test_corner_annotation_clips_its_box_to_the_image_and_skips_unseen_ugvs():
+    from recovery.coco import corner_annotation
+
+    px = np.array([[-20.0, 10.0], [40.0, 10.0], [40.0, 50.0], [-20.0, 50.0]])
+    ann = corner_annotation(11, 1, px, np.array([1, 2, 2, 1]), 640, 360)
+    assert ann["bbox"] == [0.0, 10.0, 40.0, 40.0] and ann["area"] == 1600.0
+    assert ann["num_keypoints"] == 4 and ann["keypoints"][:3] == [-20.0, 10.0, 1]
+    outside = px + np.array([1000.0, 0.0])
+    assert corner_annotation(12, 1, outside, np.array([2, 2, 2, 2]), 640, 360) is None
+    assert corner_annotation(13, 1, px, np.zeros(4, int), 640, 360) is None
+    behind = px.copy()
+    behind[0] = np.nan  # a corner behind the camera: the quad of the other three
+    tri = corner_annotation(14, 1, behind, np.array([0, 2, 2, 2]), 640, 360)
+    assert tri["area"] == pytest.approx(1600 - 0.5 * 40 * 80 / 3, abs=1e-3)
+    assert tri["keypoints"][:3] == [0.0, 0.0, 0] and tri["num_keypoints"] == 3
+
+
+def test_written_files_read_back_in_the_contract(tmp_path):
+    import cv2
+
+    from recovery.coco import coco_document, corner_annotation, load_coco_keypoints, write_coco
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((360, 640, 3), np.uint8))
+    px = np.array([[100.0, 100.0], [200.0, 100.0], [200.0, 150.0], [100.0, 150.0]])
+    ann = corner_annotation(11, 1, px, np.array([2, 2, 2, 2]), 640, 360)
+    doc = coco_document([{"id": 1, "file_name": "a.png", "width": 640, "height": 360}], [ann],
+                        {"description": "test", "renderer_version": 99})
+    path = write_coco(tmp_path / "t.json", doc)
+    ds = load_coco_keypoints(path)
+    assert len(ds.images) == 1 and len(ds.images[0].ugvs) == 1
+    np.testing.assert_allclose(ds.images[0].ugvs[0].keypoints, px)
+    assert not (tmp_path / "t.json.tmp").exists()
