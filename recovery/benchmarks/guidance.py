@@ -48,7 +48,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="comma list of mpc, baseline")
 
 
-def _starts(n: int, seed: int, frame) -> list[tuple[float, float, float]]:
+def start_poses(n: int, seed: int, frame) -> list[tuple[float, float, float]]:
+    """The bench's ``n`` seeded start poses (x, y m, yaw rad in F^W): 1-8 m from the frame's
+    centre within +-60 deg of world +Y, |x| <= 4 m, any heading; none between the rails, within
+    0.3 m of the entry corridor's mouth, or behind the frame."""
     rng = np.random.default_rng([seed, 1])
     out = []
     while len(out) < n:
@@ -158,7 +161,7 @@ def run(args: argparse.Namespace) -> dict:
     def make_baseline():
         return make_controller(cfg, "baseline", **common)
 
-    starts = _starts(args.n, args.seed, frame)
+    starts = start_poses(args.n, args.seed, frame)
     plants = _plants(args.n, args.seed, track, args.slip, args.delay, args.pos_noise,
                      args.yaw_noise_deg)
     wanted = [c.strip() for c in args.controllers.split(",") if c.strip()]

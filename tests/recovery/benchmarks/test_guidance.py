@@ -37,7 +37,7 @@ def test_starts_are_seeded_and_outside_corridor() -> None:
     from guidance.frame import FrameGeometry
 
     frame = FrameGeometry()
-    a, b = bench._starts(30, 7, frame), bench._starts(30, 7, frame)
+    a, b = bench.start_poses(30, 7, frame), bench.start_poses(30, 7, frame)
     assert a == b
     for x, y, yaw in a:
         r = math.hypot(x, y)
