@@ -345,19 +345,23 @@ class PaperLayout:
     """Where things sit on the top plate of one "paper" UGV (the authors' real crawler, from
     the UGVKP frames), metres in F^R (x starboard, y forward).
 
-    Red-and-white reflective tape in blocks along both long edges (each side its own stretch,
-    rarely the full length), two large white target discs side by side a little behind the
-    middle (they overlap the tape's inner edge), a black sensor with a dark red top between
-    them, a dark screen panel at the front (port of the centre), a red stop button and a row of
-    small black knobs behind the discs, and a thin top plate with a chamfered edge over a black
-    hull on two black tracks with light road wheels.
+    Measured on the four UGVKP frames in tests/data/real_ugv rectified to the top plate: red-and-
+    white reflective tape along both long edges (red ends, a short red block in the middle,
+    white between; each side its own stretch, rarely the full length), two large white target
+    discs side by side a little AHEAD of the middle (they overlap the tape's inner edge), a
+    black sensor with a dark red top between them, a dark screen panel in the front quarter
+    (port of the centre), at the rear edge a red stop button between two round black knobs, a
+    hinge line with two latches behind the discs, a black box on the rear starboard corner (k3)
+    and a small flat one on the front starboard corner (k4), and a thin top plate with a
+    chamfered edge over a black hull (its front face flush with the plate) on two black tracks
+    with light road wheels.
     """
 
     tape_w: float
     tape_block: float
     tape_slant: float                                  # block edge offset across the tape, m
     tape_span: tuple[tuple[float, float], tuple[float, float]]   # (y0, y1) port, starboard
-    tape_red_first: tuple[bool, bool]
+    tape_mid: float                                    # the middle red block's length, m
     disc_r: float
     disc_x: float
     disc_y: float
@@ -366,6 +370,8 @@ class PaperLayout:
     panel: tuple[float, float, float, float]           # x, y, half width, half depth
     button: tuple[float, float, float]                 # x, y, half size
     knobs: tuple[tuple[float, float, float, float], ...]   # x, y, half size, height
+    rear_box: tuple[float, float, float, float, float]     # x0, x1, y0, y1, height
+    front_box: tuple[float, float, float, float, float]    # x0, x1, y0, y1, height
     bevel: float
     deck_h: float
     track_w: float
@@ -386,44 +392,63 @@ def paper_layout(index: int, W: float = 0.48, L: float = 0.72) -> PaperLayout:
                           float(L / 2 - rng.uniform(0.0, 0.2))))
     disc_r = float(rng.uniform(0.082, 0.095))
     disc_x = float(W / 2 - tape_w - disc_r + rng.uniform(0.005, 0.03))
-    disc_y = float(rng.uniform(-0.07, 0.03))
+    disc_y = float(rng.uniform(0.0, 0.06))   # a little ahead of the middle (real frames)
     s_half = float(rng.uniform(0.025, 0.036))
-    sensor = (float(rng.uniform(-0.02, 0.02)), float(disc_y + rng.uniform(0.0, 0.05)), s_half,
+    sensor = (float(rng.uniform(-0.02, 0.02)), float(disc_y + rng.uniform(-0.02, 0.02)), s_half,
               float(rng.uniform(0.03, 0.05)))
     sensor_top = (float(s_half * rng.uniform(0.6, 0.85)), float(rng.uniform(0.015, 0.035)))
-    panel = (float(rng.uniform(-0.08, 0.0)), float(L / 2 - rng.uniform(0.075, 0.11)),
+    panel = (float(rng.uniform(-0.08, 0.0)), float(L / 2 - rng.uniform(0.1, 0.14)),
              float(rng.uniform(0.06, 0.085)), float(rng.uniform(0.035, 0.05)))
-    button = (float(rng.uniform(-0.12, 0.02)), float(-L / 2 + rng.uniform(0.04, 0.08)),
+    button = (float(rng.uniform(-0.04, 0.03)), float(-L / 2 + rng.uniform(0.03, 0.06)),
               float(rng.uniform(0.012, 0.018)))
+    # Two round black knobs flanking the stop button in a row along the rear edge, and two
+    # small latches on the hinge line of the rear lid behind the discs.
     knobs = []
-    ky = disc_y - disc_r - rng.uniform(0.0, 0.04)
-    for kx in np.linspace(-0.1, 0.1, int(rng.integers(2, 5))):
-        knobs.append((float(kx + rng.uniform(-0.015, 0.015)), float(ky + rng.uniform(-0.01, 0.01)),
-                      float(rng.uniform(0.008, 0.015)), float(rng.uniform(0.008, 0.02))))
+    for side in (-1, 1):
+        kh = float(rng.uniform(0.018, 0.028))
+        knobs.append((float(button[0] + side * rng.uniform(0.065, 0.095)),
+                      float(button[1] + rng.uniform(-0.012, 0.012)), kh,
+                      float(rng.uniform(0.01, 0.02))))
+    hinge_y = disc_y - disc_r - 0.012
+    for lx in (-0.06, 0.06):
+        knobs.append((float(lx + rng.uniform(-0.02, 0.02)), float(hinge_y - 0.008),
+                      float(rng.uniform(0.008, 0.012)), float(rng.uniform(0.008, 0.015))))
+    # Black box at the rear starboard corner (k3) and a small flat one at the front starboard
+    # corner (k4); the starboard tape runs between them.
+    rsx, rsy = float(rng.uniform(0.07, 0.1)), float(rng.uniform(0.05, 0.075))
+    rear_box = (W / 2 - 0.008 - rsx, W / 2 - 0.008, -L / 2 + 0.008, -L / 2 + 0.008 + rsy,
+                float(rng.uniform(0.03, 0.05)))
+    fsx, fsy = float(rng.uniform(0.06, 0.09)), float(rng.uniform(0.035, 0.055))
+    fx1 = W / 2 - float(rng.uniform(0.008, tape_w))
+    front_box = (fx1 - fsx, fx1, L / 2 - 0.01 - fsy, L / 2 - 0.01,
+                 float(rng.uniform(0.012, 0.022)))
+    (p0, p1), (s0, s1) = spans
+    spans[1] = (max(s0, rear_box[3] + 0.005), min(s1, front_box[2] - 0.005))
     return PaperLayout(
-        tape_w=tape_w, tape_block=float(rng.uniform(0.085, 0.12)),
-        tape_slant=float(rng.uniform(-0.03, 0.03)), tape_span=(spans[0], spans[1]),
-        tape_red_first=(bool(rng.random() < 0.5), bool(rng.random() < 0.5)),
+        tape_w=tape_w, tape_block=float(rng.uniform(0.065, 0.1)),
+        tape_mid=float(rng.uniform(0.025, 0.06)),
+        tape_slant=float(rng.uniform(-0.008, 0.008)), tape_span=(spans[0], spans[1]),
         disc_r=disc_r, disc_x=disc_x, disc_y=disc_y, sensor=sensor, sensor_top=sensor_top,
-        panel=panel, button=button, knobs=tuple(knobs), bevel=float(rng.uniform(0.008, 0.016)),
+        panel=panel, button=button, knobs=tuple(knobs), rear_box=rear_box,
+        front_box=front_box, bevel=float(rng.uniform(0.008, 0.016)),
         deck_h=float(rng.uniform(0.07, 0.09)), track_w=float(rng.uniform(0.07, 0.09)),
         wheel_grey=float(rng.uniform(120, 190)))
 
 
-def _block_tape(img: np.ndarray, c0: int, c1: int, r0: int, r1: int, block: int, slant: int,
-                colours, red_first: bool) -> None:
-    """Reflective tape on texture columns [c0, c1) and rows [r0, r1): blocks of ``block`` px
-    along the rows, their edges slanted by ``slant`` px across the tape."""
+def _end_red_tape(img: np.ndarray, c0: int, c1: int, r0: int, r1: int, end: int, mid: int,
+                  slant: int, colours) -> None:
+    """The real UGV's tape on columns [c0, c1), rows [r0, r1): a red block of ``end`` px at
+    each end, a short red block of ``mid`` px in the middle and white between (R W R W R)."""
     if c1 <= c0 or r1 <= r0:
         return
     rr, cc = np.mgrid[r0:r1, c0:c1].astype(np.float32)
-    t = rr - r0 + slant * (cc - c0) / max(c1 - c0, 1)
-    first = ((t // max(block, 1)) % 2 == 0)
-    if not red_first:
-        first = ~first
+    n = r1 - r0
+    t = rr - r0 + slant * ((cc - c0) / max(c1 - c0, 1) - 0.5)
+    e = min(end, n // 4)
+    red = (t < e) | (t >= n - e) | (np.abs(t - n / 2) < mid / 2)
     roi = img[r0:r1, c0:c1]
-    roi[first] = colours[0]
-    roi[~first] = colours[1]
+    roi[red] = colours[0]
+    roi[~red] = colours[1]
 
 
 def _paper_disc(img: np.ndarray, c: tuple[int, int], r: int, rng: np.random.Generator) -> None:
@@ -475,10 +500,9 @@ def _paper_top_texture(rng: np.random.Generator, lay: PaperLayout, colour, W: fl
     tw = int(round(lay.tape_w * PX_PER_M))
     blk = int(round(lay.tape_block * PX_PER_M))
     sl = int(round(lay.tape_slant * PX_PER_M))
-    for (y0, y1), red_first, c0 in zip(lay.tape_span, lay.tape_red_first, (0, w - tw),
-                                       strict=True):
-        _block_tape(img, c0, c0 + tw, row(y1), row(y0), blk, sl if c0 == 0 else -sl,
-                    (red, white), red_first)
+    for (y0, y1), c0 in zip(lay.tape_span, (0, w - tw), strict=True):
+        _end_red_tape(img, c0, c0 + tw, row(y1), row(y0), blk, int(round(lay.tape_mid * PX_PER_M)),
+                      sl if c0 == 0 else -sl, (red, white))
     # The two discs, over the tape's inner edge.
     r = int(round(lay.disc_r * PX_PER_M))
     for xs in (-lay.disc_x, lay.disc_x):
@@ -605,6 +629,8 @@ def _paper_payloads(lay: PaperLayout):
     out.append(((bx - bh, bx + bh, by - bh, by + bh, 0.018), (35.0, 35.0, 205.0)))
     for kx, ky, kh, kz in lay.knobs:
         out.append(((kx - kh, kx + kh, ky - kh, ky + kh, kz), (22.0, 22.0, 24.0)))
+    out.append((lay.rear_box, (20.0, 20.0, 22.0)))
+    out.append((lay.front_box, (40.0, 46.0, 44.0)))
     return tuple(out)
 
 
@@ -664,9 +690,13 @@ def crawler_parts(W: float, L: float, H: float, livery_index: int, lights_on: bo
     tw = sh.track_w
     paper = family_of(livery_index) == "paper"
     # Lower hull between the tracks (only its ends show).
-    hull = box(-W / 2 + tw + 0.006, W / 2 - tw - 0.006, -L / 2 + 0.04, L / 2 - 0.04,
-               -h2 + 0.045, deck_bottom, (26, 26, 28) if paper else (40, 42, 44),
-               skip=("top", "left", "right"), tag="hull")
+    if paper:   # the real UGV's hull: a tall front face flush with the plate, the rear set back
+        hull = box(-W / 2 + tw + 0.006, W / 2 - tw - 0.006, -L / 2 + 0.04, L / 2, -h2 + 0.03,
+                   deck_bottom, (30, 30, 32), skip=("top", "left", "right"), tag="hull")
+    else:
+        hull = box(-W / 2 + tw + 0.006, W / 2 - tw - 0.006, -L / 2 + 0.04, L / 2 - 0.04,
+                   -h2 + 0.045, deck_bottom, (40, 42, 44), skip=("top", "left", "right"),
+                   tag="hull")
     parts.append(Part(tuple(hull), "hull", layer=0))
     # Tracks.
     prof = track_profile(L, H, deck_bottom)

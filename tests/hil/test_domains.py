@@ -192,6 +192,13 @@ def test_paper_ugv_has_a_bevelled_plate_on_tracks_with_the_real_layout():
         lay = paper_layout(idx)
         assert lay.disc_y - lay.disc_r > -0.36 and lay.disc_x + lay.disc_r < 0.24 + 0.03
         assert lay.button[1] < 0 < lay.panel[1]   # button at the rear, screen at the front
+        # as on the real frames: discs a little ahead of the middle, the knobs beside the
+        # button at the rear edge, a box on the rear (k3) and the front (k4) starboard corner
+        assert 0 <= lay.disc_y <= 0.06
+        assert all(abs(ky - lay.button[1]) < 0.02 for _, ky, _, _ in lay.knobs[:2])
+        rb, fb = lay.rear_box, lay.front_box
+        assert rb[0] > 0 and rb[2] < -0.3 and fb[0] > 0 and fb[3] > 0.3
+        assert lay.tape_span[1][0] >= rb[3] and lay.tape_span[1][1] <= fb[2]
         assert antenna_segment(0.48, 0.72, 0.23, idx) is None
     # two paper liveries differ, one is deterministic
     a = livery(livery_index("paper", 1)).textures["top"]
