@@ -83,6 +83,11 @@ def _print_breakdown(rows: dict, pct) -> None:
     if pc["frames"]:
         print(f"heatmap maxima within {pc['tol_px']:.0f} px of the label (single-UGV frames): "
               f"{pc['within_tol']}/{pc['corners']} corners")
+    for view, ic in rows["identity_check"].items():
+        if isinstance(ic, dict):
+            print(f"corner identity ({view}, {ic['channels']} channels): on the right corner "
+                  f"{pct(ic['right']).strip()} %, on the opposite one "
+                  f"{pct(ic['opposite']).strip()} %")
 
 
 def _data_info(path: str | Path) -> dict:

@@ -11,7 +11,9 @@ image; this module groups them:
 - the real-frame check: the share of UGVs whose best-overlapping detection has all four
   corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV;
 - the peak check: on single-UGV frames, the share of labelled corners whose heatmap channel
-  peaks within ``corner_tol_px`` of the label (the network's raw guess, before grouping).
+  peaks within ``corner_tol_px`` of the label (the network's raw guess, before grouping);
+- the identity check: which labelled corner each channel's maximum lands on, overall and per
+  view (front, side, rear), so a front/rear swap shows as such.
 """
 
 from __future__ import annotations
@@ -46,6 +48,8 @@ class ImageRecord:
     match: ImageMatch = field(repr=False)
     #: per corner channel, the heatmap maximum (4, 2) in original pixels (None: not taken)
     peak_px: np.ndarray | None = None
+    #: per UGV, the camera's azimuth seen from the UGV (deg, 0 = front view; NaN: unknown)
+    azimuths_deg: list[float] = field(default_factory=list)
 
 
 def quad_size_px(quad: np.ndarray) -> float:
@@ -148,8 +152,48 @@ def peak_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> dic
             "share": hit / n if n else float("nan"), "tol_px": tol_px}
 
 
+#: View bands of :func:`identity_check` by the camera's azimuth seen from the UGV (deg).
+VIEW_BANDS = (("front", 0.0, 45.0), ("side", 45.0, 135.0), ("rear", 135.0, 180.01))
+#: The diagonally opposite corner of each corner (k1 <-> k3, k2 <-> k4): a front/rear swap.
+OPPOSITE = (2, 3, 0, 1)
+
+
+def identity_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> dict:
+    """Which corner each heatmap channel's maximum lands on, on single-UGV frames with all four
+    corners labelled: a 4 x 5 count matrix (rows: channels k1..k4; columns: the nearest
+    labelled corner k1..k4 within ``max(tol_px, 15 % of the quad's width)``, else "none"), and
+    the shares on the right corner and on the diagonally opposite one (a front/rear swap:
+    the corners are found but not which is which). Also per view band (:data:`VIEW_BANDS`) where
+    the camera's azimuth is known."""
+    mats: dict[str, np.ndarray] = {}
+    for rec in records:
+        if rec.peak_px is None or len(rec.gt_keypoints) != 1 or not np.all(rec.gt_valid[0]):
+            continue
+        kp = np.asarray(rec.gt_keypoints[0], float)
+        tol = max(tol_px, 0.15 * float(np.ptp(kp[:, 0])))
+        az = rec.azimuths_deg[0] if rec.azimuths_deg else float("nan")
+        keys = ["all"] + ([_band(abs(az), VIEW_BANDS)] if np.isfinite(az) else [])
+        for c in range(4):
+            d = np.hypot(*(kp - rec.peak_px[c]).T)
+            j = int(np.argmin(d))
+            col = j if d[j] <= tol else 4
+            for key in keys:
+                mats.setdefault(key, np.zeros((4, 5), int))[c, col] += 1
+
+    def summary(m: np.ndarray) -> dict:
+        n = int(m.sum())
+        right = int(np.trace(m[:, :4]))
+        opposite = int(sum(m[c, OPPOSITE[c]] for c in range(4)))
+        return {"matrix": m.tolist(), "channels": n,
+                "right": right / n if n else float("nan"),
+                "opposite": opposite / n if n else float("nan")}
+
+    order = ["all"] + [name for name, _, _ in VIEW_BANDS]
+    return {key: summary(mats[key]) for key in order if key in mats} | {"tol_px": tol_px}
+
+
 def breakdown(records: list[ImageRecord]) -> dict:
     """All rows of the protocol for one evaluated set."""
     return {"by_domain": by_domain(records), "by_size": by_size(records),
             "by_distance": by_distance(records), "corner_check": corner_check(records),
-            "peak_check": peak_check(records)}
+            "peak_check": peak_check(records), "identity_check": identity_check(records)}

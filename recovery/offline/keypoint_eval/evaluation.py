@@ -56,6 +56,32 @@ def heatmap_argmax(res, detector, image_shape) -> np.ndarray | None:
     return out
 
 
+def _camera_poses(image) -> dict:
+    """``T_cam_ugv`` (4x4) per annotation id, from the ``ugv_gt`` record of our renders."""
+    out = {}
+    for u in (image.extra or {}).get("ugvs", []):
+        T = u.get("T_cam_ugv")
+        if u.get("annotation_id") is not None and T is not None:
+            out[u["annotation_id"]] = np.asarray(T, float)
+    return out
+
+
+def camera_azimuths(image) -> list[float]:
+    """Per annotated UGV, where the camera stands seen from the UGV: the azimuth (deg) of the
+    camera's centre in F^R, 0 straight ahead of the UGV (a front view), +-180 behind it (a rear
+    view), +90 to starboard; NaN where the file does not say (e.g. real frames)."""
+    poses = _camera_poses(image)
+    out = []
+    for u in image.ugvs:
+        T = poses.get(u.annotation_id)
+        if T is None:
+            out.append(float("nan"))
+            continue
+        c = -T[:3, :3].T @ T[:3, 3]  # the camera centre in F^R (X starboard, Y forward)
+        out.append(float(np.degrees(np.arctan2(c[0], c[1]))))
+    return out
+
+
 def camera_distances(image) -> list[float]:
     """Per annotated UGV of a ``CocoImage``, its distance from the camera (m) from the
     ``ugv_gt`` record (``T_cam_ugv``), NaN where the file does not say (e.g. real frames)."""
@@ -167,6 +193,7 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
                                    gt_quads=gt.quads, gt_keypoints=gt.keypoints,
                                    gt_valid=gt.valid, image_size=gt.image_size,
                                    distances_m=camera_distances(im), match=match,
+                                   azimuths_deg=camera_azimuths(im),
                                    peak_px=heatmap_argmax(res, detector, image.shape)))
         results += [detection_to_coco(im.image_id, u.corners, u.present, u.score)
                     for u in res.ugvs]

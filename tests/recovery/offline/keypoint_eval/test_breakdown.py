@@ -90,3 +90,37 @@ def test_peak_check_counts_corners_whose_heatmap_maximum_is_near_the_label():
     two = ImageRecord(**{**two.__dict__, "peak_px": gt})
     pc = breakdown([rec, two])["peak_check"]
     assert (pc["frames"], pc["corners"], pc["within_tol"]) == (1, 4, 3)
+
+
+def test_identity_check_shows_a_front_rear_swap_per_view():
+    gt = _square(100, 100, 60)
+    right = _record([], [gt])
+    right = ImageRecord(**{**right.__dict__, "peak_px": gt, "azimuths_deg": [10.0]})
+    swapped = _record([], [gt])                  # seen from behind: every corner its opposite
+    swapped = ImageRecord(**{**swapped.__dict__, "peak_px": gt[[2, 3, 0, 1]],
+                             "azimuths_deg": [-170.0]})
+    lost = _record([], [gt])                     # nothing near the UGV; the view unknown
+    lost = ImageRecord(**{**lost.__dict__, "peak_px": gt + 500.0})
+    ic = breakdown([right, swapped, lost])["identity_check"]
+    assert ic["all"]["channels"] == 12
+    assert ic["all"]["right"] == 4 / 12 and ic["all"]["opposite"] == 4 / 12
+    assert ic["all"]["matrix"][0] == [1, 0, 1, 0, 1]
+    assert ic["front"]["right"] == 1.0 and ic["rear"]["opposite"] == 1.0
+    assert "side" not in ic
+
+
+def test_camera_azimuth_is_zero_ahead_of_the_ugv_and_180_behind():
+    from types import SimpleNamespace
+
+    from recovery.geometry import invert_transform, planar_pose
+    from recovery.offline.keypoint_eval.evaluation import camera_azimuths
+
+    def image_seen_from(x, y):  # camera at (x, y) in F^R; its orientation does not matter
+        T_cam_ugv = invert_transform(planar_pose(x, y, 0.3, 1.0))
+        return SimpleNamespace(extra={"ugvs": [{"annotation_id": 7,
+                                                "T_cam_ugv": T_cam_ugv.tolist()}]},
+                               ugvs=[SimpleNamespace(annotation_id=7)])
+
+    ahead, behind, starboard = (camera_azimuths(image_seen_from(*p))[0]
+                                for p in ((0.0, 3.0), (0.0, -3.0), (3.0, 0.0)))
+    assert abs(ahead) < 1e-9 and abs(abs(behind) - 180.0) < 1e-9 and abs(starboard - 90) < 1e-9
