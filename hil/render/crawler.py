@@ -152,22 +152,35 @@ def track_profile(L: float, H: float, deck_bottom: float) -> np.ndarray:
                      [-lf + 0.012, zb + 0.05]])
 
 
-def _track_texture(profile: np.ndarray) -> np.ndarray:
-    """Texture over the profile's bounding box: rubber band with lugs, road wheels, sprocket."""
+def _track_band(profile: np.ndarray, base: float, band: tuple, band_px: int, lug: tuple,
+                lug_spacing_px: float):
+    """A track-side texture over the profile's (y, z) bounding box (m): a ``base`` grey canvas
+    with the rubber band drawn along the profile and tread lugs every ``lug_spacing_px``.
+    Returns the canvas (float32) and the (y, z) m -> (col, row) px mapping."""
     ymin, zmin = profile.min(axis=0)
     ymax, zmax = profile.max(axis=0)
     w, h = int((ymax - ymin) * PX_PER_M), int((zmax - zmin) * PX_PER_M)
-    img = np.full((h, w, 3), 34, np.float32)
-    to_px = lambda y, z: (int(round((y - ymin) * PX_PER_M)), int(round((zmax - z) * PX_PER_M)))  # noqa: E731
+    img = np.full((h, w, 3), base, np.float32)
+
+    def to_px(y: float, z: float) -> tuple[int, int]:
+        return int(round((y - ymin) * PX_PER_M)), int(round((zmax - z) * PX_PER_M))
+
     poly = np.array([to_px(y, z) for y, z in profile], np.int32)
-    cv2.polylines(img, [poly], True, (22, 22, 24), 12, cv2.LINE_AA)
-    # Lugs along the band.
+    cv2.polylines(img, [poly], True, band, band_px, cv2.LINE_AA)
     for i in range(len(poly)):
         p, q = poly[i].astype(float), poly[(i + 1) % len(poly)].astype(float)
-        n = int(np.linalg.norm(q - p) / 11)
+        n = int(np.linalg.norm(q - p) / lug_spacing_px)
         for t in np.linspace(0, 1, max(n, 1), endpoint=False):
             c = p + (q - p) * t
-            cv2.circle(img, (int(c[0]), int(c[1])), 2, (55, 55, 58), -1, cv2.LINE_AA)
+            cv2.circle(img, (int(c[0]), int(c[1])), 2, lug, -1, cv2.LINE_AA)
+    return img, to_px
+
+
+def _track_texture(profile: np.ndarray) -> np.ndarray:
+    """Texture over the profile's bounding box: rubber band with lugs, road wheels, sprocket."""
+    img, to_px = _track_band(profile, 34, (22, 22, 24), 12, (55, 55, 58), 11)
+    ymin, zmin = profile.min(axis=0)
+    ymax = profile[:, 0].max()
     # Road wheels along the bottom, a sprocket at the rear (left of the texture: -y) and an idler.
     r = int(0.036 * PX_PER_M)
     zc = zmin + 0.045
@@ -191,19 +204,9 @@ def _track_texture(profile: np.ndarray) -> np.ndarray:
 def _paper_track_texture(profile: np.ndarray, grey: float) -> np.ndarray:
     """The real UGV's track side: black rubber band with tread lugs, light road wheels in
     pairs along the bottom, a toothed drive sprocket and an idler at the ends."""
+    img, to_px = _track_band(profile, 24, (14, 14, 15), 14, (48, 48, 50), 9)
     ymin, zmin = profile.min(axis=0)
-    ymax, zmax = profile.max(axis=0)
-    w, h = int((ymax - ymin) * PX_PER_M), int((zmax - zmin) * PX_PER_M)
-    img = np.full((h, w, 3), 24, np.float32)
-    to_px = lambda y, z: (int(round((y - ymin) * PX_PER_M)), int(round((zmax - z) * PX_PER_M)))  # noqa: E731
-    poly = np.array([to_px(y, z) for y, z in profile], np.int32)
-    cv2.polylines(img, [poly], True, (14, 14, 15), 14, cv2.LINE_AA)
-    for i in range(len(poly)):   # tread lugs
-        p, q = poly[i].astype(float), poly[(i + 1) % len(poly)].astype(float)
-        n = int(np.linalg.norm(q - p) / 9)
-        for t in np.linspace(0, 1, max(n, 1), endpoint=False):
-            c = p + (q - p) * t
-            cv2.circle(img, (int(c[0]), int(c[1])), 2, (48, 48, 50), -1, cv2.LINE_AA)
+    ymax = profile[:, 0].max()
     g = float(grey)
     r = int(0.027 * PX_PER_M)
     zc = zmin + 0.032

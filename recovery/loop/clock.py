@@ -32,6 +32,8 @@ import logging
 import math
 from typing import Any
 
+from estimators.measurement import check_time
+
 log = logging.getLogger(__name__)
 
 #: Why a frame's stamp made it unusable (the measurement string of a dropped frame).
@@ -104,12 +106,7 @@ class FrameClock:
 
     def tick(self, t: Any) -> float:
         """Advance the control clock to ``t`` (s); ValueError if not finite or going back."""
-        try:
-            t = float(t)
-        except (TypeError, ValueError):
-            raise ValueError(f"control: t must be a time in seconds, got {t!r}") from None
-        if not math.isfinite(t):
-            raise ValueError(f"control: t must be finite, got {t!r}")
+        t = check_time(t, "control: t")
         if t < self.now:
             raise ValueError(f"control: t={t} is before the previous control time "
                              f"{self.now}; the control clock must be monotonic")
