@@ -92,6 +92,10 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--schedule", choices=("steps", "time"), default="steps",
                    help="cosine over the planned steps, or over --time-limit-min (wall clock)")
     p.add_argument("--no-augment", action="store_true")
+    p.add_argument("--photometric", choices=("basic", "camera"), default="camera",
+                   help="photometric augmentation: brightness and contrast only, or also "
+                        "white balance, hue, saturation, blur/sharpen, noise and JPEG "
+                        "(default; a resume keeps the checkpoint's unless given)")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
@@ -161,8 +165,8 @@ def run(args: argparse.Namespace) -> int:
         radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
         bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
         val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
-        augment=not args.no_augment, init=args.init, images=args.images,
-        precision=args.precision, device=args.device, ddp=args.ddp)
+        augment=not args.no_augment, photometric=args.photometric, init=args.init,
+        images=args.images, precision=args.precision, device=args.device, ddp=args.ddp)
     arg_err = _check_args(args)
     if arg_err:
         print(f"ugv-recovery train: {arg_err}", file=sys.stderr)

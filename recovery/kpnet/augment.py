@@ -5,6 +5,12 @@ at integers): the letterbox to the input size (what the detector does at run tim
 random scale (0.8-1.1) and rotation (+-10 deg) about the UGV, then a crop of ``crop`` = (h, w)
 placed so that the UGV is inside it where it fits. No flips: a mirror image would swap the
 corner order (k1..k4 go round the top face in one sense).
+
+Photometric augmentation changes pixel values only (the corners stay where they are). "basic" is
+brightness and contrast; "camera" adds what differs from one real camera to another and from
+our renderer to a photograph: white balance (per-channel gain), hue and saturation, defocus or
+sharpening, sensor noise and JPEG recompression. The renderer draws crisp, clean textures; a
+network trained on them alone keys on that crispness (MODELS.md, "the plate swap").
 """
 
 from __future__ import annotations
@@ -27,6 +33,38 @@ class AugmentSpec:
     contrast: float = 0.3
     random_crop_prob: float = 0.1
     enabled: bool = True
+    #: "basic" (brightness, contrast) or "camera" (also the camera-to-camera changes below)
+    photometric: str = "camera"
+    #: white balance: each channel's gain in 1 +- this
+    channel_gain: float = 0.1
+    #: hue shift, +- degrees
+    hue_deg: float = 8.0
+    #: saturation factor range
+    saturation: tuple[float, float] = (0.6, 1.4)
+    #: share of crops defocused, Gaussian sigma range (px)
+    blur_prob: float = 0.25
+    blur_sigma: tuple[float, float] = (0.4, 1.3)
+    #: share of crops sharpened (unsharp mask), amount range
+    sharpen_prob: float = 0.15
+    sharpen_amount: tuple[float, float] = (0.3, 1.0)
+    #: share of crops with Gaussian sensor noise, sigma range (grey levels)
+    noise_prob: float = 0.3
+    noise_sigma: tuple[float, float] = (1.0, 6.0)
+    #: share of crops recompressed as JPEG, quality range
+    jpeg_prob: float = 0.3
+    jpeg_quality: tuple[int, int] = (30, 90)
+
+    def __post_init__(self) -> None:
+        if self.photometric not in PHOTOMETRIC_MODES:
+            raise ValueError(f"photometric augmentation must be one of {PHOTOMETRIC_MODES}, "
+                             f"got {self.photometric!r}")
+        for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+
+
+#: The photometric augmentation modes of :class:`AugmentSpec`.
+PHOTOMETRIC_MODES = ("basic", "camera")
 
 
 def letterbox_affine(src_wh: tuple[int, int], dst_hw: tuple[int, int]) -> np.ndarray:
@@ -133,11 +171,43 @@ def valid_cells(a: np.ndarray, src_wh: tuple[int, int], out_hw: tuple[int, int],
 
 
 def photometric(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec) -> np.ndarray:
-    """Random contrast (x in 1 +- contrast) and brightness (+- brightness * 255), uint8 out."""
+    """Random contrast (x in 1 +- contrast) and brightness (+- brightness * 255) of a BGR uint8
+    image; in "camera" mode then :func:`camera_changes`. uint8 out, same shape."""
     if not spec.enabled:
         return img
     alpha = 1.0 + rng.uniform(-spec.contrast, spec.contrast)
     beta = rng.uniform(-spec.brightness, spec.brightness) * 255.0
     mean = float(img.mean())
-    out = (img.astype(np.float32) - mean) * alpha + mean + beta
-    return np.clip(out, 0, 255).astype(np.uint8)
+    out = np.clip((img.astype(np.float32) - mean) * alpha + mean + beta, 0, 255).astype(np.uint8)
+    if spec.photometric == "camera":
+        out = camera_changes(rng, out, spec)
+    return out
+
+
+def camera_changes(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec) -> np.ndarray:
+    """What another camera would change in a BGR uint8 image: white balance, hue and
+    saturation, then (each with its probability) defocus or sharpening, sensor noise and
+    JPEG recompression."""
+    gain = 1.0 + rng.uniform(-spec.channel_gain, spec.channel_gain, 3)
+    out = np.clip(img.astype(np.float32) * gain.astype(np.float32), 0, 255).astype(np.uint8)
+    hsv = cv2.cvtColor(out, cv2.COLOR_BGR2HSV)   # H in 0..179 (2 deg per unit)
+    shift = int(round(rng.uniform(-spec.hue_deg, spec.hue_deg) / 2.0))
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
+    sat = rng.uniform(*spec.saturation)
+    hsv[..., 1] = np.clip(hsv[..., 1].astype(np.float32) * sat, 0, 255).astype(np.uint8)
+    out = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    u = rng.random()
+    if u < spec.blur_prob:
+        out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*spec.blur_sigma))
+    elif u < spec.blur_prob + spec.sharpen_prob:
+        amount = rng.uniform(*spec.sharpen_amount)
+        soft = cv2.GaussianBlur(out, (0, 0), 1.0)
+        out = cv2.addWeighted(out, 1.0 + amount, soft, -amount, 0)
+    if rng.random() < spec.noise_prob:
+        noise = rng.normal(0.0, rng.uniform(*spec.noise_sigma), out.shape).astype(np.float32)
+        out = np.clip(out.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+    if rng.random() < spec.jpeg_prob:
+        q = int(rng.integers(spec.jpeg_quality[0], spec.jpeg_quality[1] + 1))
+        buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, q])[1]
+        out = cv2.imdecode(buf, cv2.IMREAD_COLOR)
+    return out

@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from recovery.kpnet.augment import AugmentSpec
+from recovery.kpnet.augment import PHOTOMETRIC_MODES, AugmentSpec
 from recovery.kpnet.dataset import KeypointDataset, Sample, samples_from_coco
 from recovery.kpnet.distributed import DistEnv, Sync, init_process_group, shard_steps
 from recovery.kpnet.loss import background_fraction, kpnet_loss
@@ -104,6 +104,7 @@ class TrainConfig:
     time_limit_min: float | None = None
     schedule: str = "steps"
     augment: bool = True
+    photometric: str = "camera"  # basic | camera (recovery.kpnet.augment.PHOTOMETRIC_MODES)
     init: str | None = None
     images: str | None = None   # folder searched first for the COCO files' images
     precision: str = "auto"     # auto | bf16 | fp16 | fp32 (choose_precision)
@@ -123,6 +124,9 @@ class TrainConfig:
             raise ValueError("schedule 'time' needs time_limit_min")
         if self.epochs < 1 or self.batch < 1:
             raise ValueError("epochs and batch must be >= 1")
+        if self.photometric not in PHOTOMETRIC_MODES:
+            raise ValueError(f"photometric must be one of {PHOTOMETRIC_MODES}, "
+                             f"got {self.photometric!r}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if not (self.device in DEVICES or str(self.device).startswith("cuda:")):
@@ -161,7 +165,8 @@ class TrainConfig:
 
     def augment_spec(self, train: bool = True) -> AugmentSpec:
         if train:
-            return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment)
+            return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment,
+                               photometric=self.photometric)
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 

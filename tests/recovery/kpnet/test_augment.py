@@ -1,0 +1,75 @@
+"""Photometric augmentation: pixel values only, reproducible from the generator, both modes."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from recovery.kpnet.augment import AugmentSpec, camera_changes, photometric
+
+
+def _scene() -> np.ndarray:
+    """A grey image with a sharp white quad and a red stripe (edges and a saturated colour)."""
+    img = np.full((96, 160, 3), 90, np.uint8)
+    cv2.fillConvexPoly(img, np.array([[40, 20], [120, 25], [115, 70], [45, 75]]), (235, 235, 235))
+    img[40:48, 30:130] = (40, 40, 210)
+    return img
+
+
+def test_disabled_is_the_identity():
+    img = _scene()
+    out = photometric(np.random.default_rng(0), img, AugmentSpec(enabled=False))
+    assert out is img
+
+
+def test_same_generator_state_gives_the_same_image():
+    img = _scene()
+    a = photometric(np.random.default_rng(5), img, AugmentSpec())
+    b = photometric(np.random.default_rng(5), img, AugmentSpec())
+    assert a.dtype == np.uint8 and a.shape == img.shape
+    np.testing.assert_array_equal(a, b)
+
+
+def test_camera_mode_changes_colour_beyond_brightness_and_contrast():
+    """Basic mode maps every channel by the same affine function; camera mode changes the
+    colour balance (red vs grey), so the channel ratios of the red stripe move."""
+    img = _scene()
+    spread_basic, spread_camera = [], []
+    for seed in range(20):
+        for mode, spreads in (("basic", spread_basic), ("camera", spread_camera)):
+            out = photometric(np.random.default_rng(seed), img, AugmentSpec(photometric=mode))
+            red = out[42:46, 60:100].reshape(-1, 3).astype(float).mean(0)
+            spreads.append(red[2] - red[1])
+    assert np.std(spread_camera) > 1.5 * np.std(spread_basic)
+
+
+def test_camera_changes_blur_and_sharpen_when_forced():
+    img = _scene()
+
+    def sharpness(x):
+        return float(cv2.Laplacian(cv2.cvtColor(x, cv2.COLOR_BGR2GRAY), cv2.CV_32F).var())
+
+    quiet = dict(channel_gain=0.0, hue_deg=0.0, saturation=(1.0, 1.0), noise_prob=0.0,
+                 jpeg_prob=0.0)
+    blurred = camera_changes(np.random.default_rng(1), img,
+                             AugmentSpec(blur_prob=1.0, sharpen_prob=0.0, **quiet))
+    sharpened = camera_changes(np.random.default_rng(1), img,
+                               AugmentSpec(blur_prob=0.0, sharpen_prob=1.0, **quiet))
+    assert sharpness(blurred) < 0.7 * sharpness(img) < 0.7 * sharpness(sharpened)
+
+
+def test_camera_changes_noise_and_jpeg_keep_the_image_close():
+    img = _scene()
+    spec = AugmentSpec(channel_gain=0.0, hue_deg=0.0, saturation=(1.0, 1.0), blur_prob=0.0,
+                       sharpen_prob=0.0, noise_prob=1.0, jpeg_prob=1.0)
+    out = camera_changes(np.random.default_rng(2), img, spec)
+    diff = np.abs(out.astype(int) - img.astype(int))
+    assert 0.5 < diff.mean() < 12.0
+
+
+@pytest.mark.parametrize("bad", [dict(photometric="strong"), dict(blur_prob=1.5),
+                                 dict(jpeg_prob=-0.1)])
+def test_bad_spec_is_refused_with_its_name(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        AugmentSpec(**bad)
