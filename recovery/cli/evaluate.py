@@ -16,6 +16,11 @@ cached network outputs of this set and reports the best ones (use a validation s
 --zoom JSON sets the two-pass zoom of small UGVs (the config's ``[detector]`` zoom keys, e.g.
 '{"zoom_small_px": 30, "zoom_factor": 2}'; default: the config's, off when shipped); the zoom's
 passes per frame and per-stage times are printed with the timings.
+--plate-swap DONOR_JSON pastes the top plate of each donor image onto each UGV of --data
+(recovery.offline.keypoint_eval.plate_swap; one-UGV images, at most --plate-swap-limit of each)
+and reports the real-frame checks with and without the swap: run it with renders as --data and
+the real frames as donors, and the other way round, to see whether the plate or the rest of the
+image is what the detector fails on.
 """
 
 from __future__ import annotations
@@ -57,6 +62,10 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                         '\'{"zoom_small_px": 30}\' (default: the config\'s)')
     p.add_argument("--tune", action="store_true", help="tune the assembly thresholds on this set")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.add_argument("--plate-swap", type=Path, default=None, metavar="DONOR_JSON",
+                   help="also score --data with the top plates of this set's UGVs pasted on")
+    p.add_argument("--plate-swap-limit", type=int, default=40, metavar="N",
+                   help="images of each set the plate swap uses (default 40)")
     p.set_defaults(func=run)
     return p
 
@@ -206,7 +215,32 @@ def run(args: argparse.Namespace) -> int:
               f"Dist {best_m.dist_px:.2f} px")
         row["tuned"] = {"params": best, "precision": best_m.precision, "recall": best_m.recall,
                         "iou": best_m.iou, "dist_px": best_m.dist_px, "trials": len(trials)}
+    if args.plate_swap is not None:
+        try:
+            row["plate_swap"] = _plate_swap(det, dataset, args)
+        except (CocoError, FileNotFoundError, ValueError) as exc:
+            print(f"ugv-recovery eval: --plate-swap: {exc}", file=sys.stderr)
+            return 2
     if args.json:
         sys.stdout.flush()
         print(json.dumps(json_safe(row)))
     return 0
+
+
+def _plate_swap(det, dataset, args: argparse.Namespace) -> dict:
+    """Run and print the plate swap of ``--plate-swap`` (its rows for the JSON line)."""
+    from recovery.coco import load_coco_keypoints
+    from recovery.offline.keypoint_eval.plate_swap import plate_swap, single_ugv_images
+
+    if args.plate_swap_limit < 1:
+        raise ValueError(f"--plate-swap-limit must be >= 1, got {args.plate_swap_limit}")
+    donors = single_ugv_images(load_coco_keypoints(args.plate_swap), args.plate_swap_limit)
+    targets = single_ugv_images(dataset, args.plate_swap_limit)
+    out = plate_swap(det, targets, donors)
+    print(f"plate swap: the top plates of {len(donors)} images of {args.plate_swap} on "
+          f"{len(targets)} one-UGV images of {args.data}")
+    for name, r in (("as they are", out["as_is"]), ("with the donors' plates", out["swapped"])):
+        print(f"  {name}: {r['pairs']} images, found {r['found']} "
+              f"({100 * r['found_share']:.1f} %), heatmap maxima within 8 px "
+              f"{r['peaks']}/{r['corners']} ({100 * r['peak_share']:.1f} %)")
+    return {"donors": str(args.plate_swap), **out}
