@@ -28,6 +28,7 @@ import numpy as np
 
 from hil.render.mesh import Face, Part, box, extrude_x, quad
 from hil.render.noise import periodic_noise
+from hil.render.photos import PHOTOS, photo
 
 #: Livery base colours (BGR): olive, dark green, sand, black, grey, safety orange, navy, white.
 LIVERY_COLOURS = ((55, 95, 90), (50, 80, 55), (115, 160, 190), (38, 38, 40), (110, 112, 108),
@@ -271,6 +272,8 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
     """Top face of the paper / random / bright families (texture x = UGV x, up = front)."""
     w, h = int(W * PX_PER_M), int(L * PX_PER_M)
     img = _paint(rng, w, h, colour)
+    if family == "random" and rng.random() < PHOTO_SKIN_SHARE:
+        img = _photo_skin(rng, w, h, colour)
 
     def row(yr: float) -> int:   # UGV y (m) -> texture row
         return int(round((L / 2 - yr) * PX_PER_M))
@@ -332,10 +335,32 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+#: Share of "random" family UGVs whose top and sides are a photograph (tinted by the body
+#: colour) instead of paint: texture that says nothing, so that only the shape tells a UGV.
+PHOTO_SKIN_SHARE = 0.4
+
+
+def _photo_skin(rng: np.random.Generator, w: int, h: int, colour) -> np.ndarray:
+    """A random crop of one of the shipped photographs (:mod:`hil.render.photos`) resized to
+    ``w`` x ``h`` texture pixels and blended with ``colour`` (BGR); float32."""
+    name = sorted(PHOTOS)[int(rng.integers(len(PHOTOS)))]
+    src = photo(name)
+    sh, sw = src.shape[:2]
+    scale = rng.uniform(0.2, 0.8)
+    cw = max(8, min(sw, int(sw * scale)))
+    ch = max(8, min(sh, int(cw * h / max(w, 1))))
+    x0, y0 = int(rng.integers(0, sw - cw + 1)), int(rng.integers(0, sh - ch + 1))
+    crop = cv2.resize(src[y0:y0 + ch, x0:x0 + cw], (w, h), interpolation=cv2.INTER_AREA)
+    a = rng.uniform(0.5, 1.0)
+    return crop.astype(np.float32) * a + np.asarray(colour, np.float32) * (1.0 - a)
+
+
 def _family_side_texture(rng: np.random.Generator, family: str, colour, length: float,
                          Hd: float) -> np.ndarray:
     w, h = int(length * PX_PER_M), int(Hd * PX_PER_M)
     img = _paint(rng, w, h, tuple(float(c) * 0.9 for c in colour))
+    if family == "random" and rng.random() < PHOTO_SKIN_SHARE:
+        img = _photo_skin(rng, w, h, tuple(float(c) * 0.9 for c in colour))
     if family == "random" and rng.random() < 0.6:   # the paper's UGV has no tape on its sides
         colours = _tape_colours(rng, family)
         tw = max(int(rng.uniform(0.015, 0.03) * PX_PER_M), 3)

@@ -59,6 +59,25 @@ def test_paper_family_is_dark_with_red_and_white_tape():
     assert "payload" in names and "mast" not in names
 
 
+def test_some_random_family_ugvs_wear_a_photograph(monkeypatch):
+    """A share of the random family's tops and sides are a shipped photo blended with the body
+    colour instead of paint (the draw is part of the livery's own seed)."""
+    import hil.render.crawler as crawler
+
+    def top(k: int, share: float) -> np.ndarray:
+        monkeypatch.setattr(crawler, "PHOTO_SKIN_SHARE", share)
+        return crawler.livery.__wrapped__(livery_index("random", k)).textures["top"]
+
+    ks = range(40)
+    painted = {k: top(k, 0.0) for k in ks}
+    as_shipped = {k: top(k, 0.4) for k in ks}
+    skinned = [k for k in ks if not np.array_equal(as_shipped[k], painted[k])]
+    assert 6 <= len(skinned) <= 28                   # about 40 %
+    for k in skinned[:3]:                            # a photo, not a repaint
+        diff = np.abs(as_shipped[k].astype(float) - painted[k].astype(float))
+        assert diff.mean() > 10.0
+
+
 def test_families_differ_and_keep_an_antenna_optional():
     bodies = {fam: livery(livery_index(fam, 5)).body for fam in APPEARANCE_FAMILIES}
     assert len(set(bodies.values())) == len(APPEARANCE_FAMILIES)
