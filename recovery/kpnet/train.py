@@ -576,6 +576,11 @@ class Trainer:
             return
         log.info("resumed %s at epoch %d batch %d (%.1f min trained)", path, self.epoch,
                  self.next_batch, self.elapsed / 60)
+        new_fields = sorted(set(asdict(self.cfg)) - set(old) - set(MACHINE_FIELDS)
+                            - set(RESUME_FIELDS))
+        if new_fields:
+            log.info("recipe fields the checkpoint's code did not have, as given: %s",
+                     ", ".join(f"{k} {getattr(self.cfg, k)!r}" for k in new_fields))
         changed = recipe_changes(old, asdict(self.cfg))
         if changed:
             log.warning("resuming with a recipe other than the checkpoint's: %s (the CLI's "

@@ -212,6 +212,20 @@ def test_resume_with_another_recipe_warns(tiny_coco, tmp_path, caplog):
     assert not [r for r in caplog.records if r.levelname == "WARNING"]
 
 
+def test_a_recipe_field_newer_than_the_checkpoint_is_logged(tiny_coco, tmp_path, caplog):
+    """A checkpoint written before the photometric option existed resumes with the given mode,
+    and the log says so (it changes what the network sees)."""
+    t = Trainer(tiny(tiny_coco, tmp_path / "run"))
+    t.run(progress=False)
+    ck = torch.load(tmp_path / "run" / "last.pt", map_location="cpu", weights_only=False)
+    del ck["config"]["photometric"]
+    torch.save(ck, tmp_path / "run" / "last.pt")
+    with caplog.at_level("INFO", logger="recovery.kpnet.train"):
+        Trainer(tiny(tiny_coco, tmp_path / "run", epochs=2), resume=str(tmp_path / "run" /
+                                                                        "last.pt"))
+    assert "did not have, as given: photometric 'camera'" in caplog.text
+
+
 def test_a_checkpoint_of_the_previous_code_still_resumes(tiny_coco, tmp_path):
     """The background runs' checkpoints have no precision, segments, scaler, nor the config
     fields added since (images, precision, device, ddp): they resume, inferred as bf16."""
