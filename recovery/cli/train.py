@@ -96,6 +96,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="photometric augmentation: brightness and contrast only, or also "
                         "white balance, hue, saturation, blur/sharpen, noise and JPEG "
                         "(default; a resume keeps the checkpoint's unless given)")
+    p.add_argument("--plate-mix", type=float, default=0.25, metavar="SHARE",
+                   help="share of training frames whose UGV wears the top plate of another "
+                        "frame's UGV (default 0.25; 0 = off)")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
@@ -165,8 +168,9 @@ def run(args: argparse.Namespace) -> int:
         radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
         bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
         val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
-        augment=not args.no_augment, photometric=args.photometric, init=args.init,
-        images=args.images, precision=args.precision, device=args.device, ddp=args.ddp)
+        augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
+        init=args.init, images=args.images, precision=args.precision, device=args.device,
+        ddp=args.ddp)
     arg_err = _check_args(args)
     if arg_err:
         print(f"ugv-recovery train: {arg_err}", file=sys.stderr)

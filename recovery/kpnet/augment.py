@@ -11,6 +11,10 @@ brightness and contrast; "camera" adds what differs from one real camera to anot
 our renderer to a photograph: white balance (per-channel gain), hue and saturation, defocus or
 sharpening, sensor noise and JPEG recompression. The renderer draws crisp, clean textures; a
 network trained on them alone keys on that crispness (MODELS.md, "the plate swap").
+
+Plate mixing (:func:`paste_plate`, ``plate_mix``) puts another frame's top plate on a UGV through
+the corner homography: the plate's look then varies independently of the hull, the ground and
+the light, so the network must find the corners from the plate's outline and its context.
 """
 
 from __future__ import annotations
@@ -53,12 +57,15 @@ class AugmentSpec:
     #: share of crops recompressed as JPEG, quality range
     jpeg_prob: float = 0.3
     jpeg_quality: tuple[int, int] = (30, 90)
+    #: share of training frames whose UGV wears the top plate of another frame's UGV
+    #: (:func:`paste_plate`; recovery.kpnet.dataset picks the donor)
+    plate_mix: float = 0.0
 
     def __post_init__(self) -> None:
         if self.photometric not in PHOTOMETRIC_MODES:
             raise ValueError(f"photometric augmentation must be one of {PHOTOMETRIC_MODES}, "
                              f"got {self.photometric!r}")
-        for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob"):
+        for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob", "plate_mix"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -168,6 +175,22 @@ def valid_cells(a: np.ndarray, src_wh: tuple[int, int], out_hw: tuple[int, int],
     ok = (pts[:, 0] >= -0.5) & (pts[:, 0] <= sw - 0.5) & (pts[:, 1] >= -0.5) & (
         pts[:, 1] <= sh - 0.5)
     return ok.reshape(oh, ow).astype(np.float32)
+
+
+def paste_plate(image: np.ndarray, corners: np.ndarray, donor: np.ndarray,
+                donor_corners: np.ndarray) -> np.ndarray:
+    """``image`` (BGR) with the top plate of ``donor`` warped onto the quad ``corners`` (4, 2)
+    through the homography of the four corners (k1 onto k1, ...: the donor's front lands on the
+    front). Pixels outside the quad are ``image``'s; a new array."""
+    h, w = image.shape[:2]
+    H = cv2.getPerspectiveTransform(np.asarray(donor_corners, np.float32),
+                                    np.asarray(corners, np.float32))
+    warped = cv2.warpPerspective(donor, H, (w, h), flags=cv2.INTER_LINEAR)
+    mask = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(mask, [np.round(np.asarray(corners)).astype(np.int32)], 1)
+    out = image.copy()
+    out[mask > 0] = warped[mask > 0]
+    return out
 
 
 def photometric(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec) -> np.ndarray:

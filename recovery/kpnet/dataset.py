@@ -2,7 +2,8 @@
 
 Reads through :func:`recovery.coco.load_coco_keypoints` (the docs/data.md reader API). Per sample:
 BGR image -> letterbox to the input size (as the detector does: INTER_AREA when shrinking) ->
-random affine crop / scale / rotation -> brightness / contrast -> RGB, /255, ImageNet
+(in a share of the frames, plate mixing: one UGV wears another frame's top plate) ->
+random affine crop / scale / rotation -> photometric changes -> RGB, /255, ImageNet
 normalisation; targets drawn at stride 8 in the crop's pixels. Deterministic: the randomness of
 sample ``i`` in epoch ``e`` comes from ``np.random.default_rng([seed, e, i])``.
 """
@@ -22,12 +23,25 @@ from recovery.kpnet.augment import (
     AugmentSpec,
     apply_affine,
     letterbox_affine,
+    paste_plate,
     photometric,
     sample_affine,
     valid_cells,
     warp_image,
 )
 from recovery.kpnet.targets import TargetSpec, make_targets, output_size
+
+#: Plate mixing takes donor plates at least this large (sqrt of the quad's area, px): a smaller
+#: one would be a blur when stretched over a near UGV.
+MIN_DONOR_PLATE_PX = 24.0
+#: Donor samples drawn before plate mixing gives up on a frame.
+DONOR_TRIES = 4
+
+
+def plate_size_px(corners: np.ndarray) -> float:
+    """sqrt of the area (px^2) of the quad ``corners`` (4, 2)."""
+    x, y = np.asarray(corners, float).T
+    return float(np.sqrt(abs(0.5 * (x @ np.roll(y, -1) - y @ np.roll(x, -1)))))
 
 #: Padding colour (BGR) of the letterbox and of warped-in borders: the ImageNet mean.
 PAD_BGR = tuple(int(round(255 * m)) for m in MEAN_RGB[::-1])
@@ -71,6 +85,8 @@ class Sample:
     corners: tuple[np.ndarray, ...]   # (4, 2) per UGV, true positions where known
     heat: tuple[np.ndarray, ...]      # (4,) bool: labelled in the image (v > 0)
     known: tuple[np.ndarray, ...]     # (4,) bool: position known (v > 0 or ugv_gt corner)
+    #: (4,) bool per UGV: visible (v == 2: in the image and not covered)
+    visible: tuple[np.ndarray, ...] = ()
 
 
 def samples_from_coco(path: str | Path, check_images: bool = True,
@@ -82,11 +98,12 @@ def samples_from_coco(path: str | Path, check_images: bool = True,
     ds = load_coco_keypoints(path, check_images=check_images, images_root=images_root)
     out = []
     for im in ds.images:
-        cs, hs, ks = [], [], []
+        cs, hs, ks, vs = [], [], [], []
         for u in im.ugvs:
             kp = np.asarray(u.keypoints, np.float64).reshape(4, 2).copy()
             vis = np.asarray(u.visibility).reshape(4)
             heat = vis > 0
+            vs.append(vis == 2)
             known = heat.copy()
             if u.true_corners is not None:
                 tc = np.asarray(u.true_corners, np.float64).reshape(4, 2)
@@ -97,7 +114,7 @@ def samples_from_coco(path: str | Path, check_images: bool = True,
             hs.append(heat)
             ks.append(known)
         out.append(Sample(Path(im.path), int(im.width), int(im.height), tuple(cs), tuple(hs),
-                          tuple(ks)))
+                          tuple(ks), tuple(vs)))
     return out
 
 
@@ -129,6 +146,9 @@ class KeypointDataset(Dataset):
         img = cv2.imread(str(s.path), cv2.IMREAD_COLOR)
         if img is None:
             raise FileNotFoundError(f"cannot read image {s.path}")
+        if self.augment.enabled and self.augment.plate_mix > 0 and \
+                rng.random() < self.augment.plate_mix:
+            img = self.mix_plate(img, s, rng)
         base_img = letterbox_image(img, self.augment.input_hw)
         base = letterbox_affine((img.shape[1], img.shape[0]), self.augment.input_hw)
         # the affine below maps ORIGINAL pixels; compose with the inverse of the letterbox so
@@ -155,6 +175,27 @@ class KeypointDataset(Dataset):
         hm, paf = make_targets(corners, list(s.heat), list(s.known),
                                output_size(*out_hw, stride), self.targets, valid)
         return normalise_rgb(crop), hm, paf, {"affine": a, "index": i}
+
+    def mix_plate(self, img: np.ndarray, s: Sample, rng: np.random.Generator) -> np.ndarray:
+        """``img`` (sample ``s``, original pixels) with one of its fully visible UGVs wearing
+        the top plate of a fully visible UGV of another sample (at least
+        :data:`MIN_DONOR_PLATE_PX` across; up to :data:`DONOR_TRIES` draws); ``img`` itself
+        when either has none."""
+        mine = [k for k, v in enumerate(s.visible) if v.all()]
+        if not mine:
+            return img
+        corners = s.corners[mine[int(rng.integers(len(mine)))]]
+        for _ in range(DONOR_TRIES):
+            d = self.samples[int(rng.integers(len(self.samples)))]
+            theirs = [c for c, v in zip(d.corners, d.visible, strict=True)
+                      if v.all() and plate_size_px(c) >= MIN_DONOR_PLATE_PX]
+            if not theirs or d.path == s.path:
+                continue
+            donor = cv2.imread(str(d.path), cv2.IMREAD_COLOR)
+            if donor is None:
+                raise FileNotFoundError(f"cannot read image {d.path}")
+            return paste_plate(img, corners, donor, theirs[int(rng.integers(len(theirs)))])
+        return img
 
     def __getitem__(self, i: int):
         x, hm, paf, _ = self.load(i)

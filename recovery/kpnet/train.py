@@ -105,6 +105,7 @@ class TrainConfig:
     schedule: str = "steps"
     augment: bool = True
     photometric: str = "camera"  # basic | camera (recovery.kpnet.augment.PHOTOMETRIC_MODES)
+    plate_mix: float = 0.25      # share of frames whose UGV wears another frame's top plate
     init: str | None = None
     images: str | None = None   # folder searched first for the COCO files' images
     precision: str = "auto"     # auto | bf16 | fp16 | fp32 (choose_precision)
@@ -127,6 +128,8 @@ class TrainConfig:
         if self.photometric not in PHOTOMETRIC_MODES:
             raise ValueError(f"photometric must be one of {PHOTOMETRIC_MODES}, "
                              f"got {self.photometric!r}")
+        if not 0.0 <= self.plate_mix <= 1.0:
+            raise ValueError(f"plate_mix must be in [0, 1], got {self.plate_mix}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if not (self.device in DEVICES or str(self.device).startswith("cuda:")):
@@ -166,7 +169,7 @@ class TrainConfig:
     def augment_spec(self, train: bool = True) -> AugmentSpec:
         if train:
             return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment,
-                               photometric=self.photometric)
+                               photometric=self.photometric, plate_mix=self.plate_mix)
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 

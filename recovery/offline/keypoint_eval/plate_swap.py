@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from recovery.kpnet.augment import paste_plate as paste_plate_pixels
 from recovery.offline.keypoint_eval.breakdown import ImageRecord, corner_check, peak_check
 from recovery.offline.keypoint_eval.evaluation import heatmap_argmax
 from recovery.offline.keypoint_eval.metrics import MetricsAccumulator
@@ -56,15 +57,7 @@ def single_ugv_images(dataset, limit: int | None = None) -> list[PlateImage]:
 
 def paste_plate(target: PlateImage, donor: PlateImage) -> np.ndarray:
     """``target``'s image with ``donor``'s top plate warped onto its quad (k1 onto k1, ...)."""
-    h, w = target.image.shape[:2]
-    H = cv2.getPerspectiveTransform(donor.corners.astype(np.float32),
-                                    target.corners.astype(np.float32))
-    warped = cv2.warpPerspective(donor.image, H, (w, h), flags=cv2.INTER_LINEAR)
-    mask = np.zeros((h, w), np.uint8)
-    cv2.fillConvexPoly(mask, np.round(target.corners).astype(np.int32), 1)
-    out = target.image.copy()
-    out[mask > 0] = warped[mask > 0]
-    return out
+    return paste_plate_pixels(target.image, target.corners, donor.image, donor.corners)
 
 
 def _record(detector, image: np.ndarray, corners: np.ndarray) -> ImageRecord:

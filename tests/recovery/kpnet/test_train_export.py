@@ -94,3 +94,42 @@ def test_training_is_deterministic_for_a_seed(tiny_coco, tmp_path):
         t.run(progress=False)
         return t.history[-1]["train_loss"]
     assert run("a") == pytest.approx(run("b"), rel=1e-6)
+
+
+def test_plate_mixing_puts_another_frames_plate_on_the_quad_front_on_front(tiny_coco):
+    """Each tiny frame marks its k1 corner red; a mixed frame shows the donor's red k1 mark at
+    its own k1 corner (the donor's front on the front), and nothing changes outside the quad."""
+    import cv2
+
+    samples = samples_from_coco(tiny_coco)
+    assert all(v.all() for v in samples[0].visible)
+    ds = KeypointDataset(samples, AugmentSpec(crop=(160, 256), plate_mix=1.0), TargetSpec())
+    img = cv2.imread(str(samples[0].path))
+    out = ds.mix_plate(img, samples[0], np.random.default_rng(4))
+    np.testing.assert_array_equal(out, ds.mix_plate(img, samples[0], np.random.default_rng(4)))
+    q = samples[0].corners[0]
+    inside = np.zeros(img.shape[:2], np.uint8)
+    cv2.fillPoly(inside, [np.round(q).astype(np.int32)], 1)
+    near = cv2.dilate(inside, np.ones((5, 5), np.uint8)) > 0
+    assert np.array_equal(out[~near], img[~near])
+    assert not np.array_equal(out[inside > 0], img[inside > 0])
+    red = (out[..., 2] > 200) & (out[..., 1] < 60) & (inside > 0)
+    ys, xs = np.nonzero(red)
+    d = np.hypot(xs[:, None] - q[:, 0], ys[:, None] - q[:, 1])   # (red pixels, 4 corners)
+    assert (d[:, 0] < 9).sum() >= 5 and (d[:, 1:] < 9).sum() == 0
+
+
+def test_plate_mixing_leaves_a_frame_without_a_fully_visible_ugv_alone(tiny_coco):
+    import dataclasses
+
+    import cv2
+
+    samples = samples_from_coco(tiny_coco)
+    hidden = dataclasses.replace(samples[0], visible=(np.array([True, True, False, True]),))
+    ds = KeypointDataset([hidden] + samples[1:], AugmentSpec(plate_mix=1.0), TargetSpec())
+    img = cv2.imread(str(hidden.path))
+    assert ds.mix_plate(img, hidden, np.random.default_rng(0)) is img
+    with pytest.raises(ValueError, match="plate_mix"):
+        AugmentSpec(plate_mix=1.5)
+    with pytest.raises(ValueError, match="plate_mix"):
+        TrainConfig(data=str(tiny_coco), out="x", plate_mix=-0.1)
