@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
 #: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
-RENDERER_VERSION = 14
+RENDERER_VERSION = 15
 
 
 class DatasetError(ValueError):
@@ -183,6 +183,7 @@ def sample_domain_inputs(scene: Scene, sample: FrameSample, seed: int, filt: Dom
             placed = place_in_view(rng, scene, camera, Twc, need=1 if edge else dom.need,
                                    distance_m=dom.distance_m, margin=0.0 if edge else dom.margin,
                                    elevation_deg=None if edge else dom.elevation_deg,
+                                   front_share=0.0 if edge else dom.front_share,
                                    tries=40 if dom.elevation_deg is None else 120)
             if placed is not None:
                 x, y, yaw = placed

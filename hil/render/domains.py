@@ -80,6 +80,11 @@ PAPER_ELEVATION_DEG = (18.0, 50.0)
 PAPER_HFOV_DEG = (70.0, 110.0)
 #: ... with every corner at least this share of the image size inside the image.
 PAPER_MARGIN = 0.03
+#: ... and facing the camera in this share of the frames besides the uniform headings (3 of
+#: the 4 UGVKP frames in tests/data/real_ugv are seen from within 30 deg of the UGV's front)
+PAPER_FRONT_SHARE = 0.5
+#: A front view: the camera within this many degrees of straight ahead of the UGV.
+FRONT_VIEW_DEG = 45.0
 #: ... without the occluded samples' blocking object and the photographic backdrops (the
 #: UGVKP frames show neither).
 
@@ -161,6 +166,8 @@ class Domain:
     distance_m: tuple[float, float] = DISTANCE_M
     margin: float = 0.0
     elevation_deg: tuple[float, float] | None = None
+    #: share of the placements that face the camera (:func:`place_in_view`)
+    front_share: float = 0.0
     #: an object between the camera and the UGV in the occluded samples
     occluders: bool = True
     #: photographs above the horizon in some frames
@@ -209,13 +216,15 @@ def free_camera_pose(rng: np.random.Generator, family: MountFamily, ground_z: fl
 def place_in_view(rng: np.random.Generator, scene: Scene, camera: CameraModel,
                   T_world_cam: np.ndarray, need: int = 3, tries: int = 40,
                   distance_m: tuple[float, float] = DISTANCE_M, margin: float = 0.0,
-                  elevation_deg: tuple[float, float] | None = None
+                  elevation_deg: tuple[float, float] | None = None, front_share: float = 0.0
                   ) -> tuple[float, float, float] | None:
     """A UGV pose (x, y, yaw) on the ground whose centre is ``distance_m`` (0.7-9 m) from the
     camera and with at least ``need`` corners in the image, ``margin`` (a share of the image
     size) inside its border and, when ``elevation_deg`` is given, seen from that many degrees
     above the ground (the elevation of its centre from the camera); None when none was found
-    in ``tries`` draws."""
+    in ``tries`` draws. The heading is uniform, except that in ``front_share`` of the draws the
+    UGV faces the camera: the camera's azimuth seen from the UGV (0 = straight ahead) within
+    +-:data:`FRONT_VIEW_DEG`."""
     T_cam_world = invert_transform(T_world_cam)
     C = T_world_cam[:3, 3]
     for _ in range(tries):
@@ -235,6 +244,11 @@ def place_in_view(rng: np.random.Generator, scene: Scene, camera: CameraModel,
                 <= elevation_deg[1]):
             continue
         yaw = rng.uniform(-math.pi, math.pi)
+        if front_share > 0 and rng.random() < front_share:
+            # the camera's azimuth in F^R is its world bearing from the UGV (clockwise from
+            # +Y) plus the heading: choose the heading that puts it at the drawn azimuth
+            azimuth = math.radians(rng.uniform(-FRONT_VIEW_DEG, FRONT_VIEW_DEG))
+            yaw = azimuth - math.atan2(C[0] - x, C[1] - y)
         T = scene.ugv_pose(x, y, yaw)
         px, front = camera.project(transform_points(T_cam_world @ T, scene.corners_ugv))
         inside = front & camera.in_image(px)
@@ -260,7 +274,8 @@ def sample_domain(rng: np.random.Generator, scene: Scene, filt: DomainFilter) ->
     if paper:
         family = dataclasses.replace(family, hfov_deg=PAPER_HFOV_DEG)
         place = {"need": 4, "distance_m": PAPER_DISTANCE_M, "margin": PAPER_MARGIN,
-                 "elevation_deg": PAPER_ELEVATION_DEG, "occluders": False, "backdrops": False}
+                 "elevation_deg": PAPER_ELEVATION_DEG, "front_share": PAPER_FRONT_SHARE,
+                 "occluders": False, "backdrops": False}
     cam = random_lens(rng, family, scene.camera.width, scene.camera.height)
     Twc = free_camera_pose(rng, family, ground_z(scene.ugv, scene.frame))
     return Domain(appearance, ground, mount, camera=cam, T_world_cam=Twc, **place)

@@ -140,6 +140,29 @@ def test_free_mount_places_the_ugv_in_view(scene):
     assert found >= 15
 
 
+def test_front_share_turns_the_ugv_to_face_the_camera(scene):
+    """With front_share 1 every placement shows the UGV from within 45 deg of its front (the
+    camera's azimuth in F^R, as eval's identity check computes it); with 0, about a quarter."""
+    rng = np.random.default_rng(5)
+    filt = DomainFilter(only={"mount": ("handheld",)})
+
+    def azimuths(share: float) -> list[float]:
+        out = []
+        for _ in range(40):
+            dom = sample_domain(rng, scene, filt)
+            placed = place_in_view(rng, scene, dom.camera, dom.T_world_cam, front_share=share)
+            if placed is None:
+                continue
+            c = invert_transform(scene.ugv_pose(*placed)) @ np.append(dom.T_world_cam[:3, 3], 1)
+            out.append(float(np.degrees(np.arctan2(c[0], c[1]))))
+        return out
+
+    front = azimuths(1.0)
+    assert len(front) >= 30 and max(abs(a) for a in front) <= 45.0 + 1e-6
+    uniform = azimuths(0.0)
+    assert 0.1 <= np.mean([abs(a) <= 45.0 for a in uniform]) <= 0.45
+
+
 def test_domain_inputs_are_deterministic_and_follow_the_filter(scene):
     samples = sample_frames(30, 4, scene)
     filt = DomainFilter(only={"appearance": ("paper",), "ground": ("asphalt",)})
