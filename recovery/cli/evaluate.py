@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     from recovery.keypoints.detector import KeypointDetector
     from recovery.keypoints.model import ModelError
     from recovery.keypoints.zoom import ZoomSettings
-    from recovery.offline.keypoint_eval.breakdown import breakdown
+    from recovery.offline.keypoint_eval.breakdown import breakdown, iou_ceiling
     from recovery.offline.keypoint_eval.evaluation import evaluate, tune_assembler
 
     try:
@@ -208,6 +208,12 @@ def run(args: argparse.Namespace) -> int:
     rows = breakdown(res.records)
     row.update(rows)
     _print_breakdown(rows, pct)
+    if m.dist_px == m.dist_px:   # some UGV found: how far its corner error lets recall go
+        ceiling = iou_ceiling(res.records, m.dist_px)
+        row["iou_ceiling"] = ceiling
+        print(f"IoU ceiling (every UGV found with corners {m.dist_px:.2f} px off, IoU > "
+              f"{ceiling['iou_threshold']}): recall " + ", ".join(
+                  f"{k} {pct(v).strip()} %" for k, v in ceiling["recall"].items()))
     if args.tune:
         best, best_m, trials = tune_assembler(res.cache, det.info.stride, start=asm_params)
         print(f"tuned assembly ({len(trials)} trials): {best}")

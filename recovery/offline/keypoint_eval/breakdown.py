@@ -13,7 +13,9 @@ image; this module groups them:
 - the peak check: on single-UGV frames, the share of labelled corners whose heatmap channel
   peaks within ``corner_tol_px`` of the label (the network's raw guess, before grouping);
 - the identity check: which labelled corner each channel's maximum lands on, overall and per
-  view (front, side, rear), so a front/rear swap shows as such.
+  view (front, side, rear), so a front/rear swap shows as such;
+- the IoU ceiling: the recall that a detector finding every UGV with a given mean corner error
+  would reach under the paper's IoU > 0.8 (thin, grazing quads need sub-pixel corners).
 """
 
 from __future__ import annotations
@@ -22,7 +24,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from recovery.offline.keypoint_eval.metrics import ImageMatch, MetricsAccumulator, quad_iou
+from recovery.offline.keypoint_eval.metrics import (
+    IOU_THRESHOLD,
+    ImageMatch,
+    MetricsAccumulator,
+    quad_iou,
+)
 
 #: Quad size bands (sqrt of area, px): (name, low, high).
 SIZE_BANDS = (("<20", 0.0, 20.0), ("20-45", 20.0, 45.0), ("45-70", 45.0, 70.0),
@@ -190,6 +197,37 @@ def identity_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) ->
 
     order = ["all"] + [name for name, _, _ in VIEW_BANDS]
     return {key: summary(mats[key]) for key in order if key in mats} | {"tol_px": tol_px}
+
+
+#: Noisy copies of each UGV the IoU ceiling draws.
+CEILING_DRAWS = 8
+
+
+def iou_ceiling(records: list[ImageRecord], dist_px: float, draws: int = CEILING_DRAWS,
+                seed: int = 0) -> dict:
+    """The share of the labelled UGVs whose true quad, with every corner moved by isotropic
+    Gaussian noise of mean length ``dist_px`` (px), still overlaps it with IoU above the
+    paper's threshold: the recall ceiling of a detector that finds every UGV with that corner
+    error. Overall and per size band; NaN shares for a NaN ``dist_px``."""
+    rng = np.random.default_rng(seed)
+    sigma = dist_px / np.sqrt(np.pi / 2)   # per axis: E|e| = sigma sqrt(pi / 2) in 2-D
+    hits: dict[str, list[bool]] = {"all": []}
+    for rec in records:
+        for quad in rec.gt_quads:
+            q = np.asarray(quad, float)
+            if not np.all(np.isfinite(q)) or not np.isfinite(sigma):
+                continue
+            band = _band(quad_size_px(q), SIZE_BANDS)
+            for _ in range(draws):
+                ok = quad_iou(q + rng.normal(0.0, sigma, q.shape), q, rec.image_size) \
+                    > IOU_THRESHOLD
+                hits["all"].append(ok)
+                if band is not None:
+                    hits.setdefault(band, []).append(ok)
+    order = ["all"] + [name for name, _, _ in SIZE_BANDS]
+    return {"dist_px": dist_px, "iou_threshold": IOU_THRESHOLD,
+            "recall": {k: float(np.mean(hits[k])) if hits.get(k) else float("nan")
+                       for k in order if k in hits}}
 
 
 def breakdown(records: list[ImageRecord]) -> dict:

@@ -13,6 +13,7 @@ from recovery.offline.keypoint_eval.breakdown import (
     breakdown,
     by_size,
     corner_check,
+    iou_ceiling,
     quad_size_px,
 )
 from recovery.offline.keypoint_eval.metrics import match_image
@@ -124,3 +125,16 @@ def test_camera_azimuth_is_zero_ahead_of_the_ugv_and_180_behind():
     ahead, behind, starboard = (camera_azimuths(image_seen_from(*p))[0]
                                 for p in ((0.0, 3.0), (0.0, -3.0), (3.0, 0.0)))
     assert abs(ahead) < 1e-9 and abs(abs(behind) - 180.0) < 1e-9 and abs(starboard - 90) < 1e-9
+
+
+def test_iou_ceiling_falls_with_the_corner_error_and_for_thin_quads():
+    """A big square keeps IoU > 0.8 at 1.5 px corner error; a thin grazing quad (8 px tall)
+    mostly does not; with no error every UGV is within reach."""
+    thin = np.array([[100, 200], [220, 200], [220, 208], [100, 208]], float)
+    recs = [_record([], [_square(300, 100, 80)]), _record([], [thin])]
+    exact = iou_ceiling(recs, 0.0)["recall"]
+    assert exact["all"] == 1.0
+    noisy = iou_ceiling(recs, 1.5, draws=40)["recall"]
+    assert noisy[">70"] > 0.95 and noisy["20-45"] < 0.6
+    assert iou_ceiling(recs, 4.0, draws=40)["recall"]["all"] < noisy["all"]
+    assert np.isnan(iou_ceiling(recs, float("nan"))["recall"].get("all", float("nan")))
