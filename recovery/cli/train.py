@@ -26,6 +26,8 @@ import argparse
 import json
 import sys
 
+from recovery.kpnet.augment import PHOTOMETRIC_MODES
+
 
 def _hw(text: str) -> tuple[int, int] | None:
     if text.lower() == "none":
@@ -92,7 +94,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--schedule", choices=("steps", "time"), default="steps",
                    help="cosine over the planned steps, or over --time-limit-min (wall clock)")
     p.add_argument("--no-augment", action="store_true")
-    p.add_argument("--photometric", choices=("basic", "camera"), default="camera",
+    p.add_argument("--photometric", choices=PHOTOMETRIC_MODES, default="camera",
                    help="photometric augmentation: brightness and contrast only, or also "
                         "white balance, hue, saturation, blur/sharpen, noise and JPEG "
                         "(default; a resume keeps the checkpoint's unless given)")
@@ -159,18 +161,22 @@ def run(args: argparse.Namespace) -> int:
         return 2
     from recovery.kpnet.train import TrainConfig, Trainer
 
-    cfg = TrainConfig(
-        data=args.data, val=args.val, out=args.out, model=args.model, isb=not args.no_isb,
-        mc=not args.no_mc, ra=not args.no_ra, stages=args.stages, epochs=args.epochs,
-        epoch_size=args.epoch_size, batch=args.batch, input_hw=args.input, crop=args.crop,
-        optimizer=args.optimizer, lr=args.lr, weight_decay=args.weight_decay,
-        bf16=not args.no_bf16, channels_last=not args.no_channels_last, target_kind=args.target,
-        radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
-        bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
-        val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
-        augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
-        init=args.init, images=args.images, precision=args.precision, device=args.device,
-        ddp=args.ddp)
+    try:
+        cfg = TrainConfig(
+            data=args.data, val=args.val, out=args.out, model=args.model, isb=not args.no_isb,
+            mc=not args.no_mc, ra=not args.no_ra, stages=args.stages, epochs=args.epochs,
+            epoch_size=args.epoch_size, batch=args.batch, input_hw=args.input, crop=args.crop,
+            optimizer=args.optimizer, lr=args.lr, weight_decay=args.weight_decay,
+            bf16=not args.no_bf16, channels_last=not args.no_channels_last, target_kind=args.target,
+            radius=args.radius, sigma=args.sigma, paf_width=args.paf_width, bg_start=args.bg_start,
+            bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
+            val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
+            augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
+            init=args.init, images=args.images, precision=args.precision, device=args.device,
+            ddp=args.ddp)
+    except ValueError as exc:   # a bad recipe value: name it, no traceback
+        print(f"ugv-recovery train: {exc}", file=sys.stderr)
+        return 2
     arg_err = _check_args(args)
     if arg_err:
         print(f"ugv-recovery train: {arg_err}", file=sys.stderr)

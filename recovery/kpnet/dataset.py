@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from recovery.coco import polygon_area
 from recovery.kpnet import MEAN_RGB, STD_RGB
 from recovery.kpnet.augment import (
     AugmentSpec,
@@ -36,12 +37,6 @@ from recovery.kpnet.targets import TargetSpec, make_targets, output_size
 MIN_DONOR_PLATE_PX = 24.0
 #: Donor samples drawn before plate mixing gives up on a frame.
 DONOR_TRIES = 4
-
-
-def plate_size_px(corners: np.ndarray) -> float:
-    """sqrt of the area (px^2) of the quad ``corners`` (4, 2)."""
-    x, y = np.asarray(corners, float).T
-    return float(np.sqrt(abs(0.5 * (x @ np.roll(y, -1) - y @ np.roll(x, -1)))))
 
 #: Padding colour (BGR) of the letterbox and of warped-in borders: the ImageNet mean.
 PAD_BGR = tuple(int(round(255 * m)) for m in MEAN_RGB[::-1])
@@ -188,7 +183,7 @@ class KeypointDataset(Dataset):
         for _ in range(DONOR_TRIES):
             d = self.samples[int(rng.integers(len(self.samples)))]
             theirs = [c for c, v in zip(d.corners, d.visible, strict=True)
-                      if v.all() and plate_size_px(c) >= MIN_DONOR_PLATE_PX]
+                      if v.all() and np.sqrt(polygon_area(c)) >= MIN_DONOR_PLATE_PX]
             if not theirs or d.path == s.path:
                 continue
             donor = cv2.imread(str(d.path), cv2.IMREAD_COLOR)

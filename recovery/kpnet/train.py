@@ -40,7 +40,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from recovery.kpnet.augment import PHOTOMETRIC_MODES, AugmentSpec
+from recovery.kpnet.augment import AugmentSpec
 from recovery.kpnet.dataset import KeypointDataset, Sample, samples_from_coco
 from recovery.kpnet.distributed import DistEnv, Sync, init_process_group, shard_steps
 from recovery.kpnet.loss import background_fraction, kpnet_loss
@@ -125,11 +125,6 @@ class TrainConfig:
             raise ValueError("schedule 'time' needs time_limit_min")
         if self.epochs < 1 or self.batch < 1:
             raise ValueError("epochs and batch must be >= 1")
-        if self.photometric not in PHOTOMETRIC_MODES:
-            raise ValueError(f"photometric must be one of {PHOTOMETRIC_MODES}, "
-                             f"got {self.photometric!r}")
-        if not 0.0 <= self.plate_mix <= 1.0:
-            raise ValueError(f"plate_mix must be in [0, 1], got {self.plate_mix}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {self.precision!r}")
         if not (self.device in DEVICES or str(self.device).startswith("cuda:")):
@@ -144,6 +139,7 @@ class TrainConfig:
             self.crop = tuple(int(v) for v in self.crop)  # type: ignore[assignment]
             if self.crop[0] > self.input_hw[0] or self.crop[1] > self.input_hw[1]:
                 raise ValueError(f"crop {self.crop} larger than input {self.input_hw}")
+        self.augment_spec(True)   # AugmentSpec checks the augmentation options
 
     @property
     def base_lr(self) -> float:

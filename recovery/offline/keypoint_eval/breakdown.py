@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from recovery.coco import polygon_area
 from recovery.offline.keypoint_eval.metrics import (
     IOU_THRESHOLD,
     ImageMatch,
@@ -64,8 +65,7 @@ def quad_size_px(quad: np.ndarray) -> float:
     q = np.asarray(quad, dtype=float)
     if not np.all(np.isfinite(q)):
         return float("nan")
-    x, y = q[:, 0], q[:, 1]
-    return float(np.sqrt(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2))
+    return float(np.sqrt(polygon_area(q)))
 
 
 def _band(value: float, bands) -> str | None:

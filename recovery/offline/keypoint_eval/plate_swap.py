@@ -11,7 +11,7 @@ light). The detector runs on every pair; the same two checks as the real-frame b
 
 Run both ways between real frames and renders: a detector that finds the real context with a
 rendered plate but not with the real one has learned the renderer's plate, not the UGV's
-geometry. Only images with exactly one UGV and all four corners labelled take part.
+geometry. Only images with exactly one UGV and all four corners visible take part.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from recovery.offline.keypoint_eval.metrics import MetricsAccumulator
 
 
 class PlateSwapError(ValueError):
-    """A set with no image that can take part (one UGV, all four corners labelled)."""
+    """A set with no image that can take part (one UGV, all four corners visible)."""
 
 
 @dataclass(frozen=True)
@@ -41,12 +41,13 @@ class PlateImage:
 
 def single_ugv_images(dataset, limit: int | None = None) -> list[PlateImage]:
     """The images of a ``CocoKeypointDataset`` with exactly one UGV whose four corners are all
-    labelled inside the image, read from disk (at most ``limit``)."""
+    visible (v = 2: in the image and not covered, so no paste hides an occluder), read from
+    disk (at most ``limit``)."""
     out: list[PlateImage] = []
     for im in dataset.images:
         if limit is not None and len(out) >= limit:
             break
-        if len(im.ugvs) != 1 or not np.all(np.asarray(im.ugvs[0].visibility) > 0):
+        if len(im.ugvs) != 1 or not np.all(np.asarray(im.ugvs[0].visibility) == 2):
             continue
         image = cv2.imread(str(im.path), cv2.IMREAD_COLOR)
         if image is None:
@@ -84,10 +85,10 @@ def plate_swap(detector, targets: list[PlateImage], donors: list[PlateImage]) ->
     share) and peaks (count, corners and share)."""
     if not targets:
         raise PlateSwapError("the evaluated set has no image with one UGV and all four "
-                             "corners labelled")
+                             "corners visible")
     if not donors:
         raise PlateSwapError("the donor set has no image with one UGV and all four corners "
-                             "labelled")
+                             "visible")
     as_is = [_record(detector, t.image, t.corners) for t in targets]
     swapped = [_record(detector, paste_plate(t, d), t.corners) for t in targets for d in donors]
     return {"as_is": _summary(as_is), "swapped": _summary(swapped)}

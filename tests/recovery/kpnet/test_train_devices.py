@@ -274,3 +274,12 @@ def test_cli_resume_keeps_the_recipe_and_takes_the_options_given(tiny_coco, tmp_
     assert [s["data"] for s in ck["segments"]] == [[str(tiny_coco)], [str(other)]]
     assert main(["train", "--out", str(run)]) == 2  # --data is needed without --resume
     assert main(["train", "--resume", str(run / "last.pt"), "--init", str(run / "last.pt")]) == 2
+
+
+def test_cli_bad_recipe_value_is_a_clear_error(tiny_coco, tmp_path, capsys):
+    from recovery.cli import main
+
+    assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "r"),
+                 "--plate-mix", "1.5"]) == 2
+    assert "plate_mix must be in [0, 1], got 1.5" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
