@@ -396,6 +396,34 @@ class Renderer:
                          tuple(int(v) for v in np.round(p[1] * 16)), (35, 35, 35), thick,
                          cv2.LINE_AA, 4)
 
+    def _reflections(self, img: np.ndarray, objs: Sequence[_Object], T_cam_world: np.ndarray,
+                     sun: np.ndarray, spec: SceneSpec, norm: float) -> None:
+        """The mirror images of ``objs`` (far to near) in a glossy floor, blended into ``img``.
+
+        Each object is drawn reflected in the ground plane (z = ground height, world frame) onto
+        a copy of the ground, lit as the object itself is (a mirror shows its sides and
+        underside); the copy is blurred by ``spec.gloss_blur_px`` and mixed in with strength
+        ``spec.floor_gloss`` where a reflection landed. Called before the objects are drawn, so
+        they cover their own reflections; the ground truth is not affected.
+        """
+        mirror = np.diag([1.0, 1.0, -1.0, 1.0])
+        mirror[2, 3] = 2.0 * self.ground_z
+        layer = img.copy()
+        for ob in objs:
+            draw_object(layer, self.canvas, ob.compiled, T_cam_world @ mirror @ ob.T_world_obj,
+                        ob.T_world_obj[:3, :3], sun, spec.light.ambient, spec.light.diffuse,
+                        norm, np.asarray(spec.light.colour, float), ob.tint, None)
+        landed = np.any(layer != img, axis=2).astype(np.float32)
+        if not landed.any():
+            return
+        if spec.gloss_blur_px > 0:
+            layer = cv2.GaussianBlur(layer, (0, 0), spec.gloss_blur_px)
+            landed = cv2.GaussianBlur(landed, (0, 0), spec.gloss_blur_px)
+        a = (min(float(spec.floor_gloss), 1.0) * landed)[..., None]
+        out = img.astype(np.float32)
+        out += (layer.astype(np.float32) - out) * a
+        img[...] = np.clip(out, 0, 255).astype(np.uint8)
+
     def _motion_blur(self, img: np.ndarray, ob: _Object, T_cam_world: np.ndarray,
                      velocity: np.ndarray, exposure_s: float) -> None:
         if exposure_s <= 0 or not ob.drawn:
@@ -457,13 +485,16 @@ class Renderer:
         shadow_gain = lt.ambient / norm
         shadow, box = self._shadows(objs, spec, Tcw, sun, shadow_gain)
         img = self._ground(spec, Tcw, shadow, box, min(shadow_gain, AO_DARK))
-        if spec.show_frame:
-            frame_obj = _Object("frame", self._frame,
-                                planar_pose(0.0, 0.0, 0.0, self.ground_z), np.ones(3))
-            self._draw_object(img, frame_obj, Tcw, sun, spec, norm)
+        frame_obj = _Object("frame", self._frame,
+                            planar_pose(0.0, 0.0, 0.0, self.ground_z), np.ones(3))
         C = -Tcw[:3, :3].T @ Tcw[:3, 3]
         order = sorted(range(len(objs)),
                        key=lambda i: -float(np.hypot(*(objs[i].T_world_obj[:2, 3] - C[:2]))))
+        if spec.floor_gloss > 0:
+            self._reflections(img, ([frame_obj] if spec.show_frame else [])
+                              + [objs[i] for i in order], Tcw, sun, spec, norm)
+        if spec.show_frame:
+            self._draw_object(img, frame_obj, Tcw, sun, spec, norm)
         for i in order:
             ob = objs[i]
             self._draw_object(img, ob, Tcw, sun, spec, norm)

@@ -7,6 +7,7 @@ its look. World frame F^W, metres, radians.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
@@ -19,6 +20,11 @@ from hil.render.textures import GROUND_KINDS, SCENE_KINDS
 TEXTURE_VARIANTS = 6
 LIVERIES = 24
 INDOOR = ("concrete", "sports_hall")
+#: share of indoor frames with a glossy floor (the UGVKP indoor photos show the UGV mirrored in
+#: a polished floor), its strength and blur (px) ranges
+GLOSSY_INDOOR_SHARE = 0.6
+GLOSS_STRENGTH = (0.12, 0.5)
+GLOSS_BLUR_PX = (0.5, 3.0)
 
 
 def _t(v) -> tuple[float, ...]:
@@ -262,7 +268,7 @@ def random_scene(rng: np.random.Generator, ugv_xy: Sequence[tuple[float, float]]
     if occlude and ugv_xy:
         distractors.append(_occluder(rng, ugv_xy[0], camera_xy, camera_height, body))
     tex_scale = float(rng.uniform(0.8, 1.25))
-    return SceneSpec(
+    spec = SceneSpec(
         kind=kind, variant=int(rng.integers(TEXTURE_VARIANTS)),
         tex_rotation=float(rng.uniform(-math.pi, math.pi)),
         tex_offset=(float(rng.uniform(0, 50)), float(rng.uniform(0, 50))), tex_scale=tex_scale,
@@ -272,6 +278,20 @@ def random_scene(rng: np.random.Generator, ugv_xy: Sequence[tuple[float, float]]
         liveries=liveries, lights_on=bool(rng.random() < 0.4),
         ugv_tint=_t(1.0 + rng.normal(0, 0.05, 3)), photometric=_photometric(rng),
         seed=int(rng.integers(0, 2**31 - 1)))
+    gloss, blur = _floor_gloss(kind, spec.seed)
+    return dataclasses.replace(spec, floor_gloss=gloss, gloss_blur_px=blur)
+
+
+def _floor_gloss(kind: str, seed: int) -> tuple[float, float]:
+    """(strength, blur px) of the floor's mirror image: indoor kinds only, in
+    :data:`GLOSSY_INDOOR_SHARE` of them. Drawn from a generator of its own (keyed by the
+    frame's ``seed``) so that every other draw of the scene keeps its stream."""
+    if kind not in INDOOR:
+        return 0.0, 0.0
+    g = np.random.default_rng([int(seed), 0x6105])
+    if g.random() >= GLOSSY_INDOOR_SHARE:
+        return 0.0, 0.0
+    return float(g.uniform(*GLOSS_STRENGTH)), float(g.uniform(*GLOSS_BLUR_PX))
 
 
 def jitter_camera(T_world_cam: np.ndarray, rng: np.random.Generator, pitch_deg: float = 1.5,

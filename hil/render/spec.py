@@ -80,3 +80,7 @@ class SceneSpec:
     #: photograph seen above the horizon (a backdrop key of hil.render.photos; "" = sky haze)
     backdrop: str = ""
     backdrop_seed: int = 0
+    #: glossy floor (polished hall floors, tiles): strength of the objects' mirror image in the
+    #: ground, 0 = matt .. 1 = a perfect mirror, and the blur of that image (px)
+    floor_gloss: float = 0.0
+    gloss_blur_px: float = 0.0

@@ -209,3 +209,40 @@ def test_simulated_camera(scene: Scene) -> None:
     again = SimulatedCamera(scene, seed=2, kind="grass").capture(T, velocity=(0.0, -0.5, 0.0))
     assert again.image.tobytes() == a.image.tobytes()
     assert cam.capture(None).ugvs == ()
+
+
+def test_glossy_floor_mirrors_the_ugv_below_it(scene: Scene, renderer: Renderer) -> None:
+    """A glossy floor draws the UGV's mirror image below it (image rows under the hull change,
+    the ground far away does not) and leaves the UGV's own pixels and ground truth alone."""
+    import dataclasses
+
+    T = scene.ugv_pose(0.2, 2.0, 0.4)
+    # A bright floor so the dark hull's reflection shows.
+    matt = dataclasses.replace(PLAIN, kind="sports_hall")
+    glossy = dataclasses.replace(matt, floor_gloss=0.6, gloss_blur_px=1.0)
+    a, b = renderer.render([T], matt), renderer.render([T], glossy)
+    diff = np.abs(a.image.astype(int) - b.image.astype(int)).sum(axis=2) > 30
+    np.testing.assert_array_equal(a.ugvs[0].corners_px, b.ugvs[0].corners_px)
+    np.testing.assert_array_equal(a.ugvs[0].visibility, b.ugvs[0].visibility)
+    hull = np.concatenate([p for name, _, p in b.faces if name == "ugv0"])
+    bottom = int(hull[:, 1].max())
+    cx = int(hull[:, 0].mean())
+    assert diff[bottom + 2:bottom + 25, cx - 10:cx + 10].mean() > 0.5   # the mirror image
+    assert not diff[:40, :40].any()                                       # far ground unchanged
+    px, _ = scene.project_corners(T)
+    c = px.mean(axis=0).round().astype(int)
+    assert not diff[c[1] - 2:c[1] + 3, c[0] - 2:c[0] + 3].any()          # the UGV covers it
+
+
+def test_random_scenes_give_some_indoor_floors_gloss() -> None:
+    """Glossy floors come with the indoor kinds only, in about GLOSSY_INDOOR_SHARE of them."""
+    from hil.render.sampling import GLOSS_STRENGTH, GLOSSY_INDOOR_SHARE, INDOOR, random_scene
+
+    rng = np.random.default_rng(3)
+    specs = [random_scene(rng, [(0.0, 3.0)]) for _ in range(300)]
+    indoor = [s for s in specs if s.kind in INDOOR]
+    assert all(s.floor_gloss == 0.0 for s in specs if s.kind not in INDOOR)
+    share = np.mean([s.floor_gloss > 0 for s in indoor])
+    assert abs(share - GLOSSY_INDOOR_SHARE) < 0.15
+    assert all(GLOSS_STRENGTH[0] <= s.floor_gloss <= GLOSS_STRENGTH[1]
+               for s in indoor if s.floor_gloss > 0)
