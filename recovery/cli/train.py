@@ -101,6 +101,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--plate-mix", type=float, default=0.25, metavar="SHARE",
                    help="share of training frames whose UGV wears the top plate of another "
                         "frame's UGV (default 0.25; 0 = off)")
+    p.add_argument("--hue-spin", type=float, default=0.2, metavar="SHARE",
+                   help="share of training crops whose hue turns by any angle, so that no "
+                        "body or tape colour is a cue (default 0.2; 0 = off; camera mode)")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
@@ -172,6 +175,7 @@ def run(args: argparse.Namespace) -> int:
             bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
             val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
             augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
+            hue_spin=args.hue_spin,
             init=args.init, images=args.images, precision=args.precision, device=args.device,
             ddp=args.ddp)
     except ValueError as exc:   # a bad recipe value: name it, no traceback

@@ -9,7 +9,8 @@ corner order (k1..k4 go round the top face in one sense).
 Photometric augmentation changes pixel values only (the corners stay where they are). "basic" is
 brightness and contrast; "camera" adds what differs from one real camera to another and from
 our renderer to a photograph: white balance (per-channel gain), hue and saturation, defocus or
-sharpening, sensor noise and JPEG recompression. The renderer draws crisp, clean textures; a
+sharpening, sensor noise and JPEG recompression; ``hue_spin`` turns the hue of some crops by any
+angle, so that no body or tape colour is a cue. The renderer draws crisp, clean textures; a
 network trained on them alone keys on that crispness (MODELS.md, "the plate swap").
 
 Plate mixing (:func:`paste_plate`, ``plate_mix``) puts another frame's top plate on a UGV through
@@ -43,6 +44,9 @@ class AugmentSpec:
     channel_gain: float = 0.1
     #: hue shift, +- degrees
     hue_deg: float = 8.0
+    #: share of crops whose hue turns by any angle (0-360 deg): body and tape colours the
+    #: renderer never drew, greys untouched, so the corners must come from shape, not colour
+    hue_spin: float = 0.0
     #: saturation factor range
     saturation: tuple[float, float] = (0.6, 1.4)
     #: share of crops defocused, Gaussian sigma range (px)
@@ -65,7 +69,8 @@ class AugmentSpec:
         if self.photometric not in PHOTOMETRIC_MODES:
             raise ValueError(f"photometric augmentation must be one of {PHOTOMETRIC_MODES}, "
                              f"got {self.photometric!r}")
-        for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob", "plate_mix"):
+        for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob", "plate_mix",
+                     "hue_spin"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -214,7 +219,10 @@ def camera_changes(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec)
     gain = 1.0 + rng.uniform(-spec.channel_gain, spec.channel_gain, 3)
     out = np.clip(img.astype(np.float32) * gain.astype(np.float32), 0, 255).astype(np.uint8)
     hsv = cv2.cvtColor(out, cv2.COLOR_BGR2HSV)   # H in 0..179 (2 deg per unit)
-    shift = int(round(rng.uniform(-spec.hue_deg, spec.hue_deg) / 2.0))
+    if spec.hue_spin > 0 and rng.random() < spec.hue_spin:
+        shift = int(rng.integers(0, 180))
+    else:
+        shift = int(round(rng.uniform(-spec.hue_deg, spec.hue_deg) / 2.0))
     hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
     sat = rng.uniform(*spec.saturation)
     hsv[..., 1] = np.clip(hsv[..., 1].astype(np.float32) * sat, 0, 255).astype(np.uint8)

@@ -106,6 +106,7 @@ class TrainConfig:
     augment: bool = True
     photometric: str = "camera"  # basic | camera (recovery.kpnet.augment.PHOTOMETRIC_MODES)
     plate_mix: float = 0.25      # share of frames whose UGV wears another frame's top plate
+    hue_spin: float = 0.2        # share of crops whose hue turns by any angle ("camera" mode)
     init: str | None = None
     images: str | None = None   # folder searched first for the COCO files' images
     precision: str = "auto"     # auto | bf16 | fp16 | fp32 (choose_precision)
@@ -165,7 +166,8 @@ class TrainConfig:
     def augment_spec(self, train: bool = True) -> AugmentSpec:
         if train:
             return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment,
-                               photometric=self.photometric, plate_mix=self.plate_mix)
+                               photometric=self.photometric, plate_mix=self.plate_mix,
+                               hue_spin=self.hue_spin)
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 

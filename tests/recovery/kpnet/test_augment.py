@@ -69,7 +69,34 @@ def test_camera_changes_noise_and_jpeg_keep_the_image_close():
 
 
 @pytest.mark.parametrize("bad", [dict(photometric="strong"), dict(blur_prob=1.5),
-                                 dict(jpeg_prob=-0.1)])
+                                 dict(jpeg_prob=-0.1), dict(hue_spin=1.2)])
 def test_bad_spec_is_refused_with_its_name(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         AugmentSpec(**bad)
+
+
+def test_hue_spin_recolours_the_stripe_and_leaves_greys_alone():
+    """With hue_spin 1 the red stripe takes hues far from red (over many crops) while the grey
+    ground and the white quad keep their values; with 0 the hue stays within +-hue_deg."""
+    img = _scene()
+    quiet = dict(channel_gain=0.0, saturation=(1.0, 1.0), blur_prob=0.0, sharpen_prob=0.0,
+                 noise_prob=0.0, jpeg_prob=0.0)
+
+    def stripe_hue(spec: AugmentSpec, seed: int) -> tuple[int, np.ndarray]:
+        out = camera_changes(np.random.default_rng(seed), img, spec)
+        hsv = cv2.cvtColor(out[40:48, 30:130], cv2.COLOR_BGR2HSV)
+        return int(np.median(hsv[..., 0])), out
+
+    red = int(np.median(cv2.cvtColor(img[40:48, 30:130], cv2.COLOR_BGR2HSV)[..., 0]))
+
+    def hue_gap(h: int) -> int:   # OpenCV hue units (2 deg), on the circle of 180
+        return min(abs(h - red), 180 - abs(h - red))
+
+    spun = [stripe_hue(AugmentSpec(hue_spin=1.0, **quiet), s) for s in range(12)]
+    assert max(hue_gap(h) for h, _ in spun) > 30           # > 60 deg away from red
+    for _, out in spun:
+        np.testing.assert_allclose(out[:10, :10].astype(int), img[:10, :10].astype(int), atol=2)
+        np.testing.assert_allclose(out[55:60, 60:90].astype(int), img[55:60, 60:90].astype(int),
+                                   atol=2)
+    kept = [stripe_hue(AugmentSpec(hue_spin=0.0, hue_deg=8.0, **quiet), s)[0] for s in range(12)]
+    assert max(hue_gap(h) for h in kept) <= 5              # within +-8 deg (+ rounding)

@@ -282,4 +282,7 @@ def test_cli_bad_recipe_value_is_a_clear_error(tiny_coco, tmp_path, capsys):
     assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "r"),
                  "--plate-mix", "1.5"]) == 2
     assert "plate_mix must be in [0, 1], got 1.5" in capsys.readouterr().err
+    assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "r"),
+                 "--hue-spin", "-0.2"]) == 2
+    assert "hue_spin must be in [0, 1], got -0.2" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
