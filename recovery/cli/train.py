@@ -108,6 +108,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
                         "and schedule (the architecture options must match it)")
+    p.add_argument("--fresh-heads", action="store_true",
+                   help="with --init: keep the backbone, re-initialise the prediction stages "
+                        "(a fine-tune to another --target kind)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
     _record_given(p)
@@ -175,9 +178,8 @@ def run(args: argparse.Namespace) -> int:
             bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
             val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
             augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
-            hue_spin=args.hue_spin,
-            init=args.init, images=args.images, precision=args.precision, device=args.device,
-            ddp=args.ddp)
+            hue_spin=args.hue_spin, init=args.init, fresh_heads=args.fresh_heads,
+            images=args.images, precision=args.precision, device=args.device, ddp=args.ddp)
     except ValueError as exc:   # a bad recipe value: name it, no traceback
         print(f"ugv-recovery train: {exc}", file=sys.stderr)
         return 2

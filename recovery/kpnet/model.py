@@ -106,6 +106,11 @@ def spec_for(variant: str, **overrides) -> KPNetSpec:
     return replace(base, **{k: v for k, v in overrides.items() if v is not None})
 
 
+#: The prediction stages' modules (state-dict key prefixes): what ``train --fresh-heads``
+#: re-initialises when a fine-tune changes the targets; the rest is the backbone.
+PREDICTION_MODULES = ("initial", "reduce", "refine")
+
+
 class _Stage(nn.Module):
     """One multi-resolution stage: entry (new branch), units per branch, exchange."""
 

@@ -44,7 +44,7 @@ from recovery.kpnet.augment import AugmentSpec
 from recovery.kpnet.dataset import KeypointDataset, Sample, samples_from_coco
 from recovery.kpnet.distributed import DistEnv, Sync, init_process_group, shard_steps
 from recovery.kpnet.loss import background_fraction, kpnet_loss
-from recovery.kpnet.model import KPNetSpec, UGVKPNet, spec_for
+from recovery.kpnet.model import PREDICTION_MODULES, KPNetSpec, UGVKPNet, spec_for
 from recovery.kpnet.targets import TargetSpec
 
 log = logging.getLogger(__name__)
@@ -108,6 +108,7 @@ class TrainConfig:
     plate_mix: float = 0.25      # share of frames whose UGV wears another frame's top plate
     hue_spin: float = 0.2        # share of crops whose hue turns by any angle ("camera" mode)
     init: str | None = None
+    fresh_heads: bool = False    # with init: new prediction stages (e.g. for another target kind)
     images: str | None = None   # folder searched first for the COCO files' images
     precision: str = "auto"     # auto | bf16 | fp16 | fp32 (choose_precision)
     device: str = "auto"        # auto | cpu | cuda | cuda:N
@@ -140,6 +141,8 @@ class TrainConfig:
             self.crop = tuple(int(v) for v in self.crop)  # type: ignore[assignment]
             if self.crop[0] > self.input_hw[0] or self.crop[1] > self.input_hw[1]:
                 raise ValueError(f"crop {self.crop} larger than input {self.input_hw}")
+        if self.fresh_heads and not self.init:
+            raise ValueError("fresh_heads needs init (the weights whose backbone is kept)")
         self.augment_spec(True)   # AugmentSpec checks the augmentation options
 
     @property
@@ -611,10 +614,19 @@ class Trainer:
         ck = torch.load(path, map_location="cpu", weights_only=False)
         if KPNetSpec.from_dict(ck["spec"]) != self.spec:
             raise ValueError(f"checkpoint {path} has another architecture than this config")
-        self.model.load_state_dict(ck["model"])
+        state = ck["model"]
+        if self.cfg.fresh_heads:
+            state = {k: v for k, v in state.items()
+                     if k.split(".", 1)[0] not in PREDICTION_MODULES}
+            missing, unexpected = self.model.load_state_dict(state, strict=False)
+            if unexpected or any(k.split(".", 1)[0] not in PREDICTION_MODULES for k in missing):
+                raise ValueError(f"checkpoint {path}: backbone keys do not match this model")
+        else:
+            self.model.load_state_dict(state)
         if self.sync.is_main:
-            log.info("initialised from the weights of %s (%.1f min trained there)", path,
-                     ck.get("elapsed_s", 0.0) / 60)
+            log.info("initialised from the weights of %s (%.1f min trained there)%s", path,
+                     ck.get("elapsed_s", 0.0) / 60,
+                     ", its prediction stages re-initialised" if self.cfg.fresh_heads else "")
 
     def _write_log(self) -> None:
         with open(self.out / "log.csv", "w", newline="") as f:
@@ -813,7 +825,8 @@ def checkpoint_precision(ck: dict) -> dict:
 
 
 #: fields a resume is expected to change: the files, the budget, where it writes
-RESUME_FIELDS = ("data", "val", "out", "epochs", "time_limit_min", "init", "images")
+RESUME_FIELDS = ("data", "val", "out", "epochs", "time_limit_min", "init", "fresh_heads",
+                 "images")
 
 
 def recipe_changes(old: dict, new: dict) -> dict[str, tuple]:
@@ -849,7 +862,8 @@ def config_for_resume(path: str | Path, given: TrainConfig,
       precision, threads, ...), which come from ``given``;
     - fields the checkpoint's code did not have, which come from ``given``;
     - ``out``: ``given.out`` when replaced, else the checkpoint's folder;
-    - ``init``: dropped (a resume continues the run; the run's init stays in its segments).
+    - ``init`` and ``fresh_heads``: dropped (a resume continues the run; the run's init stays
+      in its segments).
     """
     known = {f.name for f in fields(TrainConfig)}
     unknown = set(replace) - known
@@ -863,4 +877,5 @@ def config_for_resume(path: str | Path, given: TrainConfig,
     if "out" not in replace:
         merged["out"] = str(Path(path).parent)
     merged["init"] = None
+    merged["fresh_heads"] = False
     return TrainConfig(**merged)

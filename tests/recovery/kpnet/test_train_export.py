@@ -85,6 +85,32 @@ def test_init_starts_a_fresh_run_from_the_weights(tiny_coco, tmp_path):
         Trainer(TrainConfig(**{**cfg.__dict__, "stages": 2, "out": str(tmp_path / "c")}))
 
 
+def test_fresh_heads_keep_the_backbone_and_renew_the_prediction_stages(tiny_coco, tmp_path):
+    """init + fresh_heads: every backbone tensor is the checkpoint's, the prediction stages'
+    weights are new (another target kind trains from the same features)."""
+    from recovery.kpnet.model import PREDICTION_MODULES
+
+    base = dict(val=None, model="star", epoch_size=4, batch=2, crop=(64, 96),
+                input_hw=(96, 160), seed=1, warmup_steps=1, stages=2, threads=1)
+    t = Trainer(TrainConfig(data=str(tiny_coco), out=str(tmp_path / "a"), epochs=1, **base))
+    t.run(progress=False)
+    ck = str(tmp_path / "a" / "last.pt")
+    t2 = Trainer(TrainConfig(data=str(tiny_coco), out=str(tmp_path / "b"), epochs=1, init=ck,
+                             fresh_heads=True, target_kind="gaussian", **{**base, "seed": 2}))
+    old, new = t.model.state_dict(), t2.model.state_dict()
+    heads = [k for k in new if k.split(".", 1)[0] in PREDICTION_MODULES]
+    assert heads and len(heads) < len(new)
+    for name, value in new.items():
+        if name in heads:
+            continue
+        assert torch.equal(value, old[name]), name
+    assert not all(torch.equal(new[k], old[k]) for k in heads
+                   if new[k].is_floating_point() and new[k].numel() > 1)
+    t2.run(progress=False)
+    with pytest.raises(ValueError, match="fresh_heads needs init"):
+        TrainConfig(data=str(tiny_coco), out=str(tmp_path / "c"), fresh_heads=True)
+
+
 def test_training_is_deterministic_for_a_seed(tiny_coco, tmp_path):
     def run(folder):
         cfg = TrainConfig(data=str(tiny_coco), out=str(tmp_path / folder), model="star",
