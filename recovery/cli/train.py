@@ -108,6 +108,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
                         "and schedule (the architecture options must match it)")
+    p.add_argument("--squash", type=float, default=0.3, metavar="SHARE",
+                   help="share of training crops squashed vertically (x 0.6-0.95) about the UGV: "
+                        "flatter, lower-looking views (default 0.3; 0 = off)")
     p.add_argument("--fresh-heads", action="store_true",
                    help="with --init: keep the backbone, re-initialise the prediction stages "
                         "(a fine-tune to another --target kind)")
@@ -178,8 +181,9 @@ def run(args: argparse.Namespace) -> int:
             bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
             val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
             augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
-            hue_spin=args.hue_spin, init=args.init, fresh_heads=args.fresh_heads,
-            images=args.images, precision=args.precision, device=args.device, ddp=args.ddp)
+            hue_spin=args.hue_spin, squash=args.squash, init=args.init,
+            fresh_heads=args.fresh_heads, images=args.images, precision=args.precision,
+            device=args.device, ddp=args.ddp)
     except ValueError as exc:   # a bad recipe value: name it, no traceback
         print(f"ugv-recovery train: {exc}", file=sys.stderr)
         return 2

@@ -2,7 +2,8 @@
 
 One affine map ``A`` (2 x 3) takes original-image pixels to network-input pixels (pixel centres
 at integers): the letterbox to the input size (what the detector does at run time), then a
-random scale (0.8-1.1) and rotation (+-10 deg) about the UGV, then a crop of ``crop`` = (h, w)
+random scale (0.8-1.1) and rotation (+-10 deg) about the UGV (and, for a share of the crops, a
+vertical squash that flattens the view), then a crop of ``crop`` = (h, w)
 placed so that the UGV is inside it where it fits. No flips: a mirror image would swap the
 corner order (k1..k4 go round the top face in one sense).
 
@@ -34,6 +35,10 @@ class AugmentSpec:
     crop: tuple[int, int] | None = (160, 256)
     scale: tuple[float, float] = (0.8, 1.1)
     rotation_deg: float = 10.0
+    #: share of crops squashed vertically (image rows) by a factor in ``squash`` about the UGV:
+    #: flatter top faces and lower-looking views than the renderer's cameras give
+    squash_prob: float = 0.0
+    squash: tuple[float, float] = (0.6, 0.95)
     brightness: float = 0.25
     contrast: float = 0.3
     random_crop_prob: float = 0.1
@@ -70,7 +75,7 @@ class AugmentSpec:
             raise ValueError(f"photometric augmentation must be one of {PHOTOMETRIC_MODES}, "
                              f"got {self.photometric!r}")
         for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob", "plate_mix",
-                     "hue_spin"):
+                     "hue_spin", "squash_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -123,14 +128,16 @@ def sample_affine(rng: np.random.Generator, src_wh: tuple[int, int], spec: Augme
         return (_h(t) @ _h(base))[:2], out_hw
     s = rng.uniform(*spec.scale)
     th = np.deg2rad(rng.uniform(-spec.rotation_deg, spec.rotation_deg))
+    q = rng.uniform(*spec.squash) if spec.squash_prob > 0 and rng.random() < spec.squash_prob \
+        else 1.0
     random_crop = centre is None or rng.random() < spec.random_crop_prob
     if random_crop:
         c_in = np.array([rng.uniform(0, iw), rng.uniform(0, ih)])
     else:
         c_in = apply_affine(base, centre[None])[0]
     cs, sn = s * np.cos(th), s * np.sin(th)
-    rot = np.array([[cs, -sn, 0], [sn, cs, 0]], np.float64)
-    rot[:, 2] = c_in - rot[:, :2] @ c_in  # rotate/scale about c_in (input frame)
+    rot = np.array([[cs, -sn, 0], [q * sn, q * cs, 0]], np.float64)   # rows squashed by q
+    rot[:, 2] = c_in - rot[:, :2] @ c_in  # rotate/scale/squash about c_in (input frame)
     m = _h(rot) @ _h(base)
     if spec.crop is None:
         ty = rng.uniform(-0.1, 0.1) * oh

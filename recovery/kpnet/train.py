@@ -107,6 +107,7 @@ class TrainConfig:
     photometric: str = "camera"  # basic | camera (recovery.kpnet.augment.PHOTOMETRIC_MODES)
     plate_mix: float = 0.25      # share of frames whose UGV wears another frame's top plate
     hue_spin: float = 0.2        # share of crops whose hue turns by any angle ("camera" mode)
+    squash: float = 0.3          # share of crops squashed vertically (x 0.6-0.95)
     init: str | None = None
     fresh_heads: bool = False    # with init: new prediction stages (e.g. for another target kind)
     images: str | None = None   # folder searched first for the COCO files' images
@@ -170,7 +171,7 @@ class TrainConfig:
         if train:
             return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment,
                                photometric=self.photometric, plate_mix=self.plate_mix,
-                               hue_spin=self.hue_spin)
+                               hue_spin=self.hue_spin, squash_prob=self.squash)
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 

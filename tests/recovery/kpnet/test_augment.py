@@ -6,7 +6,13 @@ import cv2
 import numpy as np
 import pytest
 
-from recovery.kpnet.augment import AugmentSpec, camera_changes, photometric
+from recovery.kpnet.augment import (
+    AugmentSpec,
+    apply_affine,
+    camera_changes,
+    photometric,
+    sample_affine,
+)
 
 
 def _scene() -> np.ndarray:
@@ -69,7 +75,8 @@ def test_camera_changes_noise_and_jpeg_keep_the_image_close():
 
 
 @pytest.mark.parametrize("bad", [dict(photometric="strong"), dict(blur_prob=1.5),
-                                 dict(jpeg_prob=-0.1), dict(hue_spin=1.2)])
+                                 dict(jpeg_prob=-0.1), dict(hue_spin=1.2),
+                                 dict(squash_prob=2.0)])
 def test_bad_spec_is_refused_with_its_name(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         AugmentSpec(**bad)
@@ -100,3 +107,22 @@ def test_hue_spin_recolours_the_stripe_and_leaves_greys_alone():
                                    atol=2)
     kept = [stripe_hue(AugmentSpec(hue_spin=0.0, hue_deg=8.0, **quiet), s)[0] for s in range(12)]
     assert max(hue_gap(h) for h in kept) <= 5              # within +-8 deg (+ rounding)
+
+
+def test_squash_flattens_the_quad_about_the_ugv_and_keeps_the_affine_exact():
+    """squash_prob 1, no scale or rotation: the corners' vertical spread shrinks by a factor in
+    the squash range, the horizontal one does not, and the UGV centre stays put in the crop."""
+    quad = np.array([[200.0, 150.0], [440.0, 150.0], [440.0, 250.0], [200.0, 250.0]])
+    centre = quad.mean(axis=0)
+    plain = AugmentSpec(scale=(1.0, 1.0), rotation_deg=0.0, random_crop_prob=0.0,
+                        input_hw=(360, 640), crop=(192, 320))
+    squashed = AugmentSpec(**{**plain.__dict__, "squash_prob": 1.0})
+    ratios = []
+    for seed in range(10):
+        a0, _ = sample_affine(np.random.default_rng(seed), (640, 360), plain, centre, quad)
+        a1, _ = sample_affine(np.random.default_rng(seed), (640, 360), squashed, centre, quad)
+        p0, p1 = apply_affine(a0, quad), apply_affine(a1, quad)
+        assert np.ptp(p1[:, 0]) == pytest.approx(np.ptp(p0[:, 0]), rel=1e-9)
+        ratios.append(np.ptp(p1[:, 1]) / np.ptp(p0[:, 1]))
+    assert all(squashed.squash[0] - 1e-9 <= r <= squashed.squash[1] + 1e-9 for r in ratios)
+    assert np.ptp(ratios) > 0.05                      # a random factor, not a fixed one
