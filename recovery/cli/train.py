@@ -101,16 +101,18 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--plate-mix", type=float, default=0.25, metavar="SHARE",
                    help="share of training frames whose UGV wears the top plate of another "
                         "frame's UGV (default 0.25; 0 = off)")
-    p.add_argument("--hue-spin", type=float, default=0.2, metavar="SHARE",
+    p.add_argument("--hue-spin", type=float, default=0.0, metavar="SHARE",
                    help="share of training crops whose hue turns by any angle, so that no "
-                        "body or tape colour is a cue (default 0.2; 0 = off; camera mode)")
+                        "body or tape colour is a cue (camera mode; default 0 = off: not yet "
+                        "shown to help, MODELS.md)")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
                         "and schedule (the architecture options must match it)")
-    p.add_argument("--squash", type=float, default=0.3, metavar="SHARE",
+    p.add_argument("--squash", type=float, default=0.0, metavar="SHARE",
                    help="share of training crops squashed vertically (x 0.6-0.95) about the UGV: "
-                        "flatter, lower-looking views (default 0.3; 0 = off)")
+                        "flatter, lower-looking views (default 0 = off: not yet shown to help, "
+                        "MODELS.md)")
     p.add_argument("--fresh-heads", action="store_true",
                    help="with --init: keep the backbone, re-initialise the prediction stages "
                         "(a fine-tune to another --target kind)")

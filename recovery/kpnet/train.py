@@ -106,8 +106,8 @@ class TrainConfig:
     augment: bool = True
     photometric: str = "camera"  # basic | camera (recovery.kpnet.augment.PHOTOMETRIC_MODES)
     plate_mix: float = 0.25      # share of frames whose UGV wears another frame's top plate
-    hue_spin: float = 0.2        # share of crops whose hue turns by any angle ("camera" mode)
-    squash: float = 0.3          # share of crops squashed vertically (x 0.6-0.95)
+    hue_spin: float = 0.0        # share of crops whose hue turns by any angle ("camera" mode)
+    squash: float = 0.0          # share of crops squashed vertically (x 0.6-0.95)
     init: str | None = None
     fresh_heads: bool = False    # with init: new prediction stages (e.g. for another target kind)
     images: str | None = None   # folder searched first for the COCO files' images
