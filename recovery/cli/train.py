@@ -105,14 +105,14 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="share of training crops whose hue turns by any angle, so that no "
                         "body or tape colour is a cue (camera mode; default 0 = off: not yet "
                         "shown to help, MODELS.md)")
-    p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
-    p.add_argument("--init", metavar="CKPT",
-                   help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
-                        "and schedule (the architecture options must match it)")
     p.add_argument("--squash", type=float, default=0.0, metavar="SHARE",
                    help="share of training crops squashed vertically (x 0.6-0.95) about the UGV: "
                         "flatter, lower-looking views (default 0 = off: not yet shown to help, "
                         "MODELS.md)")
+    p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
+    p.add_argument("--init", metavar="CKPT",
+                   help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
+                        "and schedule (the architecture options must match it)")
     p.add_argument("--fresh-heads", action="store_true",
                    help="with --init: keep the backbone, re-initialise the prediction stages "
                         "(a fine-tune to another --target kind)")

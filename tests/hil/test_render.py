@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -214,8 +215,6 @@ def test_simulated_camera(scene: Scene) -> None:
 def test_glossy_floor_mirrors_the_ugv_below_it(scene: Scene, renderer: Renderer) -> None:
     """A glossy floor draws the UGV's mirror image below it (image rows under the hull change,
     the ground far away does not) and leaves the UGV's own pixels and ground truth alone."""
-    import dataclasses
-
     T = scene.ugv_pose(0.2, 2.0, 0.4)
     # A bright floor so the dark hull's reflection shows.
     matt = dataclasses.replace(PLAIN, kind="sports_hall")
