@@ -80,8 +80,9 @@ def _print_breakdown(rows: dict, pct) -> None:
             dist = "n/a" if m["dist_px"] is None else f"{m['dist_px']:.2f}"
             print(f"| {value} | {m['n_images']} | {m['n_gt']} | {pct(m['precision'])} | "
                   f"{pct(m['recall'])} | {pct(m['iou'])} | {dist} |")
-    for title, key in (("quad size (sqrt area px)", "by_size"), ("distance", "by_distance")):
-        if rows[key]:
+    for title, key in (("quad size (sqrt area px)", "by_size"), ("distance", "by_distance"),
+                       ("framing", "by_framing")):
+        if rows.get(key):
             print(f"recall by {title}: " + ", ".join(
                 f"{name} {pct(r['recall']).strip()} % ({r['tp']}/{r['n_gt']})"
                 for name, r in rows[key].items()))

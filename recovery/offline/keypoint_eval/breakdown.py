@@ -5,9 +5,10 @@ image; this module groups them:
 
 - per domain axis value (``ugv_gt.domain`` of a domain-randomised render: appearance, ground,
   mount), the paper's P / R / IoU / Dist of those images;
-- per quad size band (sqrt of the true quad's area in pixels: <20, 20-45, 45-70, >70) and per
-  camera distance band (m, from ``ugv_gt``'s ``T_cam_ugv``), the recall of the UGVs in it
-  (a false detection belongs to no UGV, so these rows have no precision);
+- per quad size band (sqrt of the true quad's area in pixels: <20, 20-45, 45-70, >70), per
+  camera distance band (m, from ``ugv_gt``'s ``T_cam_ugv``) and per framing (all four true
+  corners inside the image, or the top face cut by the image border), the recall of the UGVs
+  in it (a false detection belongs to no UGV, so these rows have no precision);
 - the real-frame check: the share of UGVs whose best-overlapping detection has all four
   corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV;
 - the peak check: on single-UGV frames, the share of labelled corners whose heatmap channel
@@ -38,6 +39,8 @@ SIZE_BANDS = (("<20", 0.0, 20.0), ("20-45", 20.0, 45.0), ("45-70", 45.0, 70.0),
 #: Camera-to-UGV distance bands (m).
 DISTANCE_BANDS = (("<2 m", 0.0, 2.0), ("2-4 m", 2.0, 4.0), ("4-6 m", 4.0, 6.0),
                   (">6 m", 6.0, float("inf")))
+#: Framing rows: the UGV's four true corners all inside the image, or some outside it.
+FRAMINGS = ("in frame", "cut by border")
 #: The real-frame bar: every corner within this many pixels of the hand label.
 CORNER_TOL_PX = 8.0
 
@@ -103,6 +106,24 @@ def by_distance(records: list[ImageRecord]) -> dict[str, dict]:
                         if j < len(rec.distances_m) and np.isfinite(rec.distances_m[j])
                         else None)
     return {name: rows[name] for name, _, _ in DISTANCE_BANDS if name in rows}
+
+
+def framing(quad: np.ndarray, image_size: tuple[int, int]) -> str | None:
+    """``"in frame"`` when all four corners of ``quad`` (original px) lie inside the image of
+    ``image_size`` (w, h), ``"cut by border"`` when one lies outside; None when one is unknown."""
+    q = np.asarray(quad, dtype=float)
+    if not np.all(np.isfinite(q)):
+        return None
+    w, h = image_size
+    inside = (q[:, 0] >= 0) & (q[:, 0] <= w) & (q[:, 1] >= 0) & (q[:, 1] <= h)
+    return FRAMINGS[0] if inside.all() else FRAMINGS[1]
+
+
+def by_framing(records: list[ImageRecord]) -> dict[str, dict]:
+    """Recall of the UGVs wholly in the image and of those cut by its border (the latter need
+    the assembler to complete a corner it cannot see)."""
+    rows = _recall_rows(records, lambda rec, j, q: framing(q, rec.image_size))
+    return {name: rows[name] for name in FRAMINGS if name in rows}
 
 
 def by_domain(records: list[ImageRecord]) -> dict[str, dict[str, dict]]:
@@ -233,5 +254,6 @@ def iou_ceiling(records: list[ImageRecord], dist_px: float, draws: int = CEILING
 def breakdown(records: list[ImageRecord]) -> dict:
     """All rows of the protocol for one evaluated set."""
     return {"by_domain": by_domain(records), "by_size": by_size(records),
-            "by_distance": by_distance(records), "corner_check": corner_check(records),
+            "by_distance": by_distance(records), "by_framing": by_framing(records),
+            "corner_check": corner_check(records),
             "peak_check": peak_check(records), "identity_check": identity_check(records)}

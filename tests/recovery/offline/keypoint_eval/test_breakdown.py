@@ -11,6 +11,7 @@ import pytest
 from recovery.offline.keypoint_eval.breakdown import (
     ImageRecord,
     breakdown,
+    by_framing,
     by_size,
     corner_check,
     iou_ceiling,
@@ -57,6 +58,16 @@ def test_rows_count_hits_and_misses_per_band_and_domain():
     assert bright["recall"] == 0.0 and bright["fp"] == 1
     cc = rows["corner_check"]
     assert cc["found"] == 1 and cc["false_ugvs"] == 1 and cc["n_gt"] == 3
+
+
+def test_framing_rows_split_ugvs_cut_by_the_border_from_those_in_frame():
+    inside, cut = _square(100, 100, 60), _square(600, 300, 80)   # 640 x 360: corners outside
+    rows = by_framing([_record([inside + 1.0, cut + 1.0], [inside, cut]),
+                       _record([], [_square(-30, 10, 50)])])
+    assert rows["in frame"] == {"n_gt": 1, "tp": 1, "recall": 1.0}
+    assert rows["cut by border"]["n_gt"] == 2 and rows["cut by border"]["tp"] == 1
+    unknown = np.array([[0, 0], [1, 0], [np.nan, 1], [0, 1]], float)
+    assert by_framing([_record([], [unknown])]) == {}
 
 
 def test_corner_check_uses_the_worst_corner():
