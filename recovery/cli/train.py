@@ -48,7 +48,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--data", nargs="+",
                    help="training COCO keypoint JSON file(s); several are concatenated "
                         "(required, except with --resume: then the checkpoint's by default)")
-    p.add_argument("--val", help="validation COCO keypoint JSON (whole frames)")
+    p.add_argument("--val", nargs="+",
+                   help="validation COCO keypoint JSON(s) (whole frames); several are "
+                        "interleaved frame by frame, so --val-limit draws on each")
     p.add_argument("--images", metavar="ROOT",
                    help="folder searched first for the images' file_name (then the JSON's "
                         "folder, its images/ and a CVAT export's root; docs/data.md)")

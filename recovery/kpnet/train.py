@@ -71,7 +71,7 @@ class TrainConfig:
 
     data: str | tuple[str, ...]
     out: str
-    val: str | None = None
+    val: str | tuple[str, ...] | None = None
     model: str = "full"
     isb: bool = True
     mc: bool = True
@@ -120,6 +120,8 @@ class TrainConfig:
             if not self.data:
                 raise ValueError("data needs at least one COCO keypoint file")
             self.data = tuple(str(d) for d in self.data)
+        if isinstance(self.val, (list, tuple)):
+            self.val = tuple(str(v) for v in self.val) if self.val else None
         if self.optimizer not in ("adamw", "sgd"):
             raise ValueError(f"optimizer must be 'adamw' or 'sgd', got {self.optimizer!r}")
         if self.schedule not in ("steps", "time"):
@@ -432,7 +434,9 @@ class Trainer:
             train_samples = [s for f in files
                              for s in samples_from_coco(f, images_root=cfg.images)]
         if val_samples is None and cfg.val:
-            val_samples = samples_from_coco(cfg.val, images_root=cfg.images)
+            files = cfg.val if isinstance(cfg.val, tuple) else (cfg.val,)
+            val_samples = interleave([samples_from_coco(f, images_root=cfg.images)
+                                      for f in files])
         self.train_ds = KeypointDataset(train_samples, cfg.augment_spec(True), cfg.target_spec(),
                                         cfg.seed)
         self.val_ds = KeypointDataset(val_samples, cfg.augment_spec(False), cfg.target_spec(),
@@ -494,7 +498,7 @@ class Trainer:
                 "precision": self.prec.autocast, "channels_last": self.prec.channels_last,
                 "device": str(self.device), "device_name": name,
                 "world_size": self.sync.world_size, "reason": self.prec.reason,
-                "data": list(files), "val": cfg.val, "time_limit_min": cfg.time_limit_min,
+                "data": list(files), "val": _as_list(cfg.val), "time_limit_min": cfg.time_limit_min,
                 "resumed_from": resume, "init": cfg.init,
                 "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
@@ -594,7 +598,7 @@ class Trainer:
         old_data = old.get("data")
         old_data = list(old_data) if isinstance(old_data, (list, tuple)) else [old_data]
         new_data = list(self.cfg.data) if isinstance(self.cfg.data, tuple) else [self.cfg.data]
-        if old_data != new_data or old.get("val") != self.cfg.val:
+        if old_data != new_data or _as_list(old.get("val")) != _as_list(self.cfg.val):
             log.info("resume reads other files: data %s (was %s), val %s (was %s)", new_data,
                      old_data, self.cfg.val, old.get("val"))
         if self.cfg.time_limit_min:
@@ -797,6 +801,20 @@ def load_checkpoint_model(path: str | Path) -> tuple[UGVKPNet, dict]:
     model.load_state_dict(ck["model"])
     model = model.to(memory_format=torch.contiguous_format).eval()
     return model, ck
+
+
+def _as_list(files: str | tuple[str, ...] | list[str] | None) -> list[str] | str | None:
+    """A tuple or list of file names as a list (JSON-ready); a single name or None as is."""
+    return list(files) if isinstance(files, (list, tuple)) else files
+
+
+def interleave(groups: list[list]) -> list:
+    """The items of several lists taken in turn (a0, b0, c0, a1, b1, ...; a list that runs out
+    drops out), so that the first ``val_limit`` validation frames draw on every file."""
+    out = []
+    for i in range(max((len(g) for g in groups), default=0)):
+        out.extend(g[i] for g in groups if i < len(g))
+    return out
 
 
 def _legacy_segment(ck: dict) -> dict:

@@ -12,7 +12,7 @@ torch = pytest.importorskip("torch", reason="torch (the train extra) is not inst
 from recovery.kpnet.augment import AugmentSpec, apply_affine  # noqa: E402
 from recovery.kpnet.dataset import KeypointDataset, samples_from_coco  # noqa: E402
 from recovery.kpnet.targets import TargetSpec  # noqa: E402
-from recovery.kpnet.train import TrainConfig, Trainer, decode_peaks  # noqa: E402
+from recovery.kpnet.train import TrainConfig, Trainer, decode_peaks, interleave  # noqa: E402
 
 
 def test_dataset_crop_keeps_corners_on_their_targets(tiny_coco):
@@ -44,6 +44,37 @@ def test_whole_frame_validation_input_is_the_letterbox(tiny_coco):
     peaks = decode_peaks(hm, floor=0.0)  # decoding the target itself: corners within 1 px
     err = np.hypot(*(peaks[:, :2] - samples[0].corners[0]).T)
     assert np.all(err < 1.0)
+
+
+def test_interleave_takes_the_lists_in_turn():
+    assert interleave([[1, 2, 3], ["a"], [10, 20]]) == [1, "a", 10, 2, 20, 3]
+    assert interleave([]) == [] and interleave([[], [5]]) == [5]
+
+
+def test_several_validation_files_are_interleaved(tiny_coco, tmp_path):
+    """--val A B: the validation set holds both files' frames in turn (so the first val_limit
+    frames draw on each); the checkpoint records both and a resume reads them again."""
+    doc = json.loads(tiny_coco.read_text())
+    doc["images"] = doc["images"][:2]
+    keep = {im["id"] for im in doc["images"]}
+    doc["annotations"] = [a for a in doc["annotations"] if a["image_id"] in keep]
+    for im in doc["images"]:
+        im["file_name"] = str((tiny_coco.parent / im["file_name"]).resolve())
+    two = tmp_path / "two.json"
+    two.write_text(json.dumps(doc))
+    cfg = TrainConfig(data=str(tiny_coco), val=[str(tiny_coco), str(two)],
+                      out=str(tmp_path / "run"), model="star", epochs=1, epoch_size=2, batch=2,
+                      crop=(64, 96), input_hw=(96, 160), val_limit=4, seed=1, warmup_steps=1,
+                      stages=1, threads=1)
+    assert cfg.val == (str(tiny_coco), str(two))
+    t = Trainer(cfg)
+    a, b = samples_from_coco(tiny_coco), samples_from_coco(two)
+    assert [s.path for s in t.val_ds.samples] == [s.path for s in interleave([a, b])]
+    assert len(t.val_ds.samples) == 8
+    t.run(progress=False)
+    ck = torch.load(str(tmp_path / "run" / "last.pt"), map_location="cpu", weights_only=False)
+    assert tuple(ck["config"]["val"]) == cfg.val
+    assert ck["segments"][-1]["val"] == [str(tiny_coco), str(two)]
 
 
 def test_tiny_training_run_resumes(tiny_coco, tmp_path):
