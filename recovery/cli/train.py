@@ -88,6 +88,10 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     p.add_argument("--no-mc", action="store_true", help="no multi-level connection")
     p.add_argument("--no-ra", action="store_true", help="plain blocks instead of residual adapters")
     p.add_argument("--stages", type=int, help="prediction stages (default 2)")
+    p.add_argument("--width", type=float, default=1.0,
+                   help="multiply every channel width (stem, branches, prediction stages) by "
+                        "this, rounded to even (default 1: the paper's; e.g. 1.5 for a wider "
+                        "star with more capacity)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--workers", type=int, default=0, help="data-loader worker processes")
@@ -177,7 +181,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         cfg = TrainConfig(
             data=args.data, val=args.val, out=args.out, model=args.model, isb=not args.no_isb,
-            mc=not args.no_mc, ra=not args.no_ra, stages=args.stages, epochs=args.epochs,
+            mc=not args.no_mc, ra=not args.no_ra, stages=args.stages, width=args.width,
+            epochs=args.epochs,
             epoch_size=args.epoch_size, batch=args.batch, input_hw=args.input, crop=args.crop,
             optimizer=args.optimizer, lr=args.lr, weight_decay=args.weight_decay,
             bf16=not args.no_bf16, channels_last=not args.no_channels_last, target_kind=args.target,

@@ -21,6 +21,7 @@ both at stride 8.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, replace
 
 import torch
@@ -104,6 +105,23 @@ def spec_for(variant: str, **overrides) -> KPNetSpec:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     base = FULL_SPEC if variant == "full" else STAR_SPEC
     return replace(base, **{k: v for k, v in overrides.items() if v is not None})
+
+
+def widen(spec: KPNetSpec, factor: float) -> KPNetSpec:
+    """``spec`` with every channel width (stem, each branch of each stage, the prediction
+    stages) multiplied by ``factor`` and rounded to an even count (at least 2); the depth, the
+    branches and the outputs stay. ``factor`` 1 returns ``spec`` itself (the paper's widths)."""
+    if not (factor > 0 and math.isfinite(factor)):
+        raise ValueError(f"width factor must be a positive number, got {factor!r}")
+    if factor == 1.0:
+        return spec
+
+    def even(c: int) -> int:
+        return max(2, 2 * round(c * factor / 2))
+
+    return replace(spec, stem_c=even(spec.stem_c), head_c=even(spec.head_c),
+                   refine_c=even(spec.refine_c),
+                   stage_widths=tuple(tuple(even(c) for c in w) for w in spec.stage_widths))
 
 
 #: The prediction stages' modules (state-dict key prefixes): what ``train --fresh-heads``

@@ -44,7 +44,7 @@ from recovery.kpnet.augment import AugmentSpec
 from recovery.kpnet.dataset import KeypointDataset, Sample, samples_from_coco
 from recovery.kpnet.distributed import DistEnv, Sync, init_process_group, shard_steps
 from recovery.kpnet.loss import background_fraction, kpnet_loss
-from recovery.kpnet.model import PREDICTION_MODULES, KPNetSpec, UGVKPNet, spec_for
+from recovery.kpnet.model import PREDICTION_MODULES, KPNetSpec, UGVKPNet, spec_for, widen
 from recovery.kpnet.targets import TargetSpec
 
 log = logging.getLogger(__name__)
@@ -77,6 +77,8 @@ class TrainConfig:
     mc: bool = True
     ra: bool = True
     stages: int | None = None
+    #: every channel width multiplied by this (rounded to even): a wider or narrower network
+    width: float = 1.0
     epochs: int = 30
     epoch_size: int | None = None
     batch: int = 16
@@ -144,6 +146,8 @@ class TrainConfig:
             self.crop = tuple(int(v) for v in self.crop)  # type: ignore[assignment]
             if self.crop[0] > self.input_hw[0] or self.crop[1] > self.input_hw[1]:
                 raise ValueError(f"crop {self.crop} larger than input {self.input_hw}")
+        if not (self.width > 0 and math.isfinite(self.width)):
+            raise ValueError(f"width must be a positive number, got {self.width!r}")
         if self.fresh_heads and not self.init:
             raise ValueError("fresh_heads needs init (the weights whose backbone is kept)")
         self.augment_spec(True)   # AugmentSpec checks the augmentation options
@@ -163,7 +167,8 @@ class TrainConfig:
         return 1e-2 if self.optimizer == "adamw" else 1e-4
 
     def spec(self) -> KPNetSpec:
-        return spec_for(self.model, isb=self.isb, mc=self.mc, ra=self.ra, stages=self.stages)
+        return widen(spec_for(self.model, isb=self.isb, mc=self.mc, ra=self.ra,
+                              stages=self.stages), self.width)
 
     def target_spec(self) -> TargetSpec:
         return TargetSpec(kind=self.target_kind, radius=self.radius, sigma=self.sigma,

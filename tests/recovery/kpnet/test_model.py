@@ -11,7 +11,7 @@ torch = pytest.importorskip("torch", reason="torch (the train extra) is not inst
 
 from recovery.kpnet.flops import count_macs, count_params  # noqa: E402
 from recovery.kpnet.loss import background_fraction, kpnet_loss, pixel_mask  # noqa: E402
-from recovery.kpnet.model import KPNetSpec, build_model  # noqa: E402
+from recovery.kpnet.model import STAR_SPEC, KPNetSpec, UGVKPNet, build_model, widen  # noqa: E402
 
 torch.set_num_threads(1)  # small tensors: one thread is faster on a shared machine
 
@@ -66,6 +66,35 @@ def test_spec_validation_and_round_trip():
         KPNetSpec(stage_widths=((64,), (64, 128, 256)))
     s = build_model("full").spec
     assert KPNetSpec.from_dict(s.to_dict()) == s
+
+
+@pytest.mark.parametrize("variant", ["full", "star"])
+def test_widen_scales_every_width_and_keeps_the_outputs(variant):
+    base = build_model(variant).spec
+    wide = widen(base, 1.5)
+    assert wide.stem_c == 2 * round(base.stem_c * 0.75)
+    assert wide.head_c == 2 * round(base.head_c * 0.75)
+    assert all(c % 2 == 0 for w in wide.stage_widths for c in w)
+    assert [len(w) for w in wide.stage_widths] == [len(w) for w in base.stage_widths]
+    assert wide.units == base.units and wide.stages == base.stages
+    assert widen(base, 1.0) is base
+    small = replace_small(wide)
+    with torch.no_grad():
+        (hm, paf), = UGVKPNet(small).eval()(torch.zeros(1, 3, 40, 72))[-1:]
+    assert hm.shape == (1, 5, 5, 9) and paf.shape == (1, 8, 5, 9)
+    assert count_params(UGVKPNet(wide)) > 1.8 * count_params(UGVKPNet(base))
+
+
+def replace_small(spec: KPNetSpec) -> KPNetSpec:
+    """``spec`` with one prediction stage (a fast forward in the test)."""
+    return KPNetSpec.from_dict({**spec.to_dict(), "stages": 1})
+
+
+def test_widen_rejects_a_bad_factor():
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="width factor"):
+            widen(STAR_SPEC, bad)
+    assert widen(STAR_SPEC, 0.01).stage_widths == ((2,), (2,), (2,), (2,))
 
 
 def test_loss_background_sampling():

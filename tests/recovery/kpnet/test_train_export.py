@@ -77,6 +77,30 @@ def test_several_validation_files_are_interleaved(tiny_coco, tmp_path):
     assert ck["segments"][-1]["val"] == [str(tiny_coco), str(two)]
 
 
+def test_a_wider_network_trains_and_its_checkpoint_keeps_the_width(tiny_coco, tmp_path, capsys):
+    """--width 1.5: every channel width x 1.5 (more parameters, the same outputs); the
+    checkpoint's spec says so, a resume at another width is refused, a bad width is a clear
+    error of the CLI."""
+    base = dict(data=str(tiny_coco), model="star", epochs=1, epoch_size=2, batch=2,
+                crop=(64, 96), input_hw=(96, 160), val_limit=2, seed=1, warmup_steps=1,
+                stages=1, threads=1)
+    cfg = TrainConfig(out=str(tmp_path / "wide"), width=1.5, **base)
+    assert cfg.spec().stage_widths == ((96,), (144,), (192,), (192,))
+    Trainer(cfg).run(progress=False)
+    ck = torch.load(str(tmp_path / "wide" / "last.pt"), map_location="cpu", weights_only=False)
+    assert ck["spec"]["stage_widths"] == [[96], [144], [192], [192]]
+    assert ck["config"]["width"] == 1.5
+    narrow = TrainConfig(out=str(tmp_path / "wide"), **base)
+    with pytest.raises(ValueError, match="another architecture"):
+        Trainer(narrow, resume=str(tmp_path / "wide" / "last.pt"))
+    with pytest.raises(ValueError, match="width must be a positive number"):
+        TrainConfig(out=str(tmp_path / "bad"), width=0.0, **base)
+    from recovery.cli import main
+    assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "bad"),
+                 "--width", "-1"]) == 2
+    assert "width must be a positive number" in capsys.readouterr().err
+
+
 def test_tiny_training_run_resumes(tiny_coco, tmp_path):
     cfg = TrainConfig(data=str(tiny_coco), val=str(tiny_coco), out=str(tmp_path / "run"),
                       model="star", epochs=2, epoch_size=4, batch=2, crop=(64, 96),
