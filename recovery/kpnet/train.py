@@ -122,8 +122,9 @@ class TrainConfig:
             if not self.data:
                 raise ValueError("data needs at least one COCO keypoint file")
             self.data = tuple(str(d) for d in self.data)
-        if isinstance(self.val, (list, tuple)):
-            self.val = tuple(str(v) for v in self.val) if self.val else None
+        if isinstance(self.val, (list, tuple)):  # one file is kept as a name, as before
+            vals = tuple(str(v) for v in self.val)
+            self.val = vals if len(vals) > 1 else (vals[0] if vals else None)
         if self.optimizer not in ("adamw", "sgd"):
             raise ValueError(f"optimizer must be 'adamw' or 'sgd', got {self.optimizer!r}")
         if self.schedule not in ("steps", "time"):

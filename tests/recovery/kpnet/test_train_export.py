@@ -67,6 +67,7 @@ def test_several_validation_files_are_interleaved(tiny_coco, tmp_path):
                       crop=(64, 96), input_hw=(96, 160), val_limit=4, seed=1, warmup_steps=1,
                       stages=1, threads=1)
     assert cfg.val == (str(tiny_coco), str(two))
+    assert TrainConfig(data=str(tiny_coco), val=[str(two)], out="x").val == str(two)
     t = Trainer(cfg)
     a, b = samples_from_coco(tiny_coco), samples_from_coco(two)
     assert [s.path for s in t.val_ds.samples] == [s.path for s in interleave([a, b])]
