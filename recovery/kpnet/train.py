@@ -147,8 +147,7 @@ class TrainConfig:
             self.crop = tuple(int(v) for v in self.crop)  # type: ignore[assignment]
             if self.crop[0] > self.input_hw[0] or self.crop[1] > self.input_hw[1]:
                 raise ValueError(f"crop {self.crop} larger than input {self.input_hw}")
-        if not (self.width > 0 and math.isfinite(self.width)):
-            raise ValueError(f"width must be a positive number, got {self.width!r}")
+        self.spec()               # the architecture options (widen checks the width)
         if self.fresh_heads and not self.init:
             raise ValueError("fresh_heads needs init (the weights whose backbone is kept)")
         self.augment_spec(True)   # AugmentSpec checks the augmentation options

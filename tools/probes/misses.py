@@ -14,13 +14,9 @@ import numpy as np
 from recovery.coco import load_coco_keypoints
 from recovery.keypoints.detector import KeypointDetector
 from recovery.keypoints.model import resolve_model
-from recovery.offline.keypoint_eval.breakdown import SIZE_BANDS, framing, quad_size_px
+from recovery.offline.keypoint_eval.breakdown import SIZE_BANDS, band_of, framing, quad_size_px
 from recovery.offline.keypoint_eval.evaluation import evaluate
 from recovery.offline.keypoint_eval.metrics import quad_iou
-
-
-def band(size: float) -> str:
-    return next((name for name, lo, hi in SIZE_BANDS if lo <= size < hi), "?")
 
 
 def iou_band(iou: float) -> str:
@@ -37,7 +33,7 @@ def main(model: str, data: str) -> None:
         found = {j for _, j, _ in rec.match.tp}
         for j, quad in enumerate(rec.gt_quads):
             where = framing(quad, rec.image_size)
-            cell = (band(quad_size_px(quad)), where)
+            cell = (band_of(quad_size_px(quad), SIZE_BANDS) or "?", where)
             cells[cell] += 1
             hits[cell] += j in found
             if j in found:

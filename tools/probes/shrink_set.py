@@ -16,14 +16,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from recovery.offline.keypoint_eval.breakdown import quad_size_px
+
 GREY = 114
 
 
 def quad_size(keypoints: list[float]) -> float:
     """sqrt of the area (px^2) of the 4 labelled corners [x1, y1, v1, ...]."""
-    k = np.asarray(keypoints, float).reshape(-1, 3)
-    x, y = k[:, 0], k[:, 1]
-    return float(np.sqrt(0.5 * abs(x @ np.roll(y, 1) - y @ np.roll(x, 1))))
+    return quad_size_px(np.asarray(keypoints, float).reshape(-1, 3)[:, :2])
 
 
 def shrink(src: Path, out: Path, factor: float, min_px: float = 0.0) -> int:

@@ -71,7 +71,9 @@ def quad_size_px(quad: np.ndarray) -> float:
     return float(np.sqrt(polygon_area(q)))
 
 
-def _band(value: float, bands) -> str | None:
+def band_of(value: float, bands) -> str | None:
+    """The name of the (name, low, high) band of ``bands`` that holds ``value`` (low <= value <
+    high); None outside all of them (or NaN)."""
     for name, lo, hi in bands:
         if lo <= value < hi:
             return name
@@ -96,13 +98,13 @@ def _recall_rows(records: list[ImageRecord], key) -> dict[str, dict]:
 
 def by_size(records: list[ImageRecord]) -> dict[str, dict]:
     """Recall per quad size band, in :data:`SIZE_BANDS` order."""
-    rows = _recall_rows(records, lambda rec, j, q: _band(quad_size_px(q), SIZE_BANDS))
+    rows = _recall_rows(records, lambda rec, j, q: band_of(quad_size_px(q), SIZE_BANDS))
     return {name: rows[name] for name, _, _ in SIZE_BANDS if name in rows}
 
 
 def by_distance(records: list[ImageRecord]) -> dict[str, dict]:
     """Recall per camera distance band (UGVs with a known distance only)."""
-    rows = _recall_rows(records, lambda rec, j, q: _band(rec.distances_m[j], DISTANCE_BANDS)
+    rows = _recall_rows(records, lambda rec, j, q: band_of(rec.distances_m[j], DISTANCE_BANDS)
                         if j < len(rec.distances_m) and np.isfinite(rec.distances_m[j])
                         else None)
     return {name: rows[name] for name, _, _ in DISTANCE_BANDS if name in rows}
@@ -200,7 +202,7 @@ def identity_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) ->
         kp = np.asarray(rec.gt_keypoints[0], float)
         tol = max(tol_px, 0.15 * float(np.ptp(kp[:, 0])))
         az = rec.azimuths_deg[0] if rec.azimuths_deg else float("nan")
-        keys = ["all"] + ([_band(abs(az), VIEW_BANDS)] if np.isfinite(az) else [])
+        keys = ["all"] + ([band_of(abs(az), VIEW_BANDS)] if np.isfinite(az) else [])
         for c in range(4):
             d = np.hypot(*(kp - rec.peak_px[c]).T)
             j = int(np.argmin(d))
@@ -238,7 +240,7 @@ def iou_ceiling(records: list[ImageRecord], dist_px: float, draws: int = CEILING
             q = np.asarray(quad, float)
             if not np.all(np.isfinite(q)) or not np.isfinite(sigma):
                 continue
-            band = _band(quad_size_px(q), SIZE_BANDS)
+            band = band_of(quad_size_px(q), SIZE_BANDS)
             for _ in range(draws):
                 ok = quad_iou(q + rng.normal(0.0, sigma, q.shape), q, rec.image_size) \
                     > IOU_THRESHOLD

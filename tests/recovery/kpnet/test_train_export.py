@@ -94,12 +94,19 @@ def test_a_wider_network_trains_and_its_checkpoint_keeps_the_width(tiny_coco, tm
     narrow = TrainConfig(out=str(tmp_path / "wide"), **base)
     with pytest.raises(ValueError, match="another architecture"):
         Trainer(narrow, resume=str(tmp_path / "wide" / "last.pt"))
-    with pytest.raises(ValueError, match="width must be a positive number"):
+    with pytest.raises(ValueError, match="width factor must be a positive number"):
         TrainConfig(out=str(tmp_path / "bad"), width=0.0, **base)
     from recovery.cli import main
     assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "bad"),
                  "--width", "-1"]) == 2
-    assert "width must be a positive number" in capsys.readouterr().err
+    assert "width factor must be a positive number" in capsys.readouterr().err
+
+
+def test_an_out_that_is_a_file_is_a_clear_error(tiny_coco, tmp_path, capsys):
+    from recovery.cli import main
+    (tmp_path / "a_file").write_text("")
+    assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "a_file")]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
 
 
 def test_tiny_training_run_resumes(tiny_coco, tmp_path):
