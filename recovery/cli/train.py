@@ -225,14 +225,16 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _check_args(args: argparse.Namespace) -> str | None:
-    """Why the command line cannot run (None when it can): missing --data/--out, or --ddp
-    outside torchrun, or torchrun's several processes without --ddp."""
+    """Why the command line cannot run (None when it can): missing --data/--out, an --out that
+    is a file, or --ddp outside torchrun, or torchrun's several processes without --ddp."""
     import os
 
     if not args.resume and (not args.data or not args.out):
         return "--data and --out are required (except with --resume)"
     if args.resume and args.init:
         return "give either --resume (continue a run) or --init (start from its weights)"
+    if args.out and os.path.exists(args.out) and not os.path.isdir(args.out):
+        return f"--out {args.out} is a file, not a folder (checkpoints and logs go there)"
     world = os.environ.get("WORLD_SIZE")
     if args.ddp and world is None:
         return ("--ddp runs under torchrun (RANK, WORLD_SIZE, LOCAL_RANK not set): "
