@@ -5,7 +5,10 @@ F^W is defined as F^R while the UGV stands on the hanging frame before it leaves
 of that pose over several frames are averaged (the scene is static, so averaging the pixels is the
 least-squares combination), one LM PnP gives (R0, T0) = the pose of F^R in F^C, and
 R_c = R0^T, T_c = -R0^T T0 place the camera in the world
-(:func:`recovery.geometry.world_from_initial_pose`). The result is saved as JSON and reloadable.
+(:func:`recovery.geometry.world_from_initial_pose`). A corner hidden in every frame (by the frame's
+structure, a shadow, the light) can be left out: 3 corners determine the pose exactly, solved from
+the configured mount (``[supervisor] calibration_min_corners``). The result is saved as JSON and
+reloadable.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from recovery.geometry import FloatArray, Scene, invert_transform, world_from_initial_pose
-from recovery.pose import PoseError, solve_lm
+from recovery.pose import PoseError, solve_lm, solve_lm_from
 
 
 class CalibrationError(ValueError):
@@ -56,27 +59,45 @@ class Calibration:
         return cls(T, reproj, n)
 
 
-def calibrate(corner_pixels: ArrayLike, scene: Scene) -> Calibration:
+def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> Calibration:
     """Calibrate from frames of the UGV on the frame.
 
+    Each corner's pixel is its mean over the frames that saw it (the scene is static); a corner
+    no frame saw is left out. With all 4 corners, one LM PnP from IPPE (:func:`solve_lm`); with 3
+    (``min_corners=3``: one corner hidden by the frame, a shadow or the light), LM on those 3
+    started from the configured mount (:func:`solve_lm_from`): 3 corners determine the 6 DoF
+    exactly, so the result has no residual to check it by and its covariance is larger
+    (:func:`recovery.calibration_cov.calibration_covariance`).
+
     Args:
-        corner_pixels: (n_frames, 4, 2) detected corners k1..k4, pixels; frames with NaN corners
-            are skipped.
-        scene: corner model and camera; its ``T_cam_world`` (e.g. from the configured mount) only
-            picks between the two planar PnP solutions.
+        corner_pixels: (n_frames, 4, 2) detected corners k1..k4, pixels; NaN rows for corners a
+            frame did not see.
+        scene: corner model and camera; its ``T_cam_world`` (e.g. from the configured mount)
+            picks between the two planar PnP solutions, or starts the 3-corner LM.
+        min_corners: corners that must have been seen (3 or 4).
 
     Raises:
-        CalibrationError: no frame with all 4 corners, or PnP fails.
+        CalibrationError: fewer than ``min_corners`` corners seen in any frame, or PnP fails.
     """
+    if min_corners not in (3, 4):
+        raise CalibrationError(f"min_corners must be 3 or 4, got {min_corners!r}")
     px = np.asarray(corner_pixels, dtype=float)
     if px.ndim != 3 or px.shape[1:] != (4, 2):
         raise CalibrationError(f"corner pixels must have shape (n, 4, 2), got {px.shape}")
-    complete = np.all(np.isfinite(px), axis=(1, 2))
-    if not complete.any():
-        raise CalibrationError("no calibration frame has all 4 corners")
-    mean_px = px[complete].mean(axis=0)
+    seen = np.all(np.isfinite(px), axis=2)            # (n, 4)
+    used = seen.sum(axis=1) >= min_corners            # frames that count
+    if not used.any():
+        needed = "all 4" if min_corners == 4 else "at least 3"
+        raise CalibrationError(f"no calibration frame has {needed} corners")
+    seen_by = seen[used].any(axis=0)                  # corners seen in some counted frame
+    mean_px = np.full((4, 2), np.nan)
+    with np.errstate(invalid="ignore"):
+        mean_px[seen_by] = np.nanmean(px[used][:, seen_by], axis=0)
     try:
-        result = solve_lm(mean_px, scene)
+        if seen_by.all():
+            result = solve_lm(mean_px, scene)
+        else:
+            result = solve_lm_from(mean_px, seen_by, scene, np.eye(4))  # F^W = F^R docked
     except PoseError as exc:
         raise CalibrationError(f"calibration PnP failed: {exc}") from exc
     if not result.ok:
@@ -86,5 +107,5 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene) -> Calibration:
     calibrated = Scene(scene.corners_ugv, scene.camera, invert_transform(T_world_cam), scene.ugv,
                        scene.frame)
     proj, _ = calibrated.project_corners(np.eye(4))
-    reproj = float(np.sqrt(np.mean(np.sum((proj - mean_px) ** 2, axis=1))))
-    return Calibration(T_world_cam, reproj, int(complete.sum()))
+    reproj = float(np.sqrt(np.mean(np.sum((proj[seen_by] - mean_px[seen_by]) ** 2, axis=1))))
+    return Calibration(T_world_cam, reproj, int(used.sum()))

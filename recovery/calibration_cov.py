@@ -6,11 +6,12 @@ tracker covariance says so (issue 14, finding 9). This module gives that error a
 
 - :func:`calibration_covariance`: the 6x6 covariance of the calibrated camera pose, as a
   perturbation ``delta`` = (rotation vector, translation) in the camera frame,
-  ``T_world_cam' = T_world_cam @ exp(delta)``. CALIBRATE solves an unweighted 4-corner PnP on the
-  mean pixels of n frames, so the covariance is the sandwich ``A S A^T`` with
-  ``A = (H^T H)^-1 H^T``, ``H`` the Jacobian of the docked UGV's corner pixels with respect to
-  ``delta`` and ``S`` the covariance of the mean pixels: the frames' own scatter per coordinate
-  (not below the scatter pooled over all 8, nor below ``floor_px``) over n, plus ``bias_px^2``
+  ``T_world_cam' = T_world_cam @ exp(delta)``. CALIBRATE solves an unweighted PnP on the
+  mean pixels of n frames (4 corners, or the 3 seen; :mod:`recovery.calibration`), so the
+  covariance is the sandwich ``A S A^T`` with ``A = (H^T H)^-1 H^T``, ``H`` the Jacobian of
+  the docked UGV's corner pixels with respect to ``delta`` and ``S`` the covariance of the mean
+  pixels: the frames' own scatter per coordinate (not below the scatter pooled over all
+  coordinates, nor below ``floor_px``) over n, plus ``bias_px^2``
   for the detector's systematic error, which is the same in every frame of the static scene and
   does not average out (the shipped detector on rendered frames scatters 0.05-0.7 px between
   frames, yet its calibrations are off by what 1 px per coordinate explains). A bad detection
@@ -90,7 +91,10 @@ def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: flo
     """6x6 covariance of the calibrated camera pose (see the module docstring).
 
     Args:
-        corner_pixels: (n, 4, 2) the calibration frames' corners k1..k4 (NaN frames skipped).
+        corner_pixels: (n, 4, 2) the calibration frames' corners k1..k4, NaN rows for corners a
+            frame did not see (frames with fewer than 3 corners are skipped). A corner seen in
+            no frame leaves its rows out of ``H``: with 3 corners the 6 DoF are exactly
+            determined and the covariance is what their 6 coordinates allow.
         scene: the *calibrated* scene (its ``T_cam_world`` from the calibration).
         floor_px: the per-coordinate standard deviation assumed at least (px), so that a few
             frames that happen to agree do not claim a perfect calibration.
@@ -99,17 +103,23 @@ def calibration_covariance(corner_pixels: ArrayLike, scene: Scene, floor_px: flo
             averaging frames does not shrink it.
     """
     px = np.asarray(corner_pixels, float).reshape(-1, 8)
-    px = px[np.all(np.isfinite(px), axis=1)]
-    n = len(px)
-    if n == 0:
-        raise ValueError("calibration_covariance: no complete calibration frame")
+    seen = np.isfinite(px)
+    seen = seen & seen[:, [1, 0, 3, 2, 5, 4, 7, 6]]       # a corner is seen with both coordinates
+    used = seen.reshape(-1, 4, 2).all(axis=2).sum(axis=1) >= 3
+    px, seen = px[used], seen[used]
+    cols = seen.any(axis=0)                                # coordinates of the corners seen
+    if not used.any() or cols.sum() < 6:
+        raise ValueError("calibration_covariance: no calibration frame with 3 or 4 corners")
+    n = seen.sum(axis=0)[cols]                             # frames per coordinate
     # per coordinate, but never below the pooled scatter: 10 frames give a noisy variance
     # per coordinate (its inverse is biased up by (n-1)/(n-3)), the pooled one is steady, and
     # a corner with a bad frame keeps its own, larger one
-    var = px.var(axis=0, ddof=1) if n > 1 else np.zeros(8)
+    x, w = np.where(seen, px, 0.0)[:, cols], seen[:, cols]
+    resid = np.where(w, x - x.sum(axis=0) / n, 0.0)
+    var = (resid ** 2).sum(axis=0) / np.maximum(n - 1, 1)
     var = np.maximum(np.maximum(var, var.mean()), floor_px ** 2)
     S = np.diag(var / n + bias_px ** 2)
-    H = _camera_jacobian(scene, np.eye(4))   # the docked UGV is F^W
+    H = _camera_jacobian(scene, np.eye(4))[cols]   # the docked UGV is F^W
     A = np.linalg.pinv(H)
     cov = A @ S @ A.T
     return 0.5 * (cov + cov.T)

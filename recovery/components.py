@@ -133,7 +133,8 @@ class SystemSettings:
     """The recovery system's own knobs, resolved: back ends, CALIBRATE, time discipline.
 
     tracker: "ekf" | "smoother"; controller: "mpc" | "baseline"; calibration_frames (count),
-    calibration_gate_px (px), calibration_bias_px (px); max_future_s (s), max_dropped_frames
+    calibration_gate_px (px), calibration_bias_px (px), calibration_min_corners (3 or 4);
+    max_future_s (s), max_dropped_frames
     (count); solver_deadline_s (s, None: no deadline).
     """
 
@@ -142,6 +143,7 @@ class SystemSettings:
     calibration_frames: int
     calibration_gate_px: float
     calibration_bias_px: float
+    calibration_min_corners: int
     max_future_s: float
     max_dropped_frames: int
     solver_deadline_s: float | None
@@ -158,6 +160,7 @@ def system_settings(config: Config, *, solver_deadline_s: Any = FROM_CONFIG,
                   calibration_frames=s.calibration_frames,
                   calibration_gate_px=s.calibration_gate_px,
                   calibration_bias_px=config.noise.calibration_bias_px,
+                  calibration_min_corners=s.calibration_min_corners,
                   max_future_s=config.tracker.max_future_s,
                   max_dropped_frames=s.max_dropped_frames)
     unknown = set(overrides) - set(values)
@@ -182,5 +185,6 @@ def make_intake(config: Config, settings: SystemSettings) -> Any:
 
     return FrameIntake(FrameClock(settings.max_future_s, settings.max_dropped_frames),
                        CalibrationStep(settings.calibration_frames, settings.calibration_gate_px,
-                                       settings.calibration_bias_px),
+                                       settings.calibration_bias_px,
+                                       settings.calibration_min_corners),
                        config.noise.corner_sigma_px)

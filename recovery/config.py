@@ -6,9 +6,9 @@ that have a default in their dataclass (``camera.model``, ``detector.providers``
 ``detector.sha256``, ``detector.zoom_*``, ``noise.calibration_bias_px``, ``tracker.max_gap_s``,
 ``tracker.max_future_s``, ``guidance.controller``, ``guidance.solver_deadline_s``,
 ``supervisor.max_dropped_frames``, ``supervisor.calibration_frames``,
-``supervisor.calibration_gate_px``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so older
-files keep loading. An
-unknown key, a missing key, a value of the wrong type or a physically impossible value raises
+``supervisor.calibration_gate_px``, ``supervisor.calibration_min_corners``,
+``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so older files keep loading. An unknown key,
+a missing key, a value of the wrong type or a physically impossible value raises
 :class:`ConfigError` with the dotted key in the message (``camera.fx: must be > 0, got -1``).
 
 Units are SI (metres, seconds) except where a key says otherwise (``_deg``, ``_px``, ``_hz``).
@@ -188,6 +188,9 @@ class SupervisorConfig:
     #: CALIBRATE: a detection counts only with every corner this close (px, at the camera's
     #: working size) to where the configured mount puts the docked UGV's corner; optional
     calibration_gate_px: float = 40.0
+    #: CALIBRATE: corners a detection must have found (3 or 4; 3: one corner may stay hidden
+    #: in every frame, and the 3 seen determine the calibration exactly); optional
+    calibration_min_corners: int = 3
 
 
 @dataclass(frozen=True)
@@ -430,6 +433,8 @@ def _check_time_discipline(c: Config) -> None:
     _require(0 < s.calibration_gate_px <= MAX_CALIBRATION_GATE_PX,
              "supervisor.calibration_gate_px", f"must lie in (0, {MAX_CALIBRATION_GATE_PX:g}] px",
              s.calibration_gate_px)
+    _require(s.calibration_min_corners in (3, 4), "supervisor.calibration_min_corners",
+             "must be 3 or 4", s.calibration_min_corners)
     bias = c.noise.calibration_bias_px
     _require(math.isfinite(bias) and 0 <= bias <= 20.0, "noise.calibration_bias_px",
              "must lie in [0, 20] px", bias)

@@ -16,6 +16,9 @@ its covariance grows with it instead of claiming the nominal noise (issue 14, fi
   ground-constrained solve instead. The
   corners are solved on z = 0 of an object frame on the top surface and shifted by H/2 afterwards:
   with the corners at z = +H/2 OpenCV's IPPE has returned poses ~100 px off while reporting success.
+- :func:`solve_lm_from`: 6-DoF LM on the visible corners (3 or 4) started from a given pose, no
+  IPPE: with 3 corners the pose is exactly determined and the start picks among the P3P
+  solutions (CALIBRATE with one corner hidden starts from the configured mount).
 - :func:`solve_epnp`: the paper's EPnP baseline.
 - :func:`solve_ground`: 3-DoF (x, y, yaw in F^W) with z, roll and pitch fixed by the ground plane
   and the UGV's height (on the frame or off it); works from 2, 3 or 4 corners.
@@ -131,15 +134,19 @@ def _perturbed(T_world_ugv: FloatArray, delta: FloatArray) -> FloatArray:
     return make_transform(R_delta @ T_world_ugv[:3, :3], T_world_ugv[:3, 3] + delta[:3])
 
 
-def _covariance_6dof(scene: Scene, T_world_ugv: FloatArray, sigma_px: float) -> FloatArray:
-    """sigma^2 (J^T J)^-1 with J = d(pixels)/d(world-frame perturbation), central differences."""
-    J = np.zeros((8, 6))
+def _covariance_6dof(scene: Scene, T_world_ugv: FloatArray, sigma_px: float,
+                     visible: NDArray[np.bool_] | None = None) -> FloatArray:
+    """sigma^2 (J^T J)^-1 with J = d(pixels of the visible corners)/d(world-frame
+    perturbation), central differences."""
+    vis = np.ones(4, dtype=bool) if visible is None else visible
+    J = np.zeros((4, 2, 6))
     for k in range(6):
         step = np.zeros(6)
         step[k] = _FD_STEP
         plus, _ = scene.project_corners(_perturbed(T_world_ugv, step))
         minus, _ = scene.project_corners(_perturbed(T_world_ugv, -step))
-        J[:, k] = (plus - minus).reshape(-1) / (2 * _FD_STEP)
+        J[:, :, k] = (plus - minus) / (2 * _FD_STEP)
+    J = J[vis].reshape(-1, 6)
     return sigma_px**2 * np.linalg.pinv(J.T @ J)
 
 
@@ -153,16 +160,19 @@ def _variance_factor(rms_px: float, n_corners: int, n_params: int, sigma_px: flo
 
 
 def _result_6dof(method: str, scene: Scene, T_cam_ugv: FloatArray, px: FloatArray,
-                 sigma_px: float, ambiguity: float | None) -> PnpResult:
+                 sigma_px: float, ambiguity: float | None,
+                 visible: NDArray[np.bool_] | None = None) -> PnpResult:
     T_world_ugv = invert_transform(scene.T_cam_world) @ T_cam_ugv
-    vis = np.ones(4, dtype=bool)
+    vis = np.ones(4, dtype=bool) if visible is None else visible
+    n = int(vis.sum())
     err = _reprojection_rms(scene, T_world_ugv, px, vis)
     if not math.isfinite(err):
-        return _failed(method, 4, 6)
-    cov = _covariance_6dof(scene, T_world_ugv, sigma_px) * _variance_factor(err, 4, 6, sigma_px)
+        return _failed(method, n, 6)
+    cov = _covariance_6dof(scene, T_world_ugv, sigma_px, vis) \
+        * _variance_factor(err, n, 6, sigma_px)
     idx = [0, 1, 5]
     return PnpResult(True, method, T_cam_ugv, T_world_ugv, _pose_xy_yaw(T_world_ugv), cov,
-                     cov[np.ix_(idx, idx)], err, ambiguity, 4)
+                     cov[np.ix_(idx, idx)], err, ambiguity, n)
 
 
 def _top_plane_object(scene: Scene) -> tuple[FloatArray, float]:
@@ -237,6 +247,47 @@ def solve_lm(pixels: ArrayLike, scene: Scene, prior_T_world_ugv: ArrayLike | Non
     rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
     return _result_6dof("lm", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px,
                         ambiguity)
+
+
+def solve_lm_from(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
+                  start_T_world_ugv: ArrayLike, sigma_px: float = 2.2) -> PnpResult:
+    """6-DoF LM PnP on the visible corners (at least 3), started from ``start_T_world_ugv``.
+
+    No IPPE: ``cv2.solvePnP`` (ITERATIVE from the start pose, which OpenCV allows with 3 points)
+    refined by ``cv2.solvePnPRefineLM``. With 3 corners the 6 DoF are exactly determined (zero
+    residual, the covariance is the nominal ``sigma_px`` one) and P3P has up to 4 solutions:
+    the start must lie near the true pose (CALIBRATE starts from the configured mount).
+
+    Args:
+        pixels: (4, 2) corner pixels k1..k4; rows of hidden corners are ignored.
+        visible: (4,) bool, the corners to use (None: all).
+        scene: corner model, camera and ``T_cam_world``.
+        start_T_world_ugv: 4x4, the start pose in F^W.
+        sigma_px: pixel noise for the covariance.
+
+    Raises:
+        PoseError: fewer than 3 visible corners, NaN pixels for a visible one, degenerate
+            corners, a start pose that is not a finite 4x4.
+    """
+    px, vis = _check_pixels(pixels, visible, 3)
+    start = np.asarray(start_T_world_ugv, dtype=float)
+    if start.shape != (4, 4) or not np.all(np.isfinite(start)):
+        raise PoseError(f"the start pose must be a finite 4x4, got shape {start.shape}")
+    n = int(vis.sum())
+    obj, half_h = _top_plane_object(scene)
+    img_v, K, dist = scene.camera.pnp_inputs(px[vis])  # a fisheye camera: ideal pinhole pixels
+    T_cam_top = scene.T_cam_world @ start
+    T_cam_top[:3, 3] += T_cam_top[:3, :3] @ np.array([0.0, 0.0, half_h])
+    rvec, _ = cv2.Rodrigues(T_cam_top[:3, :3])
+    tvec = T_cam_top[:3, 3].reshape(3, 1).copy()
+    obj_v = np.ascontiguousarray(obj[vis])
+    ok, rvec, tvec = cv2.solvePnP(obj_v, img_v, K, dist, rvec, tvec,
+                                  useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return _failed("lm", n, 6)
+    rvec, tvec = cv2.solvePnPRefineLM(obj_v, img_v, K, dist, rvec, tvec)
+    return _result_6dof("lm", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px, None,
+                        vis)
 
 
 def solve_epnp(pixels: ArrayLike, scene: Scene, sigma_px: float = 2.2) -> PnpResult:

@@ -1,10 +1,12 @@
 """CALIBRATE: gated detections of the docked UGV averaged into the camera-to-world calibration.
 
-Before the first UGV track the UGV stands on the frame, and ``frames`` complete detections give
-the camera-to-world transform (the paper's definition, :mod:`recovery.calibration`). The
-configured mount says where the docked UGV's corners must appear
-(:func:`expected_docked_corners`): only detections whose four corners all lie within
-``gate_px`` of those pixels count, so a stray detection elsewhere never enters the calibration.
+Before the first UGV track the UGV stands on the frame, and ``frames`` detections with at least
+``min_corners`` found corners (4, or 3 when one corner may stay hidden) give the camera-to-world
+transform (the paper's definition, :mod:`recovery.calibration`). The configured mount says where
+the docked UGV's corners must appear (:func:`expected_docked_corners`): only detections whose
+found corners all lie within ``gate_px`` of those pixels count, so a stray detection elsewhere
+never enters the calibration. Corners the network inferred (the parallelogram completion) are
+not measurements and never count.
 Pixels are those of the camera's working size (``camera.width`` x ``camera.height``).
 """
 
@@ -31,43 +33,51 @@ class CalibrationStep:
     """Collects the CALIBRATE frames and computes the calibration and its covariance.
 
     Args:
-        frames: complete gated detections averaged (``[supervisor] calibration_frames``).
-        gate_px: each corner within this many px of where the mount puts it
+        frames: gated detections averaged (``[supervisor] calibration_frames``).
+        gate_px: each found corner within this many px of where the mount puts it
             (``[supervisor] calibration_gate_px``).
         bias_px: the detector's systematic corner error (px, per coordinate) that averaging
             does not remove; it enters the covariance (``[noise] calibration_bias_px``).
+        min_corners: found corners a detection needs to count, 3 or 4
+            (``[supervisor] calibration_min_corners``).
     """
 
-    def __init__(self, frames: int, gate_px: float, bias_px: float) -> None:
+    def __init__(self, frames: int, gate_px: float, bias_px: float,
+                 min_corners: int = 4) -> None:
         if int(frames) < 1:
             raise ValueError(f"calibration_frames must be >= 1, got {frames}")
+        if min_corners not in (3, 4):
+            raise ValueError(f"calibration_min_corners must be 3 or 4, got {min_corners!r}")
         if not gate_px > 0:
             raise ValueError(f"calibration_gate_px must be > 0, got {gate_px}")
         if not (math.isfinite(bias_px) and bias_px >= 0):
             raise ValueError(f"calibration_bias_px must be finite and >= 0, got {bias_px}")
         self.frames, self.gate_px, self.bias_px = int(frames), float(gate_px), float(bias_px)
+        self.min_corners = int(min_corners)
         self._collected: list[np.ndarray] = []
         self._gate_warned = False
 
     def offer(self, px: np.ndarray, visible: np.ndarray, scene: Any) -> np.ndarray | None:
-        """One detection's corners ``px`` (4, 2) with their ``visible`` mask; returns the
-        collected frames (n, 4, 2) once there are enough, else None."""
-        gap = np.linalg.norm(px - expected_docked_corners(scene), axis=1)
-        if visible.all() and bool(np.all(gap <= self.gate_px)):
-            self._collected.append(px)
-        elif visible.all() and not self._gate_warned:
+        """One detection's corners ``px`` (4, 2) with their ``visible`` mask (found, not
+        inferred); returns the collected frames (n, 4, 2, NaN rows for corners not found) once
+        there are enough, else None."""
+        visible = np.asarray(visible, dtype=bool)
+        enough = int(visible.sum()) >= self.min_corners
+        gap = np.linalg.norm(px - expected_docked_corners(scene), axis=1)[visible]
+        if enough and bool(np.all(gap <= self.gate_px)):
+            self._collected.append(np.where(visible[:, None], px, np.nan))
+        elif enough and not self._gate_warned:
             self._gate_warned = True
-            log.warning("CALIBRATE: a complete detection lies %.0f px from where the configured "
+            log.warning("CALIBRATE: a detection lies %.0f px from where the configured "
                         "[mount] puts the docked UGV (gate %.0f px); it is not used. Check the "
                         "mount if calibration does not complete.", float(gap.max()), self.gate_px)
         if len(self._collected) >= self.frames:
             return np.stack(self._collected)
         return None
 
-    @staticmethod
-    def calibrate(frames: np.ndarray, scene: Any) -> Calibration:
+    def calibrate(self, frames: np.ndarray, scene: Any) -> Calibration:
         """The camera-to-world calibration from the collected frames (recovery.calibration)."""
-        return calibrate(frames, scene)
+        return calibrate(frames, scene, min_corners=self.min_corners)
 
     def covariance(self, frames: np.ndarray, calibrated_scene: Any) -> np.ndarray:
         """6x6 covariance of the calibrated camera pose (recovery.calibration_cov), for the

@@ -32,6 +32,47 @@ def test_calibration_recovers_the_true_camera(scene):
     np.testing.assert_allclose(cal_scene.project_corners(np.eye(4))[0], px, atol=0.5)
 
 
+def _true_scene(scene):
+    """The real camera: the configured mount off by a few cm and a degree."""
+    T_world_cam_true = invert_transform(scene.T_cam_world) @ make_transform(
+        euler_zxy_to_matrix(0.01, -0.015, 0.008), (0.03, -0.02, 0.02))
+    return T_world_cam_true, Scene(scene.corners_ugv, scene.camera,
+                                   invert_transform(T_world_cam_true), scene.ugv, scene.frame)
+
+
+@pytest.mark.parametrize("hidden", [0, 1, 2, 3])
+def test_three_corners_calibrate_when_one_stays_hidden(scene, hidden):
+    T_world_cam_true, true_scene = _true_scene(scene)
+    px, _ = true_scene.project_corners(np.eye(4))
+    exact = np.repeat(px[None], 3, axis=0)
+    exact[:, hidden] = np.nan                       # that corner is never seen
+    with pytest.raises(CalibrationError, match="all 4 corners"):
+        calibrate(exact, scene)                     # the default needs all 4
+    cal = calibrate(exact, scene, min_corners=3)
+    assert cal.n_frames == 3 and cal.reproj_px < 1e-3
+    np.testing.assert_allclose(cal.T_world_cam, T_world_cam_true, atol=1e-5)
+    # with pixel noise it stays near the truth, and the hidden corner reprojects nearby
+    rng = np.random.default_rng(hidden)
+    noisy = px + rng.normal(0, 1.0, (60, 4, 2))
+    noisy[:, hidden] = np.nan
+    cal = calibrate(noisy, scene, min_corners=3)
+    assert np.linalg.norm(cal.T_world_cam[:3, 3] - T_world_cam_true[:3, 3]) < 0.03
+    cal_scene = Scene(scene.corners_ugv, scene.camera, invert_transform(cal.T_world_cam),
+                      scene.ugv, scene.frame)
+    np.testing.assert_allclose(cal_scene.project_corners(np.eye(4))[0], px, atol=2.0)
+
+
+def test_frames_with_three_and_four_corners_average_per_corner(scene):
+    T_world_cam_true, true_scene = _true_scene(scene)
+    px, _ = true_scene.project_corners(np.eye(4))
+    frames = np.repeat(px[None], 4, axis=0)
+    frames[0, 1] = frames[2, 3] = np.nan            # each frame misses at most one corner
+    frames[3, :2] = np.nan                          # two missing: not a calibration frame
+    cal = calibrate(frames, scene, min_corners=3)
+    assert cal.n_frames == 3
+    np.testing.assert_allclose(cal.T_world_cam, T_world_cam_true, atol=1e-5)
+
+
 def test_save_and_load(tmp_path, scene):
     px, _ = scene.project_corners(np.eye(4))
     cal = calibrate(px[None], scene)
@@ -49,5 +90,11 @@ def test_save_and_load(tmp_path, scene):
 def test_no_usable_frame(scene):
     with pytest.raises(CalibrationError, match="all 4 corners"):
         calibrate(np.full((3, 4, 2), np.nan), scene)
+    two = np.repeat(scene.project_corners(np.eye(4))[0][None], 2, axis=0)
+    two[:, :2] = np.nan
+    with pytest.raises(CalibrationError, match="at least 3 corners"):
+        calibrate(two, scene, min_corners=3)
+    with pytest.raises(CalibrationError, match="3 or 4"):
+        calibrate(two, scene, min_corners=2)
     with pytest.raises(CalibrationError, match="shape"):
         calibrate(np.zeros((4, 2)), scene)

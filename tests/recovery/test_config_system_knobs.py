@@ -1,5 +1,6 @@
 """The system's knobs in the configuration: [guidance] controller and solver_deadline_s,
-[supervisor] calibration_frames and calibration_gate_px (defaults, bounds, older files)."""
+[supervisor] calibration_frames, calibration_gate_px and calibration_min_corners (defaults,
+bounds, older files)."""
 
 import tomllib
 
@@ -16,13 +17,15 @@ def test_shipped_values():
     c = load_config()
     assert c.guidance.controller == "mpc" and c.guidance.solver_deadline_s == 0.05
     assert c.supervisor.calibration_frames == 10 and c.supervisor.calibration_gate_px == 40.0
+    assert c.supervisor.calibration_min_corners == 3
 
 
 def test_older_files_without_the_keys_load_with_the_shipped_values():
     data = defaults()
     for section, key in (("guidance", "controller"), ("guidance", "solver_deadline_s"),
                          ("supervisor", "calibration_frames"),
-                         ("supervisor", "calibration_gate_px")):
+                         ("supervisor", "calibration_gate_px"),
+                         ("supervisor", "calibration_min_corners")):
         del data[section][key]
     assert config_from_dict(data) == load_config()
 
@@ -37,6 +40,8 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
     ("supervisor", "calibration_frames", 2.5, "expected an integer"),
     ("supervisor", "calibration_gate_px", 0.0, r"must lie in \(0, 200\] px"),
     ("supervisor", "calibration_gate_px", 500.0, r"must lie in \(0, 200\] px"),
+    ("supervisor", "calibration_min_corners", 2, "must be 3 or 4"),
+    ("supervisor", "calibration_min_corners", 5, "must be 3 or 4"),
 ])
 def test_bad_values_are_refused_by_name(section, key, value, message):
     data = defaults()
@@ -49,6 +54,7 @@ def test_bad_values_are_refused_by_name(section, key, value, message):
     ("guidance", "controller", "baseline"), ("guidance", "solver_deadline_s", 0.0),
     ("guidance", "solver_deadline_s", 1.0), ("supervisor", "calibration_frames", 1),
     ("supervisor", "calibration_frames", 1000), ("supervisor", "calibration_gate_px", 200.0),
+    ("supervisor", "calibration_min_corners", 4),
 ])
 def test_the_bounds_themselves_load(section, key, value):
     data = defaults()

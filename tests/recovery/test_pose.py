@@ -8,8 +8,8 @@ import pytest
 
 from estimators.angles import wrap_angle
 from recovery.config import load_config
-from recovery.geometry import Scene
-from recovery.pose import PoseError, solve_epnp, solve_ground, solve_lm
+from recovery.geometry import Scene, euler_zxy_to_matrix, make_transform
+from recovery.pose import PoseError, solve_epnp, solve_ground, solve_lm, solve_lm_from
 
 
 @pytest.fixture(scope="module")
@@ -126,6 +126,46 @@ def test_bad_input_raises_pose_error(scene, pixels, visible, message):
                   lambda p: solve_ground(p, visible, scene)):
         with pytest.raises(PoseError, match=message):
             solve(pixels)
+
+
+def _nudged(T, seed):
+    """``T`` moved by a few cm and a couple of degrees: a start near the true pose."""
+    rng = np.random.default_rng(seed)
+    d = make_transform(euler_zxy_to_matrix(*rng.uniform(-0.03, 0.03, 3)),
+                       rng.uniform(-0.05, 0.05, 3))
+    return d @ T
+
+
+def test_lm_from_a_near_start_solves_three_or_four_corners_exactly(scene):
+    for n, (T, px) in enumerate(poses(scene, n=20, seed=4)):
+        for hidden in (None, n % 4):
+            visible = np.ones(4, bool)
+            if hidden is not None:
+                visible[hidden] = False
+            shown = np.where(visible[:, None], px, np.nan)   # a hidden corner's row is NaN
+            result = solve_lm_from(shown, visible, scene, _nudged(T, n))
+            assert result.ok and result.n_corners == visible.sum()
+            np.testing.assert_allclose(result.T_world_ugv, T, atol=1e-5)
+            assert result.reproj_px < 1e-3
+            assert result.cov.shape == (6, 6) and np.all(np.isfinite(result.cov))
+            assert np.all(np.linalg.eigvalsh(result.cov) > 0)
+
+
+def test_three_corners_leave_the_pose_less_certain_than_four(scene):
+    T, px = poses(scene, n=1, seed=5)[0]
+    four = solve_lm_from(px, None, scene, T)
+    three = solve_lm_from(px, [True, True, True, False], scene, T)
+    assert np.trace(three.cov) > np.trace(four.cov)
+
+
+def test_lm_from_refuses_what_it_cannot_solve(scene):
+    T, px = poses(scene, n=1)[0]
+    with pytest.raises(PoseError, match="needs at least 3"):
+        solve_lm_from(px, [True, True, False, False], scene, T)
+    with pytest.raises(PoseError, match="NaN"):
+        solve_lm_from(np.where([[1], [1], [1], [0]], px, np.nan), None, scene, T)
+    with pytest.raises(PoseError, match="start pose"):
+        solve_lm_from(px, None, scene, np.full((4, 4), np.nan))
 
 
 def test_too_few_corners(scene):

@@ -36,6 +36,29 @@ def test_calibration_keeps_only_detections_where_the_mount_puts_the_docked_ugv(c
     assert system.calibration is not None and system.calibration.n_frames == 3
 
 
+def test_calibrate_completes_with_one_corner_hidden_and_ignores_an_inferred_one():
+    """k4 is never found (the network inferred it, 30 px off): 3 found corners calibrate, the
+    inferred pixel is not used; with calibration_min_corners = 4 CALIBRATE waits."""
+    config = load_config()
+    expected = RecoverySystem(config).expected_docked_corners()
+    inferred_far = expected.copy()
+    inferred_far[3] += 30.0
+    det = UgvDetection(corners=inferred_far, present=np.ones(4, bool),
+                       inferred=np.array([False, False, False, True]), scores=np.ones(4),
+                       score=0.8)
+    waiting = RecoverySystem(config, calibration_frames=3, calibration_min_corners=4)
+    system = RecoverySystem(config, calibration_frames=3)        # the shipped 3
+    for i in range(3):
+        waiting.observe(det, 0.1 * i)
+        system.observe(det, 0.1 * i)
+    assert waiting.calibration is None
+    assert system.calibration is not None and system.calibration.n_frames == 3
+    # the mount's own pixels of the 3 found corners give the mount back exactly
+    np.testing.assert_allclose(system.calibration.T_world_cam,
+                               np.linalg.inv(Scene.from_config(config).T_cam_world), atol=1e-6)
+    assert np.all(np.isfinite(system.calibration_cov))
+
+
 def test_calibrate_searches_where_the_mount_puts_the_docked_ugv():
     config = load_config()
     scene = Scene.from_config(config)

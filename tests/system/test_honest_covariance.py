@@ -31,9 +31,11 @@ def _error6(T_est: np.ndarray, T_true: np.ndarray) -> np.ndarray:
     return np.r_[rv.ravel(), E[:3, 3]]
 
 
-def test_calibration_covariance_matches_the_calibration_error():
+@pytest.mark.parametrize("hidden", [None, 1])
+def test_calibration_covariance_matches_the_calibration_error(hidden):
     """Monte Carlo: noisy calibration frames, the realised camera error's Mahalanobis distance
-    under the covariance averages 6 (6 dof)."""
+    under the covariance averages 6 (6 dof); also with one corner hidden in every frame (3
+    corners: exactly determined, a larger covariance that still holds)."""
     config = load_config()
     scene = Scene.from_config(config)
     T_true = invert_transform(scene.T_cam_world)
@@ -42,7 +44,9 @@ def test_calibration_covariance_matches_the_calibration_error():
     maha = []
     for _ in range(120):
         frames = truth_px + rng.normal(0.0, SYNTHETIC_SIGMA_PX, (10, 4, 2))
-        cal = calibrate(frames, scene)
+        if hidden is not None:
+            frames[:, hidden] = np.nan
+        cal = calibrate(frames, scene, min_corners=3 if hidden is not None else 4)
         calibrated = Scene.from_config(config, T_world_cam=cal.T_world_cam)
         cov = calibration_covariance(frames, calibrated)
         d = _error6(cal.T_world_cam, T_true)

@@ -31,6 +31,26 @@ def test_only_detections_near_the_docked_corners_count(scene):
     assert frames.shape == (2, 4, 2)
 
 
+def test_three_found_corners_count_when_one_may_stay_hidden(scene):
+    px = expected_docked_corners(scene)
+    three = np.array([True, True, False, True])
+    four_only = CalibrationStep(frames=1, gate_px=10.0, bias_px=1.0)
+    assert four_only.offer(px, three, scene) is None           # the default needs 4
+    step = CalibrationStep(frames=2, gate_px=10.0, bias_px=1.0, min_corners=3)
+    assert step.offer(px, np.array([True, True, False, False]), scene) is None   # 2: not used
+    far = px.copy()
+    far[2] += 50.0                                 # the hidden corner's row is not gated
+    assert step.offer(far, three, scene) is None
+    frames = step.offer(px + 1.0, ALL, scene)
+    assert frames.shape == (2, 4, 2)
+    assert np.all(np.isnan(frames[0, 2])) and np.all(np.isfinite(frames[1]))
+    cal = step.calibrate(frames, scene)
+    assert cal.n_frames == 2
+    cov = step.covariance(frames, Scene.from_config(load_config(),
+                                                    T_world_cam=cal.T_world_cam))
+    assert cov.shape == (6, 6) and np.all(np.isfinite(cov))
+
+
 def test_the_calibration_of_the_mounts_own_pixels_is_the_mount(scene):
     step = CalibrationStep(frames=3, gate_px=40.0, bias_px=0.0)
     px = expected_docked_corners(scene)
@@ -47,7 +67,8 @@ def test_the_calibration_of_the_mounts_own_pixels_is_the_mount(scene):
 
 @pytest.mark.parametrize("kw", [dict(frames=0, gate_px=40.0, bias_px=1.0),
                                 dict(frames=1, gate_px=0.0, bias_px=1.0),
-                                dict(frames=1, gate_px=40.0, bias_px=-1.0)])
+                                dict(frames=1, gate_px=40.0, bias_px=-1.0),
+                                dict(frames=1, gate_px=40.0, bias_px=1.0, min_corners=2)])
 def test_bad_settings_are_refused(kw):
     with pytest.raises(ValueError):
         CalibrationStep(**kw)
