@@ -6,7 +6,9 @@ transform (the paper's definition, :mod:`recovery.calibration`). The configured 
 the docked UGV's corners must appear (:func:`expected_docked_corners`): only detections whose
 found corners all lie within ``gate_px`` of those pixels count, so a stray detection elsewhere
 never enters the calibration. Corners the network inferred (the parallelogram completion) are
-not measurements and never count.
+not measurements and never count. While it is not complete, every
+:data:`REPORT_EVERY_FRAMES` frames a warning says how it stands (usable detections so far, the
+most corners any detection found), so a camera that never calibrates is not a silent wait.
 Pixels are those of the camera's working size (``camera.width`` x ``camera.height``).
 """
 
@@ -21,6 +23,9 @@ import numpy as np
 from recovery.calibration import Calibration, calibrate
 
 log = logging.getLogger(__name__)
+
+#: CALIBRATE says how it stands every this many frames while it is not complete.
+REPORT_EVERY_FRAMES = 50
 
 
 def expected_docked_corners(scene: Any) -> np.ndarray:
@@ -56,12 +61,15 @@ class CalibrationStep:
         self.min_corners = int(min_corners)
         self._collected: list[np.ndarray] = []
         self._gate_warned = False
+        self._seen = 0           # frames offered while calibrating (with or without a detection)
+        self._most_found = 0     # the most found corners of any detection so far
 
     def offer(self, px: np.ndarray, visible: np.ndarray, scene: Any) -> np.ndarray | None:
         """One detection's corners ``px`` (4, 2) with their ``visible`` mask (found, not
         inferred); returns the collected frames (n, 4, 2, NaN rows for corners not found) once
         there are enough, else None."""
         visible = np.asarray(visible, dtype=bool)
+        self._most_found = max(self._most_found, int(visible.sum()))
         enough = int(visible.sum()) >= self.min_corners
         gap = np.linalg.norm(px - expected_docked_corners(scene), axis=1)[visible]
         if enough and bool(np.all(gap <= self.gate_px)):
@@ -73,7 +81,24 @@ class CalibrationStep:
                         "mount if calibration does not complete.", float(gap.max()), self.gate_px)
         if len(self._collected) >= self.frames:
             return np.stack(self._collected)
+        self._count_frame()
         return None
+
+    def missed(self) -> None:
+        """A frame in which nothing was detected."""
+        self._count_frame()
+
+    def _count_frame(self) -> None:
+        self._seen += 1
+        if self._seen % REPORT_EVERY_FRAMES:
+            return
+        found = (f"the best found {self._most_found} corner(s)" if self._most_found
+                 else "no UGV detected at all")
+        log.warning("CALIBRATE: %d frames, %d of %d usable detections (each needs >= %d found "
+                    "corners within %.0f px of where the configured [mount] puts the docked "
+                    "UGV); %s. Check that the UGV stands on the frame in view, the lighting "
+                    "and the mount.", self._seen, len(self._collected), self.frames,
+                    self.min_corners, self.gate_px, found)
 
     def calibrate(self, frames: np.ndarray, scene: Any) -> Calibration:
         """The camera-to-world calibration from the collected frames (recovery.calibration)."""

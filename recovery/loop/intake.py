@@ -58,6 +58,8 @@ class FrameIntake:
             else:
                 measurement, latency, accepted = update_tracker(
                     tracker, t, px, detection.visible_mask(), self.corner_sigma_px)
+        elif tracker is None:
+            self.calibration.missed()
         if measurement == TOO_OLD:
             self._drop(TOO_OLD)
         self.consecutive = self.consecutive + 1 if accepted else 0

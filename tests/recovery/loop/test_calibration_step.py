@@ -1,5 +1,7 @@
 """recovery.loop.calibration_step: gated CALIBRATE frames, the calibration and its covariance."""
 
+import logging
+
 import numpy as np
 import pytest
 
@@ -7,6 +9,7 @@ from recovery.calibration import Calibration
 from recovery.config import load_config
 from recovery.geometry import Scene
 from recovery.loop.calibration_step import (
+    REPORT_EVERY_FRAMES,
     CalibrationStep,
     check_covariance,
     expected_docked_corners,
@@ -49,6 +52,26 @@ def test_three_found_corners_count_when_one_may_stay_hidden(scene):
     cov = step.covariance(frames, Scene.from_config(load_config(),
                                                     T_world_cam=cal.T_world_cam))
     assert cov.shape == (6, 6) and np.all(np.isfinite(cov))
+
+
+def test_a_calibration_that_does_not_complete_says_how_it_stands(scene, caplog):
+    step = CalibrationStep(frames=10, gate_px=40.0, bias_px=1.0, min_corners=3)
+    px = expected_docked_corners(scene)
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        for _ in range(REPORT_EVERY_FRAMES - 1):
+            step.missed()
+        assert not caplog.records                        # not before the first report
+        step.missed()
+        assert len(caplog.records) == 1
+        assert "50 frames, 0 of 10 usable" in caplog.text and "no UGV detected" in caplog.text
+        caplog.clear()
+        two = np.array([True, False, False, True])
+        for _ in range(REPORT_EVERY_FRAMES - 1):
+            step.offer(px, two, scene)
+        step.offer(px, ALL, scene)                       # one usable detection
+        assert len(caplog.records) == 1
+        assert "100 frames, 1 of 10 usable" in caplog.text
+        assert "best found 4 corner(s)" in caplog.text and ">= 3 found corners" in caplog.text
 
 
 def test_the_calibration_of_the_mounts_own_pixels_is_the_mount(scene):
