@@ -92,15 +92,17 @@ def test_eval_of_the_authors_model_finds_the_real_ugvs(capsys):
     assert set(row["by_size"]) <= {"<20", "20-45", "45-70", ">70"}
 
 
-def test_eval_of_the_shipped_star_dr_finds_three_real_ugvs(capsys):
-    """The shipped domain-randomised model (never trained on a real frame) finds the real UGV in
-    at least 3 of the 4 hand-labelled frames by the paper's IoU, with no false UGV (MODELS.md,
-    session 5); a model shipped in its place must not fall below that."""
+def test_eval_of_the_shipped_star_dr_finds_every_real_ugv(capsys):
+    """The shipped domain-randomised model (never trained on a real frame), with the assembly
+    thresholds tuned on its validation split, finds the real UGV in all 4 hand-labelled frames
+    by the paper's IoU, 2 of them with every corner within 8 px, and no false UGV (MODELS.md,
+    session 6); a model shipped in its place must not fall below that."""
     from recovery.cli import main
     assert main(["eval", "--data", str(REAL), "--model", "star-dr", "--json"]) == 0
     row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
-    assert row["tp"] >= 3 and row["fp"] == 0
-    assert row["corner_check"]["false_ugvs"] == 0 and row["corner_check"]["found"] >= 1
+    assert row["tp"] == 4 and row["fp"] == 0
+    assert row["corner_check"]["false_ugvs"] == 0 and row["corner_check"]["found"] >= 2
+    assert row["assembler"]["peak_threshold"] == 0.2     # the model's own tuned thresholds
 
 
 def test_peak_check_counts_corners_whose_heatmap_maximum_is_near_the_label():
