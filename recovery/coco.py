@@ -656,6 +656,20 @@ def write_coco(path: str | Path, document: dict) -> Path:
     return path
 
 
+def annotation_dict(ugv: UgvAnnotation, image_id: int, annotation_id: int,
+                    category_id: int = 1) -> dict:
+    """A loaded UGV annotation as a COCO annotation dict in our canonical form (keypoints k1..k4
+    as (x, y, v) px; the area, or the bbox's when the file had none)."""
+    kps: list[float] = []
+    for (x, y), v in zip(np.asarray(ugv.keypoints, float), np.asarray(ugv.visibility),
+                         strict=True):
+        kps += [float(x), float(y), int(v)]
+    area = ugv.area if ugv.area is not None else float(ugv.bbox[2] * ugv.bbox[3])
+    return {"id": annotation_id, "image_id": image_id, "category_id": category_id,
+            "keypoints": kps, "num_keypoints": int(np.sum(np.asarray(ugv.visibility) > 0)),
+            "bbox": list(ugv.bbox), "area": area, "iscrowd": 0}
+
+
 def to_coco_dict(dataset: CocoKeypointDataset, category_id: int = 1) -> dict:
     """The dataset as a COCO keypoint JSON dict in our canonical form (one category ``ugv`` with
     k1..k4, keypoints in that order): what pycocotools' OKS evaluation should compare with."""
@@ -663,15 +677,6 @@ def to_coco_dict(dataset: CocoKeypointDataset, category_id: int = 1) -> dict:
     for im in dataset.images:
         images.append({"id": im.image_id, "file_name": str(im.path), "width": im.width,
                        "height": im.height})
-        for u in im.ugvs:
-            kps: list[float] = []
-            for (x, y), v in zip(np.asarray(u.keypoints, float), np.asarray(u.visibility),
-                                 strict=True):
-                kps += [float(x), float(y), int(v)]
-            area = u.area if u.area is not None else float(u.bbox[2] * u.bbox[3])
-            anns.append({"id": u.annotation_id, "image_id": im.image_id,
-                         "category_id": category_id, "keypoints": kps,
-                         "num_keypoints": int(np.sum(np.asarray(u.visibility) > 0)),
-                         "bbox": list(u.bbox), "area": area, "iscrowd": 0})
+        anns += [annotation_dict(u, im.image_id, u.annotation_id, category_id) for u in im.ugvs]
     return {"images": images, "annotations": anns,
             "categories": [{**UGV_CATEGORY, "id": category_id}]}

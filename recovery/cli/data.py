@@ -1,4 +1,5 @@
-"""``ugv-recovery data check COCO [--images ROOT] [--json]``: what a COCO keypoint file loses.
+"""``ugv-recovery data check COCO [--images ROOT] [--json]``: what a COCO keypoint file loses;
+``ugv-recovery data merge A.json B.json ... --out MERGED.json [--concat]``: several as one.
 
 Reads the file as ``train`` and ``eval`` do (keypoints matched by name, images looked up under
 --images ROOT, the JSON's folder, its images/ and a CVAT export's root; docs/data.md), decodes
@@ -11,6 +12,12 @@ per reason and the first few examples of each.
 Exit status: 0 when everything is usable, 1 when something would be dropped, 2 when the file
 cannot be read at all (missing, not JSON, no 4-keypoint category). --json prints one JSON
 object on stdout (every issue listed) and the human report on stderr.
+
+``merge`` reads each file as ``check`` does (strictly: a file it would drop anything of is an
+error, exit 2; run ``check`` on it) and writes one file in our canonical form, images in turn
+from each file (``--concat``: one file after the other), ids renumbered, image paths absolute,
+the ``ugv_gt`` records kept (``recovery.coco_merge``). For a validation or tuning set that
+mixes renderers: ``eval --limit N`` then draws on every file.
 """
 
 from __future__ import annotations
@@ -40,6 +47,14 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     chk.add_argument("--json", action="store_true",
                      help="one JSON object on stdout (the report on stderr)")
     chk.set_defaults(func=run_check)
+    mrg = actions.add_parser("merge", help="several COCO keypoint files as one",
+                             description=__doc__,
+                             formatter_class=argparse.RawDescriptionHelpFormatter)
+    mrg.add_argument("coco", type=Path, nargs="+", metavar="COCO", help="COCO keypoint files")
+    mrg.add_argument("--out", type=Path, required=True, help="merged COCO file to write")
+    mrg.add_argument("--concat", action="store_true",
+                     help="one file after the other (default: their images in turn)")
+    mrg.set_defaults(func=run_merge)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
     return p
 
@@ -92,3 +107,26 @@ def run_check(args: argparse.Namespace) -> int:
     else:
         print(text)
     return 0 if rep.ok else 1
+
+
+def run_merge(args: argparse.Namespace) -> int:
+    from recovery.coco import CocoError, write_coco
+    from recovery.coco_merge import merge_coco
+
+    out = args.out.resolve()
+    if any(out == Path(c).resolve() for c in args.coco):
+        print(f"ugv-recovery data merge: --out {args.out} is one of the inputs", file=sys.stderr)
+        return 2
+    if out.is_dir():
+        print(f"ugv-recovery data merge: --out {args.out} is a folder", file=sys.stderr)
+        return 2
+    try:
+        doc = merge_coco(list(args.coco), interleave=not args.concat)
+    except (CocoError, OSError) as exc:
+        print(f"ugv-recovery data merge: {exc}", file=sys.stderr)
+        return 2
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_coco(out, doc)
+    print(f"{out}: {len(doc['images'])} images, {len(doc['annotations'])} UGV annotations from "
+          f"{len(args.coco)} files ({doc['info']['order']})")
+    return 0
