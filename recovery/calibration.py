@@ -30,25 +30,30 @@ class CalibrationError(ValueError):
 
 @dataclass(frozen=True)
 class Calibration:
-    """``T_world_cam`` (4x4, camera into F^W), its RMS reprojection error (px), frames used."""
+    """``T_world_cam`` (4x4, camera into F^W), its RMS reprojection error (px), frames used and
+    corners used (3: exactly determined, so ``reproj_px`` is 0 whatever the error)."""
 
     T_world_cam: FloatArray
     reproj_px: float
     n_frames: int
+    n_corners: int = 4
 
     def save(self, path: str | Path) -> None:
         """Write as JSON (metres; the 4x4 row-major)."""
         Path(path).write_text(json.dumps({
             "T_world_cam": self.T_world_cam.tolist(), "reproj_px": self.reproj_px,
-            "n_frames": self.n_frames}, indent=2), encoding="utf-8")
+            "n_frames": self.n_frames, "n_corners": self.n_corners}, indent=2),
+            encoding="utf-8")
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        """Read a file written by :meth:`save`; raises :class:`CalibrationError` if invalid."""
+        """Read a file written by :meth:`save` (one without ``n_corners``: 4); raises
+        :class:`CalibrationError` if invalid."""
         try:
             data = json.loads(Path(path).read_text(encoding="utf-8"))
             T = np.asarray(data["T_world_cam"], dtype=float)
             reproj, n = float(data["reproj_px"]), int(data["n_frames"])
+            n_corners = int(data.get("n_corners", 4))
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise CalibrationError(f"{path}: not a calibration file: {exc}") from exc
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -56,7 +61,9 @@ class Calibration:
         R = T[:3, :3]
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
             raise CalibrationError(f"{path}: T_world_cam's rotation is not a rotation")
-        return cls(T, reproj, n)
+        if n_corners not in (3, 4):
+            raise CalibrationError(f"{path}: n_corners must be 3 or 4, got {n_corners}")
+        return cls(T, reproj, n, n_corners)
 
 
 def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> Calibration:
@@ -108,4 +115,4 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> C
                        scene.frame)
     proj, _ = calibrated.project_corners(np.eye(4))
     reproj = float(np.sqrt(np.mean(np.sum((proj[seen_by] - mean_px[seen_by]) ** 2, axis=1))))
-    return Calibration(T_world_cam, reproj, int(used.sum()))
+    return Calibration(T_world_cam, reproj, int(used.sum()), int(seen_by.sum()))

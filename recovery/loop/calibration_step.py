@@ -123,9 +123,11 @@ def check_covariance(cov: Any) -> np.ndarray | None:
 
 
 def log_calibration(calibration: Calibration) -> None:
-    log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames)",
+    how = ("4 corners" if calibration.n_corners == 4
+           else f"{calibration.n_corners} corners, exactly determined: no residual to check it")
+    log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames, %s)",
              np.round(calibration.T_world_cam[:3, 3], 3), calibration.reproj_px,
-             calibration.n_frames)
+             calibration.n_frames, how)
 
 
 def with_calibration_cov(estimate: Any, scene: Any, cov: np.ndarray | None) -> Any:

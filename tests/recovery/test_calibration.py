@@ -1,5 +1,7 @@
 """CALIBRATE: camera-to-world from the UGV on the frame."""
 
+import json
+
 import numpy as np
 import pytest
 
@@ -49,7 +51,7 @@ def test_three_corners_calibrate_when_one_stays_hidden(scene, hidden):
     with pytest.raises(CalibrationError, match="all 4 corners"):
         calibrate(exact, scene)                     # the default needs all 4
     cal = calibrate(exact, scene, min_corners=3)
-    assert cal.n_frames == 3 and cal.reproj_px < 1e-3
+    assert cal.n_frames == 3 and cal.n_corners == 3 and cal.reproj_px < 1e-3
     np.testing.assert_allclose(cal.T_world_cam, T_world_cam_true, atol=1e-5)
     # with pixel noise it stays near the truth, and the hidden corner reprojects nearby
     rng = np.random.default_rng(hidden)
@@ -79,6 +81,14 @@ def test_save_and_load(tmp_path, scene):
     cal.save(tmp_path / "cal.json")
     back = Calibration.load(tmp_path / "cal.json")
     np.testing.assert_allclose(back.T_world_cam, cal.T_world_cam)
+    assert back.n_corners == cal.n_corners == 4
+    three = Calibration(cal.T_world_cam, 0.0, 5, n_corners=3)
+    three.save(tmp_path / "three.json")
+    assert Calibration.load(tmp_path / "three.json").n_corners == 3
+    older = json.loads((tmp_path / "cal.json").read_text())
+    del older["n_corners"]                      # a file written before n_corners: 4 corners
+    (tmp_path / "older.json").write_text(json.dumps(older))
+    assert Calibration.load(tmp_path / "older.json").n_corners == 4
     (tmp_path / "bad.json").write_text('{"T_world_cam": [[1, 0], [0, 1]], "reproj_px": 0, '
                                        '"n_frames": 1}')
     with pytest.raises(CalibrationError, match="4x4"):
