@@ -451,6 +451,7 @@ class Scenario:
             rec.write("/calibration", t, {"T_world_cam": calibration.T_world_cam,
                                           "reproj_px": calibration.reproj_px,
                                           "n_frames": calibration.n_frames,
+                                          "n_corners": calibration.n_corners,
                                           "cov": self.system.calibration_cov,
                                           "bias_px": self.system.calibration_bias_px})
             rec.write_transform(t, calibration.T_world_cam, "world", "camera")

@@ -168,6 +168,8 @@ GROUND_TRUTH = _obj("ugv_recovery.GroundTruth", {"t": _NUM, "x": _NUM, "y": _NUM
 CALIBRATION = _obj("ugv_recovery.Calibration", {
     "t": _NUM, "T_world_cam_true": _matrix(4, 4), "T_world_cam": _matrix(4, 4),
     "reproj_px": _NUM_OR_NULL, "n_frames": _INT,
+    "n_corners": {"type": "integer", "minimum": 3, "maximum": 4,
+                  "description": "corners the calibration used (3: exactly determined)"},
     "cov": {"type": ["array", "null"], "items": _arr(_NUM, 6), "minItems": 6, "maxItems": 6,
             "description": "6x6 covariance of the camera pose (recovery.calibration_cov)"},
     "bias_px": _NUM_OR_NULL},

@@ -24,7 +24,8 @@ Topics (``recovery.offline.foxglove.TOPIC_SCHEMAS``; docs/data.md has the fields
     /ground_truth        ugv_recovery.GroundTruth {"t", "x", "y", "yaw"}
     /calibration         ugv_recovery.Calibration: {"T_world_cam_true" 4x4} at t = 0 (the
                          simulated world's camera), then {"T_world_cam" 4x4, "reproj_px",
-                         "n_frames", "cov", "bias_px"} at the frame the live system calibrated
+                         "n_frames", "n_corners", "cov", "bias_px"} at the frame the live system
+                         calibrated
     /tracks              ugv_recovery.TrackSpeeds {"t", "left", "right"}: measured track speeds
                          (m/s, UGV_STATUS) the live system was given at ``t`` (before that
                          frame's detection)

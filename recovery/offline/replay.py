@@ -203,8 +203,11 @@ def load_recording(path: str | Path, images: bool = False) -> Recording:
                 n = msg.record.get("n_frames", 0)
                 if isinstance(n, bool) or not isinstance(n, int) or n < 0:
                     raise f.fail("n_frames", "must be a whole number >= 0")
+                corners = msg.record.get("n_corners", 4)   # older recordings: 4
+                if corners not in (3, 4) or isinstance(corners, bool):
+                    raise f.fail("n_corners", "must be 3 or 4")
                 calibration = Calibration(f.array("T_world_cam", (4, 4)),
-                                          f.num("reproj_px", optional=True), n)
+                                          f.num("reproj_px", optional=True), n, corners)
                 calibration_t = t
                 if msg.record.get("cov") is not None:
                     calibration_cov = f.array("cov", (6, 6))

@@ -151,6 +151,26 @@ def test_replay_exits_2_with_the_position_of_a_malformed_record(tmp_path, capsys
     assert "at byte" in capsys.readouterr().err
 
 
+def test_the_calibrations_corner_count_round_trips_and_is_checked(tmp_path):
+    from recovery.offline.replay import load_recording
+
+    det = {"corners": np.full((4, 2), 50.0), "present": [True] * 4, "inferred": [False] * 4,
+           "scores": [1.0] * 4, "score": 1.0}
+    for corners, ok in ((3, True), (None, True), (5, False)):
+        path = tmp_path / f"cal_{corners}.mcap"
+        record = {"T_world_cam": np.eye(4), "n_frames": 10}
+        if corners is not None:
+            record["n_corners"] = corners
+        with RecordingWriter(path) as rec:
+            rec.write("/calibration", 0.0, record)
+            rec.write("/detection", 0.1, det)
+        if ok:
+            assert load_recording(path).calibration.n_corners == (corners or 4)  # older: 4
+        else:
+            with pytest.raises(RecordingError, match="n_corners"):
+                load_recording(path)
+
+
 @pytest.mark.parametrize("record, message", [
     ({"corners": [[1, 2]] * 3, "present": [True] * 4, "inferred": [False] * 4,
       "scores": [1] * 4, "score": 1}, "corners"),
