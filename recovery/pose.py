@@ -183,6 +183,26 @@ def _top_plane_object(scene: Scene) -> tuple[FloatArray, float]:
     return obj, half_h
 
 
+def _top_from_centre(T_cam_ugv: FloatArray, half_h: float) -> tuple[FloatArray, FloatArray]:
+    """(rvec, tvec) of the top-surface object frame for a pose of the centre frame in F^C (the
+    inverse of :func:`_centre_from_top`): OpenCV's start for LM."""
+    T_cam_top = np.array(T_cam_ugv, dtype=float)
+    T_cam_top[:3, 3] += T_cam_top[:3, :3] @ np.array([0.0, 0.0, half_h])
+    rvec, _ = cv2.Rodrigues(T_cam_top[:3, :3])
+    return rvec, T_cam_top[:3, 3].reshape(3, 1).copy()
+
+
+def _lm(obj: FloatArray, img: FloatArray, K: FloatArray, dist: FloatArray, rvec: FloatArray,
+        tvec: FloatArray) -> tuple[FloatArray, FloatArray] | None:
+    """``cv2.solvePnP`` (ITERATIVE from the given start) refined by ``cv2.solvePnPRefineLM``;
+    None when OpenCV fails."""
+    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, rvec, tvec,
+                                  useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
+    if not ok:
+        return None
+    return cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
+
+
 def _centre_from_top(rvec: ArrayLike, tvec: ArrayLike, half_h: float) -> FloatArray:
     R, _ = cv2.Rodrigues(np.asarray(rvec, dtype=float))
     t = np.asarray(tvec, dtype=float).reshape(3)
@@ -236,16 +256,11 @@ def solve_lm(pixels: ArrayLike, scene: Scene, prior_T_world_ugv: ArrayLike | Non
             return _failed("lm", 4, 6)
         if not start.ok:
             return _failed("lm", 4, 6)
-        T_cam_top = start.T_cam_ugv.copy()
-        T_cam_top[:3, 3] += T_cam_top[:3, :3] @ np.array([0.0, 0.0, half_h])
-        rvec, _ = cv2.Rodrigues(T_cam_top[:3, :3])
-        tvec = T_cam_top[:3, 3].reshape(3, 1).copy()
-    ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, rvec, tvec,
-                                  useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
-    if not ok:
+        rvec, tvec = _top_from_centre(start.T_cam_ugv, half_h)
+    solved = _lm(obj, img, K, dist, rvec, tvec)
+    if solved is None:
         return _failed("lm", 4, 6)
-    rvec, tvec = cv2.solvePnPRefineLM(obj, img, K, dist, rvec, tvec)
-    return _result_6dof("lm", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px,
+    return _result_6dof("lm", scene, _centre_from_top(*solved, half_h), px, sigma_px,
                         ambiguity)
 
 
@@ -276,17 +291,11 @@ def solve_lm_from(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
     n = int(vis.sum())
     obj, half_h = _top_plane_object(scene)
     img_v, K, dist = scene.camera.pnp_inputs(px[vis])  # a fisheye camera: ideal pinhole pixels
-    T_cam_top = scene.T_cam_world @ start
-    T_cam_top[:3, 3] += T_cam_top[:3, :3] @ np.array([0.0, 0.0, half_h])
-    rvec, _ = cv2.Rodrigues(T_cam_top[:3, :3])
-    tvec = T_cam_top[:3, 3].reshape(3, 1).copy()
-    obj_v = np.ascontiguousarray(obj[vis])
-    ok, rvec, tvec = cv2.solvePnP(obj_v, img_v, K, dist, rvec, tvec,
-                                  useExtrinsicGuess=True, flags=cv2.SOLVEPNP_ITERATIVE)
-    if not ok:
+    rvec, tvec = _top_from_centre(scene.T_cam_world @ start, half_h)
+    solved = _lm(np.ascontiguousarray(obj[vis]), img_v, K, dist, rvec, tvec)
+    if solved is None:
         return _failed("lm", n, 6)
-    rvec, tvec = cv2.solvePnPRefineLM(obj_v, img_v, K, dist, rvec, tvec)
-    return _result_6dof("lm", scene, _centre_from_top(rvec, tvec, half_h), px, sigma_px, None,
+    return _result_6dof("lm", scene, _centre_from_top(*solved, half_h), px, sigma_px, None,
                         vis)
 
 

@@ -30,7 +30,7 @@ TOL_PX = 8.0
 
 def peaks_in_image(assembler, heatmaps, letterbox, stride: int) -> list[np.ndarray]:
     """Per corner type, the assembler's refined peaks (n, 2) in original-image pixels."""
-    hm, _ = assembler.check_maps(heatmaps, np.zeros((8,) + heatmaps.shape[1:]))
+    hm = np.asarray(heatmaps, dtype=np.float64)
     peaks = assembler.refine_peaks(hm, assembler.find_peaks(hm))
     return [letterbox.to_original(grid_to_input(p[:, :2], stride)) if len(p)
             else np.zeros((0, 2)) for p in peaks]
