@@ -214,7 +214,8 @@ class UgvEcu:
         """Process every frame waiting on the bus (and released delayed ones); returns count.
 
         Held-back frames released by ``now`` go first: they were due before anything that is
-        waiting on the bus now (an injected delay shorter than a period keeps the order).
+        waiting on the bus now (the injector holds back the later frames of a delayed one's id
+        unless its plan reorders).
         """
         n = 0
         if self.faults is not None:

@@ -1,12 +1,13 @@
 """Fault injection between the CAN bus and the simulated UGV ECU.
 
 A :class:`FaultInjector` sits on the ECU's receive path (and gates its transmit path during a
-silent window). It can drop, delay, duplicate or corrupt received frames, freeze the alive counter
-of a message (a stuck sender: the frame is re-encoded with the same counter and a *valid* CRC, so
-only the counter check can catch it), and make the bus go silent in both directions for given
-time windows, or hold every received frame back during a window and release them all at its end
-(the stale burst after an outage). Time is the ECU's ``now`` (s), so injection is deterministic in
-a stepped simulation; randomness takes a seed.
+silent window). It can drop, delay (keeping each id's order unless told to reorder), duplicate
+or corrupt received frames, freeze the alive counter of a message (a stuck sender: the frame is
+re-encoded with the same counter and a *valid* CRC, so only the counter check can catch it), and
+make the bus go silent in both directions for given time windows, or hold every received frame
+back during a window and release them all at its end (the stale burst after an outage). Time is
+the ECU's ``now`` (s), so injection is deterministic in a stepped simulation; randomness takes a
+seed.
 """
 
 from __future__ import annotations
@@ -36,6 +37,13 @@ class FaultPlan:
         corrupt: probability that one random bit of the payload flips.
         delay: probability that a frame is held back ``delay_s`` seconds.
         delay_s: the hold-back time, s.
+        reorder: False (default): frames of one arbitration id keep their order, as on a CAN
+            bus (one sender's transmit queue and the receiver's FIFO are first in, first out):
+            a held-back frame holds back the frames of its id that come after it (head-of-line
+            blocking), so a delay longer than the period delays its successors instead of
+            letting them overtake it. True: each delayed frame is held on its own and later
+            ones may overtake it (a reordering gateway; one CAN sender never does this, and
+            the UGV cannot tell it from a second sender).
         stuck_counter: message names whose alive counter freezes at its first value.
         silent: time windows ``(t0, t1)`` (s, ECU clock) in which nothing is received or sent.
         hold: time windows ``(t0, t1)`` in which every received frame is queued, to arrive all
@@ -49,6 +57,7 @@ class FaultPlan:
     corrupt: float = 0.0
     delay: float = 0.0
     delay_s: float = 0.0
+    reorder: bool = False
     stuck_counter: frozenset[str] = field(default_factory=frozenset)
     silent: tuple[tuple[float, float], ...] = ()
     hold: tuple[tuple[float, float], ...] = ()
@@ -77,6 +86,9 @@ class FaultInjector:
         self._lock = threading.Lock()
         self._held: list[tuple[float, int, can.Message]] = []
         self._seq = itertools.count()
+        #: per arbitration id: frames still held, and the release time of the last one queued
+        self._pending: Counter[int] = Counter()
+        self._tail: dict[int, float] = {}
         self._stuck: dict[str, int] = {}
         #: injected faults by kind ("drop", "duplicate", "corrupt", "delay", "stuck", "silent",
         #: "hold")
@@ -104,13 +116,13 @@ class FaultInjector:
             for t0, t1 in plan.hold:
                 if t0 <= now < t1:
                     self.injected["hold"] += 1
-                    heapq.heappush(self._held, (t1, next(self._seq), msg))
+                    self._queue([msg], t1)
                     return []
             name = self.protocol.name_of(msg.arbitration_id)
             if name in plan.stuck_counter:
                 msg = self._freeze_counter(name, msg)
             if plan.ids is not None and msg.arbitration_id not in plan.ids:
-                return [msg]
+                return self._deliver([msg], now, now)
             rng = self._rng
             if plan.drop and rng.random() < plan.drop:
                 self.injected["drop"] += 1
@@ -122,19 +134,38 @@ class FaultInjector:
             if plan.duplicate and rng.random() < plan.duplicate:
                 self.injected["duplicate"] += 1
                 out.append(copy.deepcopy(msg))
+            release = now
             if plan.delay and rng.random() < plan.delay:
                 self.injected["delay"] += 1
-                for m in out:
-                    heapq.heappush(self._held, (now + plan.delay_s, next(self._seq), m))
-                return []
-            return out
+                release = now + plan.delay_s
+            return self._deliver(out, release, now)
+
+    def _deliver(self, msgs: list[can.Message], release: float, now: float) -> list[can.Message]:
+        """``msgs`` now, or held until ``release`` (s) or, keeping the order of their id, until
+        the frames of that id still held have gone (lock held)."""
+        arb = msgs[0].arbitration_id
+        if not self.plan.reorder and self._pending[arb]:
+            release = max(release, self._tail[arb])     # behind its elders (head-of-line)
+        elif release <= now:
+            return msgs
+        self._queue(msgs, release)
+        return []
+
+    def _queue(self, msgs: list[can.Message], release: float) -> None:
+        """Hold ``msgs`` until ``release`` (s); equal release times keep the arrival order."""
+        for m in msgs:
+            heapq.heappush(self._held, (release, next(self._seq), m))
+            self._pending[m.arbitration_id] += 1
+            self._tail[m.arbitration_id] = max(release, self._tail.get(m.arbitration_id, release))
 
     def due(self, now: float) -> list[can.Message]:
         """Held-back frames whose delay has passed at ``now`` (in release order)."""
         out = []
         with self._lock:
             while self._held and self._held[0][0] <= now:
-                out.append(heapq.heappop(self._held)[2])
+                m = heapq.heappop(self._held)[2]
+                self._pending[m.arbitration_id] -= 1
+                out.append(m)
         if out and self.silent(now):
             return []
         return out

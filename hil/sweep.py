@@ -10,8 +10,8 @@ Run ``i`` of a sweep with seed ``S`` draws its conditions from ``numpy.random.de
 - corner noise (px), outlier and dropout rates (synthetic perception);
 - nominal longitudinal slip of the tracks and its terrain noise;
 - CAN faults (:class:`hil.ecu_faults.FaultPlan` on the ECU's receive path) in a share of runs:
-  dropped, duplicated, corrupted and delayed frames, and sometimes a silent window that trips the
-  heartbeat watchdog.
+  dropped, duplicated, corrupted and delayed frames (5-30 ms, each id kept in order as on a
+  bus), and sometimes a silent window that trips the heartbeat watchdog.
 
 Runs go to local processes (``concurrent.futures.ProcessPoolExecutor``; in this process with one
 worker) or to a Dask distributed cluster (``scheduler`` = its address). :func:`summarize` gives

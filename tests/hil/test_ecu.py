@@ -172,9 +172,9 @@ def test_stuck_counter_is_rejected_and_stops_the_vehicle(rig) -> None:
     assert r.ecu.mode is TrackMode.STOP
 
 
-def test_delayed_frames_arrive_out_of_order_and_are_rejected(rig) -> None:
+def test_reordered_frames_are_rejected_and_latch(rig) -> None:
     r = rig(plan=FaultPlan(delay=0.2, delay_s=0.05, ids=frozenset({P.frame_id(TRACK_CMD)}),
-                           seed=1))
+                           reorder=True, seed=1))
     r.run(2.0)
     assert r.faults.injected["delay"] > 5
     assert r.ecu.rejected(Rejection.SEQUENCE) >= r.faults.injected["delay"] // 2
@@ -184,6 +184,50 @@ def test_delayed_frames_arrive_out_of_order_and_are_rejected(rig) -> None:
     # two interleaved ones, so it may latch as SECOND_SENDER as well.)
     assert r.ecu.fault_flags & (Fault.E2E | Fault.SECOND_SENDER)
     assert r.ecu.mode is TrackMode.STOP
+
+
+def test_delays_longer_than_the_period_keep_the_order_and_keep_driving(rig) -> None:
+    """The sweep's worst delay fault (5 % of the frames held 30 ms, longer than the 20 ms
+    period): as on a bus, the frames behind a late one wait for it, so nothing arrives out of
+    order, nothing latches and the UGV drives on."""
+    r = rig(plan=FaultPlan(delay=0.05, delay_s=0.03, seed=3))
+    r.run(4.0)
+    assert r.faults.injected["delay"] > 5
+    assert r.ecu.rejected(Rejection.SEQUENCE) == 0
+    assert r.ecu.fault_flags == Fault.NONE and r.ecu.stats().watchdog_trips == 0
+    assert r.ecu.mode is TrackMode.DRIVE and r.ecu.setpoints[0] == pytest.approx(0.4)
+
+
+def _frame(arb: int, counter: int) -> can.Message:
+    return can.Message(arbitration_id=arb, data=bytes([counter, 0, 0, 0, 0, 0, 0, 0]),
+                       is_extended_id=False)
+
+
+@pytest.mark.parametrize("reorder", [False, True])
+def test_injector_keeps_each_ids_order_unless_told_to_reorder(reorder: bool) -> None:
+    """Frames of two ids every 20 ms, a third of them delayed 45 ms: in order per id (and all
+    delivered, none earlier than its own delay) unless ``reorder``; ids may interleave."""
+    inj = FaultInjector(FaultPlan(delay=0.3, delay_s=0.045, reorder=reorder, seed=5))
+    got: list[tuple[int, int, float]] = []
+    sent = {0x100: 0, 0x200: 0}
+    t = 0.0
+    for k in range(200):
+        t = 0.02 * k
+        for m in inj.due(t):
+            got.append((m.arbitration_id, m.data[0], t))
+        for arb in sent:
+            for m in inj.receive(_frame(arb, k % 256), t):
+                got.append((m.arbitration_id, m.data[0], t))
+            sent[arb] += 1
+    for m in inj.due(t + 1.0):
+        got.append((m.arbitration_id, m.data[0], t + 1.0))
+    assert inj.injected["delay"] > 50 and inj.next_due() is None
+    for arb in sent:
+        counters = [c for a, c, _ in got if a == arb]
+        assert sorted(counters) == list(range(200))               # nothing lost or doubled
+        in_order = counters == list(range(200))
+        assert in_order != reorder
+        assert all(t_got >= 0.02 * c - 1e-9 for a, c, t_got in got if a == arb)
 
 
 def test_dropped_frames_within_tolerance_keep_driving(rig) -> None:
