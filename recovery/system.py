@@ -121,6 +121,8 @@ class RecoverySystem:
             bad = self.intake.check(t, future_ref)
         if bad is not None:
             return DetectionResult(ugvs=(), image_size=size), bad, {}
+        if self.calibration is None:
+            self.calibration_step.note_image(image)
         result, latency = roi.detect(self.detector, image, self.detection_roi(t, *size))
         measurement, more = self._observe(result.best, t, result.image_size, future_ref)
         return result, measurement, {**latency, **more}

@@ -8,14 +8,17 @@ found corners all lie within ``gate_px`` of those pixels count, so a stray detec
 never enters the calibration. Corners the network inferred (the parallelogram completion) are
 not measurements and never count. While it is not complete, every
 :data:`REPORT_EVERY_FRAMES` frames a warning says how it stands (usable detections so far, the
-most corners any detection found), so a camera that never calibrates is not a silent wait.
-Pixels are those of the camera's working size (``camera.width`` x ``camera.height``).
+most corners any detection found, and, for the frames of :meth:`CalibrationStep.note_image`,
+their median brightness, with a hint when it says the camera is under- or over-exposed), so a
+camera that never calibrates is not a silent wait. Pixels are those of the camera's working
+size (``camera.width`` x ``camera.height``).
 """
 
 from __future__ import annotations
 
 import logging
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -26,6 +29,10 @@ log = logging.getLogger(__name__)
 
 #: CALIBRATE says how it stands every this many frames while it is not complete.
 REPORT_EVERY_FRAMES = 50
+#: Median frame brightness (mean grey level, 0..255) below / above which the report calls the
+#: camera under- / over-exposed: a detector trained on exposed frames finds little there.
+DARK_BRIGHTNESS = 25.0
+BRIGHT_BRIGHTNESS = 230.0
 
 
 def expected_docked_corners(scene: Any) -> np.ndarray:
@@ -63,6 +70,12 @@ class CalibrationStep:
         self._gate_warned = False
         self._seen = 0           # frames offered while calibrating (with or without a detection)
         self._most_found = 0     # the most found corners of any detection so far
+        self._brightness: deque[float] = deque(maxlen=REPORT_EVERY_FRAMES)  # recent frames'
+
+    def note_image(self, image: np.ndarray) -> None:
+        """Note a CALIBRATE frame's brightness (BGR or grey uint8 image; the mean grey level of
+        every 4th pixel in each direction) for the report."""
+        self._brightness.append(float(np.mean(image[::4, ::4])))
 
     def offer(self, px: np.ndarray, visible: np.ndarray, scene: Any) -> np.ndarray | None:
         """One detection's corners ``px`` (4, 2) with their ``visible`` mask (found, not
@@ -96,9 +109,19 @@ class CalibrationStep:
                  else "no UGV detected at all")
         log.warning("CALIBRATE: %d frames, %d of %d usable detections (each needs >= %d found "
                     "corners within %.0f px of where the configured [mount] puts the docked "
-                    "UGV); %s. Check that the UGV stands on the frame in view, the lighting "
+                    "UGV); %s%s. Check that the UGV stands on the frame in view, the lighting "
                     "and the mount.", self._seen, len(self._collected), self.frames,
-                    self.min_corners, self.gate_px, found)
+                    self.min_corners, self.gate_px, found, self._exposure_note())
+
+    def _exposure_note(self) -> str:
+        if not self._brightness:
+            return ""
+        b = float(np.median(self._brightness))
+        hint = (" (under-exposed: raise the camera's exposure or gain, or light the scene)"
+                if b < DARK_BRIGHTNESS else
+                " (over-exposed: lower the camera's exposure or gain)"
+                if b > BRIGHT_BRIGHTNESS else "")
+        return f"; median frame brightness {b:.0f}/255{hint}"
 
     def calibrate(self, frames: np.ndarray, scene: Any) -> Calibration:
         """The camera-to-world calibration from the collected frames (recovery.calibration)."""

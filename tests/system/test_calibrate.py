@@ -80,3 +80,20 @@ def test_a_malformed_frame_is_a_clear_error_in_every_state():
     for bad in (None, np.zeros(5, np.uint8), np.zeros((360, 640), np.float32) * np.nan):
         with pytest.raises(ImageError):
             system.step(bad, 0.0)
+
+
+def test_an_under_exposed_camera_is_named_while_calibrate_waits(caplog):
+    """The sweep's darkest scene (run 35 of ``sweep --perception rendered --n 40``: exposure
+    0.37 under contrast 1.25, frames of mean grey level 4): the shipped network finds too few
+    corners to calibrate, and CALIBRATE's report names the exposure."""
+    from recovery.loop.calibration_step import REPORT_EVERY_FRAMES
+
+    config = load_config()
+    scene = Scene.from_config(config)
+    camera = SimulatedCamera(scene, seed=1117118221, kind="grass")
+    system = RecoverySystem(config)
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        for i in range(REPORT_EVERY_FRAMES):
+            system.perceive(camera.capture(np.eye(4)).image, 0.1 * i)
+    assert system.calibration is None
+    assert "under-exposed" in caplog.text and "brightness 4/255" in caplog.text

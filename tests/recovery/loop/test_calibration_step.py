@@ -74,6 +74,27 @@ def test_a_calibration_that_does_not_complete_says_how_it_stands(scene, caplog):
         assert "best found 4 corner(s)" in caplog.text and ">= 3 found corners" in caplog.text
 
 
+@pytest.mark.parametrize("level, says", [(4, "brightness 4/255 (under-exposed"),
+                                          (120, "brightness 120/255. Check"),
+                                          (250, "brightness 250/255 (over-exposed")])
+def test_the_report_says_when_the_frames_are_too_dark_or_too_bright(level, says, caplog):
+    step = CalibrationStep(frames=10, gate_px=40.0, bias_px=1.0)
+    frame = np.full((360, 640, 3), level, np.uint8)
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        for _ in range(REPORT_EVERY_FRAMES):
+            step.note_image(frame)
+            step.missed()
+    assert len(caplog.records) == 1 and says in caplog.text
+
+
+def test_the_report_leaves_out_brightness_when_no_frame_was_noted(caplog):
+    step = CalibrationStep(frames=10, gate_px=40.0, bias_px=1.0)
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        for _ in range(REPORT_EVERY_FRAMES):
+            step.missed()
+    assert "brightness" not in caplog.text
+
+
 def test_the_calibration_of_the_mounts_own_pixels_is_the_mount(scene):
     step = CalibrationStep(frames=3, gate_px=40.0, bias_px=0.0)
     px = expected_docked_corners(scene)
