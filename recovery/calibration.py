@@ -7,13 +7,19 @@ least-squares combination), one LM PnP gives (R0, T0) = the pose of F^R in F^C, 
 R_c = R0^T, T_c = -R0^T T0 place the camera in the world
 (:func:`recovery.geometry.world_from_initial_pose`). A corner hidden in every frame (by the frame's
 structure, a shadow, the light) can be left out: 3 corners determine the pose exactly, solved from
-the configured mount (``[supervisor] calibration_min_corners``). The result is saved as JSON and
-reloadable.
+the configured mount (``[supervisor] calibration_min_corners``). Four corners that do not fit the
+UGV's rectangle (RMS reprojection error above ``[supervisor] calibration_max_residual_px``: one
+corner biased, e.g. the network's peak slid along an edge) cannot say which corner is wrong by
+geometry alone (4 corners leave 2 redundant coordinates); with 3 corners allowed, the corner the
+network was least sure of (lowest mean heatmap score) is left out and the other 3 give the pose.
+The result is saved as JSON and reloadable.
 """
 
 from __future__ import annotations
 
 import json
+import logging
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +28,8 @@ from numpy.typing import ArrayLike
 
 from recovery.geometry import FloatArray, Scene, invert_transform, world_from_initial_pose
 from recovery.pose import PoseError, solve_lm, solve_lm_from
+
+log = logging.getLogger(__name__)
 
 
 class CalibrationError(ValueError):
@@ -66,7 +74,8 @@ class Calibration:
         return cls(T, reproj, n, n_corners)
 
 
-def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> Calibration:
+def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
+              scores: ArrayLike | None = None, max_residual_px: float = 0.0) -> Calibration:
     """Calibrate from frames of the UGV on the frame.
 
     Each corner's pixel is its mean over the frames that saw it (the scene is static); a corner
@@ -82,15 +91,26 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> C
         scene: corner model and camera; its ``T_cam_world`` (e.g. from the configured mount)
             picks between the two planar PnP solutions, or starts the 3-corner LM.
         min_corners: corners that must have been seen (3 or 4).
+        scores: (n_frames, 4) the detector's heatmap score of each corner (NaN: not seen);
+            None: unknown (then no corner is left out for the residual).
+        max_residual_px: with all 4 corners seen, an RMS reprojection error above this (px)
+            leaves out the corner of the lowest mean score when ``min_corners`` is 3 and
+            ``scores`` are given, else only warns; 0: no check.
 
     Raises:
         CalibrationError: fewer than ``min_corners`` corners seen in any frame, or PnP fails.
     """
     if min_corners not in (3, 4):
         raise CalibrationError(f"min_corners must be 3 or 4, got {min_corners!r}")
+    if not (np.isfinite(max_residual_px) and max_residual_px >= 0):
+        raise CalibrationError(f"max_residual_px must be finite and >= 0, got {max_residual_px!r}")
     px = np.asarray(corner_pixels, dtype=float)
     if px.ndim != 3 or px.shape[1:] != (4, 2):
         raise CalibrationError(f"corner pixels must have shape (n, 4, 2), got {px.shape}")
+    if scores is not None:
+        scores = np.asarray(scores, dtype=float)
+        if scores.shape != px.shape[:2]:
+            raise CalibrationError(f"scores must have shape {px.shape[:2]}, got {scores.shape}")
     seen = np.all(np.isfinite(px), axis=2)            # (n, 4)
     used = seen.sum(axis=1) >= min_corners            # frames that count
     if not used.any():
@@ -100,11 +120,36 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> C
     mean_px = np.full((4, 2), np.nan)
     with np.errstate(invalid="ignore"):
         mean_px[seen_by] = np.nanmean(px[used][:, seen_by], axis=0)
+    T_world_cam, reproj = _solve(mean_px, seen_by, scene)
+    if seen_by.all() and max_residual_px > 0 and reproj > max_residual_px:
+        mean_score = np.full(4, np.nan)
+        if scores is not None:
+            with np.errstate(invalid="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)   # a corner without scores
+                mean_score = np.nanmean(np.where(seen, scores, np.nan)[used], axis=0)
+        if min_corners == 3 and np.all(np.isfinite(mean_score)):
+            worst = int(np.argmin(mean_score))
+            log.warning("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
+                        "(limit %.1f px); k%d (mean score %.2f, the lowest) left out, the other "
+                        "3 give the camera", reproj, max_residual_px, worst + 1,
+                        mean_score[worst])
+            seen_by[worst] = False
+            T_world_cam, reproj = _solve(mean_px, seen_by, scene)
+        else:
+            log.warning("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
+                        "(limit %.1f px); kept (%s)", reproj, max_residual_px,
+                        "4 corners required" if min_corners == 4 else "no corner scores")
+    return Calibration(T_world_cam, reproj, int(used.sum()), int(seen_by.sum()))
+
+
+def _solve(mean_px: np.ndarray, use: np.ndarray, scene: Scene) -> tuple[FloatArray, float]:
+    """T_world_cam from the corners ``use`` of ``mean_px`` (4 or 3), and their RMS
+    reprojection error (px)."""
     try:
-        if seen_by.all():
+        if use.all():
             result = solve_lm(mean_px, scene)
         else:
-            result = solve_lm_from(mean_px, seen_by, scene, np.eye(4))  # F^W = F^R docked
+            result = solve_lm_from(mean_px, use, scene, np.eye(4))  # F^W = F^R docked
     except PoseError as exc:
         raise CalibrationError(f"calibration PnP failed: {exc}") from exc
     if not result.ok:
@@ -114,5 +159,4 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4) -> C
     calibrated = Scene(scene.corners_ugv, scene.camera, invert_transform(T_world_cam), scene.ugv,
                        scene.frame)
     proj, _ = calibrated.project_corners(np.eye(4))
-    reproj = float(np.sqrt(np.mean(np.sum((proj[seen_by] - mean_px[seen_by]) ** 2, axis=1))))
-    return Calibration(T_world_cam, reproj, int(used.sum()), int(seen_by.sum()))
+    return T_world_cam, float(np.sqrt(np.mean(np.sum((proj[use] - mean_px[use]) ** 2, axis=1))))

@@ -133,7 +133,8 @@ class SystemSettings:
     """The recovery system's own knobs, resolved: back ends, CALIBRATE, time discipline.
 
     tracker: "ekf" | "smoother"; controller: "mpc" | "baseline"; calibration_frames (count),
-    calibration_gate_px (px), calibration_bias_px (px), calibration_min_corners (3 or 4);
+    calibration_gate_px (px), calibration_bias_px (px), calibration_min_corners (3 or 4),
+    calibration_max_residual_px (px, 0: no check);
     max_future_s (s), max_dropped_frames
     (count); solver_deadline_s (s, None: no deadline).
     """
@@ -144,6 +145,7 @@ class SystemSettings:
     calibration_gate_px: float
     calibration_bias_px: float
     calibration_min_corners: int
+    calibration_max_residual_px: float
     max_future_s: float
     max_dropped_frames: int
     solver_deadline_s: float | None
@@ -161,6 +163,7 @@ def system_settings(config: Config, *, solver_deadline_s: Any = FROM_CONFIG,
                   calibration_gate_px=s.calibration_gate_px,
                   calibration_bias_px=config.noise.calibration_bias_px,
                   calibration_min_corners=s.calibration_min_corners,
+                  calibration_max_residual_px=s.calibration_max_residual_px,
                   max_future_s=config.tracker.max_future_s,
                   max_dropped_frames=s.max_dropped_frames)
     unknown = set(overrides) - set(values)
@@ -186,5 +189,6 @@ def make_intake(config: Config, settings: SystemSettings) -> Any:
     return FrameIntake(FrameClock(settings.max_future_s, settings.max_dropped_frames),
                        CalibrationStep(settings.calibration_frames, settings.calibration_gate_px,
                                        settings.calibration_bias_px,
-                                       settings.calibration_min_corners),
+                                       settings.calibration_min_corners,
+                                       settings.calibration_max_residual_px),
                        config.noise.corner_sigma_px)

@@ -7,9 +7,10 @@ that have a default in their dataclass (``camera.model``, ``detector.providers``
 ``tracker.max_future_s``, ``guidance.controller``, ``guidance.solver_deadline_s``,
 ``supervisor.max_dropped_frames``, ``supervisor.calibration_frames``,
 ``supervisor.calibration_gate_px``, ``supervisor.calibration_min_corners``,
-``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so older files keep loading. An unknown key,
-a missing key, a value of the wrong type or a physically impossible value raises
-:class:`ConfigError` with the dotted key in the message (``camera.fx: must be > 0, got -1``).
+``supervisor.calibration_max_residual_px``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so
+older files keep loading. An unknown key, a missing key, a value of the wrong type or a
+physically impossible value raises :class:`ConfigError` with the dotted key in the message
+(``camera.fx: must be > 0, got -1``).
 
 Units are SI (metres, seconds) except where a key says otherwise (``_deg``, ``_px``, ``_hz``).
 """
@@ -191,6 +192,10 @@ class SupervisorConfig:
     #: CALIBRATE: corners a detection must have found (3 or 4; 3: one corner may stay hidden
     #: in every frame, and the 3 seen determine the calibration exactly); optional
     calibration_min_corners: int = 3
+    #: CALIBRATE: the 4 averaged corners must fit the UGV's rectangle to this RMS reprojection
+    #: error (px); above it, with calibration_min_corners = 3, the corner with the lowest mean
+    #: heatmap score is left out and the other 3 give the calibration; 0 = no check; optional
+    calibration_max_residual_px: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -435,6 +440,11 @@ def _check_time_discipline(c: Config) -> None:
              s.calibration_gate_px)
     _require(s.calibration_min_corners in (3, 4), "supervisor.calibration_min_corners",
              "must be 3 or 4", s.calibration_min_corners)
+    _require(math.isfinite(s.calibration_max_residual_px)
+             and 0 <= s.calibration_max_residual_px <= MAX_CALIBRATION_GATE_PX,
+             "supervisor.calibration_max_residual_px",
+             f"must lie in [0, {MAX_CALIBRATION_GATE_PX:g}] px (0: no check)",
+             s.calibration_max_residual_px)
     bias = c.noise.calibration_bias_px
     _require(math.isfinite(bias) and 0 <= bias <= 20.0, "noise.calibration_bias_px",
              "must lie in [0, 20] px", bias)

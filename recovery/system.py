@@ -39,8 +39,8 @@ class RecoverySystem:
 
     ``calibration`` (and its 6x6 ``calibration_cov``, None: unknown) skips CALIBRATE. Keywords
     ``tracker``, ``controller``, ``calibration_frames``, ``calibration_gate_px``,
-    ``calibration_bias_px``, ``calibration_min_corners``, ``max_future_s``,
-    ``max_dropped_frames`` and ``solver_deadline_s``
+    ``calibration_bias_px``, ``calibration_min_corners``, ``calibration_max_residual_px``,
+    ``max_future_s``, ``max_dropped_frames`` and ``solver_deadline_s``
     (None: no deadline) override the config (:func:`recovery.components.system_settings`).
     ``detector``: None builds one on the first image; ``use_roi``: search around the track;
     ``control_period`` / ``actuation_delay`` (s): the controller's rate and delay compensation.

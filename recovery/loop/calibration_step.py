@@ -52,10 +52,13 @@ class CalibrationStep:
             does not remove; it enters the covariance (``[noise] calibration_bias_px``).
         min_corners: found corners a detection needs to count, 3 or 4
             (``[supervisor] calibration_min_corners``).
+        max_residual_px: 4 averaged corners fitting the UGV's rectangle worse than this (px)
+            leave the least sure corner out when 3 may count (``[supervisor]
+            calibration_max_residual_px``, :func:`recovery.calibration.calibrate`; 0: no check).
     """
 
     def __init__(self, frames: int, gate_px: float, bias_px: float,
-                 min_corners: int = 4) -> None:
+                 min_corners: int = 4, max_residual_px: float = 0.0) -> None:
         if int(frames) < 1:
             raise ValueError(f"calibration_frames must be >= 1, got {frames}")
         if min_corners not in (3, 4):
@@ -64,9 +67,13 @@ class CalibrationStep:
             raise ValueError(f"calibration_gate_px must be > 0, got {gate_px}")
         if not (math.isfinite(bias_px) and bias_px >= 0):
             raise ValueError(f"calibration_bias_px must be finite and >= 0, got {bias_px}")
+        if not (math.isfinite(max_residual_px) and max_residual_px >= 0):
+            raise ValueError(f"calibration_max_residual_px must be finite and >= 0, got "
+                             f"{max_residual_px}")
         self.frames, self.gate_px, self.bias_px = int(frames), float(gate_px), float(bias_px)
-        self.min_corners = int(min_corners)
+        self.min_corners, self.max_residual_px = int(min_corners), float(max_residual_px)
         self._collected: list[np.ndarray] = []
+        self._scores: list[np.ndarray] = []
         self._gate_warned = False
         self._seen = 0           # frames offered while calibrating (with or without a detection)
         self._most_found = 0     # the most found corners of any detection so far
@@ -77,16 +84,18 @@ class CalibrationStep:
         every 4th pixel in each direction) for the report."""
         self._brightness.append(float(np.mean(image[::4, ::4])))
 
-    def offer(self, px: np.ndarray, visible: np.ndarray, scene: Any) -> np.ndarray | None:
+    def offer(self, px: np.ndarray, visible: np.ndarray, scene: Any,
+              scores: np.ndarray | None = None) -> np.ndarray | None:
         """One detection's corners ``px`` (4, 2) with their ``visible`` mask (found, not
-        inferred); returns the collected frames (n, 4, 2, NaN rows for corners not found) once
-        there are enough, else None."""
+        inferred) and heatmap ``scores`` (4,; None: unknown); returns the collected frames
+        (n, 4, 2, NaN rows for corners not found) once there are enough, else None."""
         visible = np.asarray(visible, dtype=bool)
         self._most_found = max(self._most_found, int(visible.sum()))
         enough = int(visible.sum()) >= self.min_corners
         gap = np.linalg.norm(px - expected_docked_corners(scene), axis=1)[visible]
         if enough and bool(np.all(gap <= self.gate_px)):
             self._collected.append(np.where(visible[:, None], px, np.nan))
+            self._scores.append(np.where(visible, np.nan if scores is None else scores, np.nan))
         elif enough and not self._gate_warned:
             self._gate_warned = True
             log.warning("CALIBRATE: a detection lies %.0f px from where the configured "
@@ -124,8 +133,14 @@ class CalibrationStep:
         return f"; median frame brightness {b:.0f}/255{hint}"
 
     def calibrate(self, frames: np.ndarray, scene: Any) -> Calibration:
-        """The camera-to-world calibration from the collected frames (recovery.calibration)."""
-        return calibrate(frames, scene, min_corners=self.min_corners)
+        """The camera-to-world calibration from the collected frames (recovery.calibration),
+        with the corner scores of the frames :meth:`offer` collected when ``frames`` are
+        those."""
+        scores = np.stack(self._scores) if len(self._scores) == len(frames) else None
+        if scores is not None and np.all(np.isnan(scores)):
+            scores = None
+        return calibrate(frames, scene, min_corners=self.min_corners, scores=scores,
+                         max_residual_px=self.max_residual_px)
 
     def covariance(self, frames: np.ndarray, calibrated_scene: Any) -> np.ndarray:
         """6x6 covariance of the calibrated camera pose (recovery.calibration_cov), for the

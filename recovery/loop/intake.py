@@ -54,7 +54,8 @@ class FrameIntake:
             px = to_camera_pixels(detection.corners, size, scene)
             if tracker is None:
                 measurement = "calibrating"
-                frames = self.calibration.offer(px, detection.visible_mask(), scene)
+                frames = self.calibration.offer(px, detection.visible_mask(), scene,
+                                                detection.scores)
             else:
                 measurement, latency, accepted = update_tracker(
                     tracker, t, px, detection.visible_mask(), self.corner_sigma_px)

@@ -108,3 +108,52 @@ def test_no_usable_frame(scene):
         calibrate(two, scene, min_corners=2)
     with pytest.raises(CalibrationError, match="shape"):
         calibrate(np.zeros((4, 2)), scene)
+
+
+def _biased_k4(scene, offset=(8.3, 11.3)):
+    """10 frames of the true camera's view with k4 biased by ``offset`` px (as the network's peak
+    slid along an edge, sweep run 21) and the corners' heatmap scores (k4 the least sure)."""
+    T_world_cam_true, true_scene = _true_scene(scene)
+    px, _ = true_scene.project_corners(np.eye(4))
+    rng = np.random.default_rng(21)
+    frames = px + rng.normal(0, 0.2, (10, 4, 2))
+    frames[:, 3] += offset
+    scores = np.tile([1.0, 0.86, 0.93, 0.56], (10, 1))
+    return T_world_cam_true, frames, scores
+
+
+def test_four_corners_that_do_not_fit_leave_the_least_sure_one_out(scene, caplog):
+    T_world_cam_true, frames, scores = _biased_k4(scene)
+    plain = calibrate(frames, scene, min_corners=3)              # no check: the old result
+    assert plain.n_corners == 4 and plain.reproj_px > 3.0
+    with caplog.at_level("WARNING", logger="recovery.calibration"):
+        cal = calibrate(frames, scene, min_corners=3, scores=scores, max_residual_px=3.0)
+    assert cal.n_corners == 3 and cal.reproj_px < 0.5
+    assert "k4 (mean score 0.56, the lowest) left out" in caplog.text
+    err = np.linalg.norm(cal.T_world_cam[:3, 3] - T_world_cam_true[:3, 3])
+    plain_err = np.linalg.norm(plain.T_world_cam[:3, 3] - T_world_cam_true[:3, 3])
+    assert err < 0.03 and err < plain_err / 3
+
+
+@pytest.mark.parametrize("kwargs, why", [({"min_corners": 4}, "4 corners required"),
+                                         ({"min_corners": 3, "scores": None}, "no corner scores")])
+def test_a_bad_fit_is_kept_with_a_warning_when_no_corner_may_go(scene, caplog, kwargs, why):
+    _, frames, scores = _biased_k4(scene)
+    kw = {"scores": scores, **kwargs}
+    with caplog.at_level("WARNING", logger="recovery.calibration"):
+        cal = calibrate(frames, scene, max_residual_px=3.0, **kw)
+    assert cal.n_corners == 4 and cal.reproj_px > 3.0 and why in caplog.text
+
+
+def test_corners_that_fit_keep_all_four(scene):
+    _, frames, scores = _biased_k4(scene, offset=(1.0, 1.0))    # within the detector's noise
+    cal = calibrate(frames, scene, min_corners=3, scores=scores, max_residual_px=3.0)
+    assert cal.n_corners == 4 and 0 < cal.reproj_px < 3.0
+
+
+def test_residual_check_arguments_are_checked(scene):
+    _, frames, scores = _biased_k4(scene)
+    with pytest.raises(CalibrationError, match="max_residual_px"):
+        calibrate(frames, scene, max_residual_px=-1.0)
+    with pytest.raises(CalibrationError, match="scores must have shape"):
+        calibrate(frames, scene, scores=scores[:, :3], max_residual_px=3.0)

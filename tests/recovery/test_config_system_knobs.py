@@ -1,6 +1,6 @@
 """The system's knobs in the configuration: [guidance] controller and solver_deadline_s,
-[supervisor] calibration_frames, calibration_gate_px and calibration_min_corners (defaults,
-bounds, older files)."""
+[supervisor] calibration_frames, calibration_gate_px, calibration_min_corners and
+calibration_max_residual_px (defaults, bounds, older files)."""
 
 import tomllib
 
@@ -18,6 +18,7 @@ def test_shipped_values():
     assert c.guidance.controller == "mpc" and c.guidance.solver_deadline_s == 0.05
     assert c.supervisor.calibration_frames == 10 and c.supervisor.calibration_gate_px == 40.0
     assert c.supervisor.calibration_min_corners == 3
+    assert c.supervisor.calibration_max_residual_px == 3.0
 
 
 def test_older_files_without_the_keys_load_with_the_shipped_values():
@@ -25,7 +26,8 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
     for section, key in (("guidance", "controller"), ("guidance", "solver_deadline_s"),
                          ("supervisor", "calibration_frames"),
                          ("supervisor", "calibration_gate_px"),
-                         ("supervisor", "calibration_min_corners")):
+                         ("supervisor", "calibration_min_corners"),
+                         ("supervisor", "calibration_max_residual_px")):
         del data[section][key]
     assert config_from_dict(data) == load_config()
 
@@ -42,6 +44,8 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
     ("supervisor", "calibration_gate_px", 500.0, r"must lie in \(0, 200\] px"),
     ("supervisor", "calibration_min_corners", 2, "must be 3 or 4"),
     ("supervisor", "calibration_min_corners", 5, "must be 3 or 4"),
+    ("supervisor", "calibration_max_residual_px", -1.0, r"must lie in \[0, 200\] px"),
+    ("supervisor", "calibration_max_residual_px", float("nan"), "must be finite"),
 ])
 def test_bad_values_are_refused_by_name(section, key, value, message):
     data = defaults()
@@ -55,6 +59,8 @@ def test_bad_values_are_refused_by_name(section, key, value, message):
     ("guidance", "solver_deadline_s", 1.0), ("supervisor", "calibration_frames", 1),
     ("supervisor", "calibration_frames", 1000), ("supervisor", "calibration_gate_px", 200.0),
     ("supervisor", "calibration_min_corners", 4),
+    ("supervisor", "calibration_max_residual_px", 0.0),
+    ("supervisor", "calibration_max_residual_px", 200.0),
 ])
 def test_the_bounds_themselves_load(section, key, value):
     data = defaults()

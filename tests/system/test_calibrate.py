@@ -97,3 +97,23 @@ def test_an_under_exposed_camera_is_named_while_calibrate_waits(caplog):
             system.perceive(camera.capture(np.eye(4)).image, 0.1 * i)
     assert system.calibration is None
     assert "under-exposed" in caplog.text and "brightness 4/255" in caplog.text
+
+
+def test_calibrate_leaves_out_a_biased_corner_the_network_was_least_sure_of():
+    """The shipped check (calibration_max_residual_px = 3): detections whose k4 lies 14 px off
+    with the lowest score give a 3-corner calibration at the mount, not a 4-corner one 5 px off."""
+    config = load_config()
+    expected = RecoverySystem(config).expected_docked_corners()
+    biased = expected.copy()
+    biased[3] += (8.3, 11.3)
+    det = UgvDetection(corners=biased, present=np.ones(4, bool), inferred=np.zeros(4, bool),
+                       scores=np.array([1.0, 0.86, 0.93, 0.56]), score=0.8)
+    system = RecoverySystem(config, calibration_frames=3)
+    unchecked = RecoverySystem(config, calibration_frames=3, calibration_max_residual_px=0.0)
+    for i in range(3):
+        system.observe(det, 0.1 * i)
+        unchecked.observe(det, 0.1 * i)
+    assert unchecked.calibration.n_corners == 4 and unchecked.calibration.reproj_px > 3.0
+    assert system.calibration.n_corners == 3
+    np.testing.assert_allclose(system.calibration.T_world_cam,
+                               np.linalg.inv(Scene.from_config(config).T_cam_world), atol=1e-6)

@@ -20,7 +20,7 @@ def setup():
 
 def detection(px, visible=(True, True, True, True)):
     mask = np.array(visible)
-    return SimpleNamespace(corners=px, visible_mask=lambda: mask)
+    return SimpleNamespace(corners=px, visible_mask=lambda: mask, scores=np.where(mask, 0.9, 0.0))
 
 
 class Tracker:
