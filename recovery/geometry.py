@@ -51,6 +51,10 @@ def euler_zxy_to_matrix(yaw: float, pitch: float, roll: float) -> FloatArray:
     return rot_z(yaw) @ rot_x(pitch) @ rot_y(roll)
 
 
+#: cos(pitch) below which :func:`matrix_to_euler_zxy` treats the rotation as gimbal-locked.
+GIMBAL_LOCK_COS = math.sqrt(np.finfo(float).eps)
+
+
 def matrix_to_euler_zxy(R: ArrayLike) -> tuple[float, float, float]:
     """Invert :func:`euler_zxy_to_matrix`: (yaw, pitch, roll) in radians, pitch in [-pi/2, pi/2].
 
@@ -58,11 +62,14 @@ def matrix_to_euler_zxy(R: ArrayLike) -> tuple[float, float, float]:
     R[0,1] = -sin y cos p and R[1,1] = cos y cos p, which these atan2 forms invert for cos p > 0.
     The paper prints extraction formulas whose element indices belong to a different product order;
     applied to a Z-X-Y matrix they do not return the angles that built it, so they are not used.
-    At pitch = +-pi/2 (gimbal lock) yaw and roll are not separable: roll is set to 0.
+    At pitch = +-pi/2 (gimbal lock) yaw and roll are not separable: roll is set to 0. Near it,
+    yaw and roll come from elements of size cos p, so their rounding error grows as eps / cos p,
+    while setting roll to 0 errs by about cos p: the switch at cos p = sqrt(eps) (1.5e-8) keeps
+    the round trip within ~1e-8 either way.
     """
     m = np.asarray(R, dtype=float)
     pitch = math.atan2(m[2, 1], math.hypot(m[2, 0], m[2, 2]))
-    if math.hypot(m[0, 1], m[1, 1]) < 1e-9:
+    if math.hypot(m[0, 1], m[1, 1]) < GIMBAL_LOCK_COS:
         return math.atan2(m[1, 0], m[0, 0]), pitch, 0.0
     yaw = math.atan2(-m[0, 1], m[1, 1])
     roll = math.atan2(-m[2, 0], m[2, 2])

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from estimators.angles import wrap_angle
@@ -43,6 +43,7 @@ def test_zxy_euler_round_trips(yaw, pitch, roll):
 
 @settings(max_examples=200, deadline=None)
 @given(st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: np.linalg.norm(q) > 0.1))
+@example([0.0, 1e-09, 1.0, 1.0])     # cos(pitch) 1.4e-9: just off gimbal lock (found by hypothesis)
 def test_zxy_extraction_of_any_rotation(q):
     w, x, y, z = np.asarray(q) / np.linalg.norm(q)
     R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
