@@ -38,10 +38,8 @@ class RecoverySystem:
     """The whole per-frame pipeline, built from one :class:`~recovery.config.Config`.
 
     ``calibration`` (and its 6x6 ``calibration_cov``, None: unknown) skips CALIBRATE. Keywords
-    ``tracker``, ``controller``, ``calibration_frames``, ``calibration_gate_px``,
-    ``calibration_bias_px``, ``calibration_min_corners``, ``calibration_max_residual_px``,
-    ``max_future_s``, ``max_dropped_frames`` and ``solver_deadline_s``
-    (None: no deadline) override the config (:func:`recovery.components.system_settings`).
+    named as the fields of :class:`recovery.components.SystemSettings` (``tracker``,
+    ``calibration_min_corners``, ...; ``solver_deadline_s`` None: no deadline) override the config.
     ``detector``: None builds one on the first image; ``use_roi``: search around the track;
     ``control_period`` / ``actuation_delay`` (s): the controller's rate and delay compensation.
     """
