@@ -117,10 +117,10 @@ def test_bench_detector_json(coco_set, capsys):
 
 
 def test_eval_defaults_to_the_configured_model(coco_set, capsys):
-    """`eval` without --model runs the config's detector.model (star), as detect does."""
+    """`eval` without --model runs the config's detector.model (star-dr), as detect does."""
     from recovery.keypoints.model import SHIPPED
 
     root, _ = coco_set
     assert main(["eval", "--data", str(root / "val.json"), "--limit", "1", "--json"]) == 0
     row = _last_json(capsys)
-    assert row["model"].endswith(SHIPPED["star"])
+    assert row["model"].endswith(SHIPPED["star-dr"])
