@@ -39,29 +39,34 @@ class CalibrationError(ValueError):
 @dataclass(frozen=True)
 class Calibration:
     """``T_world_cam`` (4x4, camera into F^W), its RMS reprojection error (px), frames used and
-    corners used (3: exactly determined, so ``reproj_px`` is 0 whatever the error)."""
+    corners used (3: exactly determined, so ``reproj_px`` is 0 whatever the error), and the
+    corner (0..3 for k1..k4) that the fit check left out although it was seen (None: none)."""
 
     T_world_cam: FloatArray
     reproj_px: float
     n_frames: int
     n_corners: int = 4
+    left_out: int | None = None
 
     def save(self, path: str | Path) -> None:
         """Write as JSON (metres; the 4x4 row-major)."""
         Path(path).write_text(json.dumps({
             "T_world_cam": self.T_world_cam.tolist(), "reproj_px": self.reproj_px,
-            "n_frames": self.n_frames, "n_corners": self.n_corners}, indent=2),
+            "n_frames": self.n_frames, "n_corners": self.n_corners, "left_out": self.left_out},
+            indent=2),
             encoding="utf-8")
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        """Read a file written by :meth:`save` (one without ``n_corners``: 4); raises
-        :class:`CalibrationError` if invalid."""
+        """Read a file written by :meth:`save` (one without ``n_corners``: 4, without
+        ``left_out``: None); raises :class:`CalibrationError` if invalid."""
         try:
             data = json.loads(Path(path).read_text(encoding="utf-8"))
             T = np.asarray(data["T_world_cam"], dtype=float)
             reproj, n = float(data["reproj_px"]), int(data["n_frames"])
             n_corners = int(data.get("n_corners", 4))
+            left_out = data.get("left_out")
+            left_out = None if left_out is None else int(left_out)
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise CalibrationError(f"{path}: not a calibration file: {exc}") from exc
         if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -71,7 +76,10 @@ class Calibration:
             raise CalibrationError(f"{path}: T_world_cam's rotation is not a rotation")
         if n_corners not in (3, 4):
             raise CalibrationError(f"{path}: n_corners must be 3 or 4, got {n_corners}")
-        return cls(T, reproj, n, n_corners)
+        if left_out is not None and not (0 <= left_out <= 3 and n_corners == 3):
+            raise CalibrationError(f"{path}: left_out must be a corner 0..3 of a 3-corner "
+                                   f"calibration, got {left_out} with {n_corners} corners")
+        return cls(T, reproj, n, n_corners, left_out)
 
 
 def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
@@ -121,6 +129,7 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
     with np.errstate(invalid="ignore"):
         mean_px[seen_by] = np.nanmean(px[used][:, seen_by], axis=0)
     T_world_cam, reproj = _solve(mean_px, seen_by, scene)
+    left_out = None
     if seen_by.all() and max_residual_px > 0 and reproj > max_residual_px:
         mean_score = np.full(4, np.nan)
         if scores is not None:
@@ -133,13 +142,13 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
                         "(limit %.1f px); k%d (mean score %.2f, the lowest) left out, the other "
                         "3 give the camera", reproj, max_residual_px, worst + 1,
                         mean_score[worst])
-            seen_by[worst] = False
+            seen_by[worst], left_out = False, worst
             T_world_cam, reproj = _solve(mean_px, seen_by, scene)
         else:
             log.warning("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
                         "(limit %.1f px); kept (%s)", reproj, max_residual_px,
                         "4 corners required" if min_corners == 4 else "no corner scores")
-    return Calibration(T_world_cam, reproj, int(used.sum()), int(seen_by.sum()))
+    return Calibration(T_world_cam, reproj, int(used.sum()), int(seen_by.sum()), left_out)
 
 
 def _solve(mean_px: np.ndarray, use: np.ndarray, scene: Scene) -> tuple[FloatArray, float]:

@@ -74,6 +74,7 @@ class CalibrationStep:
         self.min_corners, self.max_residual_px = int(min_corners), float(max_residual_px)
         self._collected: list[np.ndarray] = []
         self._scores: list[np.ndarray] = []
+        self._left_out: int | None = None   # the corner the last calibration's fit check left out
         self._gate_warned = False
         self._seen = 0           # frames offered while calibrating (with or without a detection)
         self._most_found = 0     # the most found corners of any detection so far
@@ -139,14 +140,19 @@ class CalibrationStep:
         scores = np.stack(self._scores) if len(self._scores) == len(frames) else None
         if scores is not None and np.all(np.isnan(scores)):
             scores = None
-        return calibrate(frames, scene, min_corners=self.min_corners, scores=scores,
-                         max_residual_px=self.max_residual_px)
+        calibration = calibrate(frames, scene, min_corners=self.min_corners, scores=scores,
+                                max_residual_px=self.max_residual_px)
+        self._left_out = calibration.left_out
+        return calibration
 
     def covariance(self, frames: np.ndarray, calibrated_scene: Any) -> np.ndarray:
         """6x6 covariance of the calibrated camera pose (recovery.calibration_cov), for the
-        scene of the calibrated camera."""
+        scene of the calibrated camera, over the corners :meth:`calibrate` used."""
         from recovery.calibration_cov import calibration_covariance
 
+        if self._left_out is not None:
+            frames = np.array(frames, dtype=float)
+            frames[:, self._left_out] = np.nan
         return calibration_covariance(frames, calibrated_scene, bias_px=self.bias_px)
 
 
@@ -163,6 +169,8 @@ def check_covariance(cov: Any) -> np.ndarray | None:
 def log_calibration(calibration: Calibration) -> None:
     how = ("4 corners" if calibration.n_corners == 4
            else f"{calibration.n_corners} corners, exactly determined: no residual to check it")
+    if calibration.left_out is not None:
+        how += f"; k{calibration.left_out + 1} left out by the fit check"
     log.info("calibrated: camera at %s m in F^W (%.2f px over %d frames, %s)",
              np.round(calibration.T_world_cam[:3, 3], 3), calibration.reproj_px,
              calibration.n_frames, how)

@@ -128,7 +128,7 @@ def test_four_corners_that_do_not_fit_leave_the_least_sure_one_out(scene, caplog
     assert plain.n_corners == 4 and plain.reproj_px > 3.0
     with caplog.at_level("WARNING", logger="recovery.calibration"):
         cal = calibrate(frames, scene, min_corners=3, scores=scores, max_residual_px=3.0)
-    assert cal.n_corners == 3 and cal.reproj_px < 0.5
+    assert cal.n_corners == 3 and cal.left_out == 3 and cal.reproj_px < 0.5
     assert "k4 (mean score 0.56, the lowest) left out" in caplog.text
     err = np.linalg.norm(cal.T_world_cam[:3, 3] - T_world_cam_true[:3, 3])
     plain_err = np.linalg.norm(plain.T_world_cam[:3, 3] - T_world_cam_true[:3, 3])
@@ -157,3 +157,15 @@ def test_residual_check_arguments_are_checked(scene):
         calibrate(frames, scene, max_residual_px=-1.0)
     with pytest.raises(CalibrationError, match="scores must have shape"):
         calibrate(frames, scene, scores=scores[:, :3], max_residual_px=3.0)
+
+
+def test_a_left_out_corner_is_saved_and_loaded(tmp_path, scene):
+    _, frames, scores = _biased_k4(scene)
+    cal = calibrate(frames, scene, min_corners=3, scores=scores, max_residual_px=3.0)
+    cal.save(tmp_path / "cal.json")
+    assert Calibration.load(tmp_path / "cal.json").left_out == 3
+    data = json.loads((tmp_path / "cal.json").read_text())
+    data["left_out"] = 7
+    (tmp_path / "bad.json").write_text(json.dumps(data))
+    with pytest.raises(CalibrationError, match="left_out must be a corner 0..3"):
+        Calibration.load(tmp_path / "bad.json")

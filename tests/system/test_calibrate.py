@@ -114,6 +114,8 @@ def test_calibrate_leaves_out_a_biased_corner_the_network_was_least_sure_of():
         system.observe(det, 0.1 * i)
         unchecked.observe(det, 0.1 * i)
     assert unchecked.calibration.n_corners == 4 and unchecked.calibration.reproj_px > 3.0
-    assert system.calibration.n_corners == 3
+    assert system.calibration.n_corners == 3 and system.calibration.left_out == 3
     np.testing.assert_allclose(system.calibration.T_world_cam,
                                np.linalg.inv(Scene.from_config(config).T_cam_world), atol=1e-6)
+    # its covariance is that of the 3 corners used: larger than the 4-corner one
+    assert np.trace(system.calibration_cov) > np.trace(unchecked.calibration_cov)
