@@ -1,14 +1,15 @@
 """Probe: how well do CALIBRATE's corners fit the UGV's rectangle in each run of the rendered
 sweep? Not library code::
 
-    python tools/probes/calibration_fit.py [CONFIG] [--runs FIRST LAST]
+    python tools/probes/calibration_fit.py [CONFIG] [--runs FIRST LAST] [--seed S]
 
-For each run of ``sweep --perception rendered --n 40`` (its camera with the mount error, scene
-and lighting, :func:`hil.sweep.sample_params`) it renders the docked UGV 10 times, detects it as
-CALIBRATE does (the region around the configured mount's docked corners, the 40 px gate, >= 3
-found corners), and prints one JSON line: the corners' mean heatmap scores, the calibration with
-``calibration_max_residual_px`` off (corners used, RMS residual px, camera position error cm
-against the true camera) and the corner the check would leave out with its error.
+For each run of ``sweep --perception rendered --n 40 --seed S`` (its camera with the mount
+error, scene and lighting, :func:`hil.sweep.sample_params`) it renders the docked UGV 10 times,
+detects it as CALIBRATE does (the region around the configured mount's docked corners, the 40 px
+gate, >= 3 found corners), and prints one JSON line: the corners' mean heatmap scores, the
+calibration with ``calibration_max_residual_px`` off (corners used, RMS residual px, camera
+position error cm against the true camera) and the corner the check would leave out with its
+error.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ def position_error_cm(T_world_cam: np.ndarray, truth: np.ndarray) -> float:
     return round(100.0 * float(np.linalg.norm(T_world_cam[:3, 3] - truth[:3, 3])), 1)
 
 
-def probe_run(index: int, config, detector) -> dict:
-    params = sample_params(SweepSpec(n=40, perception="rendered"), index)
+def probe_run(index: int, config, detector, sweep_seed: int = 0) -> dict:
+    params = sample_params(SweepSpec(n=40, seed=sweep_seed, perception="rendered"), index)
     rng = np.random.default_rng([params.seed, 0x5CE])       # as hil.scenario draws the mount
     mount = Scene.from_config(config)
     T_true = jitter_camera(invert_transform(mount.T_cam_world), rng, 1.0, 0.5, 0.5, 0.02)
@@ -84,12 +85,13 @@ def main() -> None:
     parser.add_argument("config", nargs="?", help="configuration TOML (default: shipped)")
     parser.add_argument("--runs", nargs=2, type=int, default=(0, 40), metavar=("FIRST", "LAST"),
                         help="sweep run indices FIRST..LAST-1 (default 0 40)")
+    parser.add_argument("--seed", type=int, default=0, help="sweep seed (default 0)")
     args = parser.parse_args()
     logging.disable(logging.WARNING)
     config = load_config(args.config)
     detector = make_detector(config)
     for index in range(*args.runs):
-        print(json.dumps(probe_run(index, config, detector)), flush=True)
+        print(json.dumps(probe_run(index, config, detector, args.seed)), flush=True)
 
 
 if __name__ == "__main__":
