@@ -37,9 +37,8 @@ __all__ = ["RecoverySystem", "StepResult"]
 class RecoverySystem:
     """The whole per-frame pipeline, built from one :class:`~recovery.config.Config`.
 
-    ``calibration`` (and its 6x6 ``calibration_cov``, None: unknown) skips CALIBRATE. Keywords
-    named as the fields of :class:`recovery.components.SystemSettings` (``tracker``,
-    ``calibration_min_corners``, ...; ``solver_deadline_s`` None: no deadline) override the config.
+    ``calibration`` (and its 6x6 ``calibration_cov``, None: unknown) skips CALIBRATE; keywords
+    named as :class:`~recovery.components.SystemSettings` fields override the config.
     ``detector``: None builds one on the first image; ``use_roi``: search around the track;
     ``control_period`` / ``actuation_delay`` (s): the controller's rate and delay compensation.
     """
@@ -138,7 +137,8 @@ class RecoverySystem:
                 detection, t, image_size, future_ref, self.scene, self.tracker)
             if frames is not None:  # CALIBRATE is complete
                 self.set_calibration(self.calibration_step.calibrate(frames, self.scene))
-                self.calibration_cov = self.calibration_step.covariance(frames, self.scene)
+                self.calibration_cov = self.calibration_step.covariance(
+                    frames, self.scene, self.calibration.left_out)
         return measurement, latency
 
     def observe_tracks(self, t: float, v_left: float, v_right: float) -> None:

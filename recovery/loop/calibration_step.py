@@ -74,7 +74,6 @@ class CalibrationStep:
         self.min_corners, self.max_residual_px = int(min_corners), float(max_residual_px)
         self._collected: list[np.ndarray] = []
         self._scores: list[np.ndarray] = []
-        self._left_out: int | None = None   # the corner the last calibration's fit check left out
         self._gate_warned = False
         self._seen = 0           # frames offered while calibrating (with or without a detection)
         self._most_found = 0     # the most found corners of any detection so far
@@ -140,19 +139,19 @@ class CalibrationStep:
         scores = np.stack(self._scores) if len(self._scores) == len(frames) else None
         if scores is not None and np.all(np.isnan(scores)):
             scores = None
-        calibration = calibrate(frames, scene, min_corners=self.min_corners, scores=scores,
-                                max_residual_px=self.max_residual_px)
-        self._left_out = calibration.left_out
-        return calibration
+        return calibrate(frames, scene, min_corners=self.min_corners, scores=scores,
+                         max_residual_px=self.max_residual_px)
 
-    def covariance(self, frames: np.ndarray, calibrated_scene: Any) -> np.ndarray:
+    def covariance(self, frames: np.ndarray, calibrated_scene: Any,
+                   left_out: int | None = None) -> np.ndarray:
         """6x6 covariance of the calibrated camera pose (recovery.calibration_cov), for the
-        scene of the calibrated camera, over the corners :meth:`calibrate` used."""
+        scene of the calibrated camera, without the corner the calibration ``left_out``
+        (:attr:`recovery.calibration.Calibration.left_out`)."""
         from recovery.calibration_cov import calibration_covariance
 
-        if self._left_out is not None:
+        if left_out is not None:
             frames = np.array(frames, dtype=float)
-            frames[:, self._left_out] = np.nan
+            frames[:, left_out] = np.nan
         return calibration_covariance(frames, calibrated_scene, bias_px=self.bias_px)
 
 
