@@ -12,13 +12,16 @@ UGV's rectangle (RMS reprojection error above ``[supervisor] calibration_max_res
 corner biased, e.g. the network's peak slid along an edge) cannot say which corner is wrong by
 geometry alone (4 corners leave 2 redundant coordinates); with 3 corners allowed, the corner the
 network was least sure of (lowest mean heatmap score) is left out and the other 3 give the pose.
-The result is saved as JSON and reloadable.
+A calibration that puts the camera far from the configured mount (``[supervisor]
+calibration_max_mount_shift_m`` / ``calibration_max_mount_turn_deg``) is refused
+(:func:`check_against_mount`). The result is saved as JSON and reloadable.
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import math
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -83,7 +86,8 @@ class Calibration:
 
 
 def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
-              scores: ArrayLike | None = None, max_residual_px: float = 0.0) -> Calibration:
+              scores: ArrayLike | None = None, max_residual_px: float = 0.0,
+              warn: bool = True) -> Calibration:
     """Calibrate from frames of the UGV on the frame.
 
     Each corner's pixel is its mean over the frames that saw it (the scene is static); a corner
@@ -104,6 +108,8 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
         max_residual_px: with all 4 corners seen, an RMS reprojection error above this (px)
             leaves out the corner of the lowest mean score when ``min_corners`` is 3 and
             ``scores`` are given, else only warns; 0: no check.
+        warn: log the fit check's action as a warning (False: at debug level, e.g. for a
+            retry of a calibration already refused and reported).
 
     Raises:
         CalibrationError: fewer than ``min_corners`` corners seen in any frame, or PnP fails.
@@ -129,6 +135,7 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
     with np.errstate(invalid="ignore"):
         mean_px[seen_by] = np.nanmean(px[used][:, seen_by], axis=0)
     T_world_cam, reproj = _solve(mean_px, seen_by, scene)
+    report = log.warning if warn else log.debug
     left_out = None
     if seen_by.all() and max_residual_px > 0 and reproj > max_residual_px:
         mean_score = np.full(4, np.nan)
@@ -138,16 +145,15 @@ def calibrate(corner_pixels: ArrayLike, scene: Scene, min_corners: int = 4,
                 mean_score = np.nanmean(np.where(seen, scores, np.nan)[used], axis=0)
         if min_corners == 3 and np.all(np.isfinite(mean_score)):
             worst = int(np.argmin(mean_score))
-            log.warning("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
-                        "(limit %.1f px); k%d (mean score %.2f, the lowest) left out, the other "
-                        "3 give the camera", reproj, max_residual_px, worst + 1,
-                        mean_score[worst])
+            report("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
+                   "(limit %.1f px); k%d (mean score %.2f, the lowest) left out, the other 3 "
+                   "give the camera", reproj, max_residual_px, worst + 1, mean_score[worst])
             seen_by[worst], left_out = False, worst
             T_world_cam, reproj = _solve(mean_px, seen_by, scene)
         else:
-            log.warning("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
-                        "(limit %.1f px); kept (%s)", reproj, max_residual_px,
-                        "4 corners required" if min_corners == 4 else "no corner scores")
+            report("calibration: the 4 corners fit the UGV's rectangle to %.1f px only "
+                   "(limit %.1f px); kept (%s)", reproj, max_residual_px,
+                   "4 corners required" if min_corners == 4 else "no corner scores")
     return Calibration(T_world_cam, reproj, int(used.sum()), int(seen_by.sum()), left_out)
 
 
@@ -165,7 +171,42 @@ def _solve(mean_px: np.ndarray, use: np.ndarray, scene: Scene) -> tuple[FloatArr
         raise CalibrationError("calibration PnP found no pose in front of the camera")
     T_cam_ugv0 = result.T_cam_ugv
     T_world_cam = world_from_initial_pose(T_cam_ugv0[:3, :3], T_cam_ugv0[:3, 3])
-    calibrated = Scene(scene.corners_ugv, scene.camera, invert_transform(T_world_cam), scene.ugv,
-                       scene.frame)
-    proj, _ = calibrated.project_corners(np.eye(4))
+    proj, _ = scene.with_camera(T_world_cam).project_corners(np.eye(4))
     return T_world_cam, float(np.sqrt(np.mean(np.sum((proj[use] - mean_px[use]) ** 2, axis=1))))
+
+
+def mount_offset(T_world_cam: ArrayLike, T_world_mount: ArrayLike) -> tuple[float, float]:
+    """How far a camera pose lies from another (both 4x4, camera into F^W): the distance between
+    the optical centres (m) and the angle of the rotation from one attitude to the other
+    (degrees)."""
+    a, b = np.asarray(T_world_cam, dtype=float), np.asarray(T_world_mount, dtype=float)
+    shift = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
+    cos_turn = (float(np.trace(a[:3, :3].T @ b[:3, :3])) - 1.0) / 2.0
+    return shift, math.degrees(math.acos(min(1.0, max(-1.0, cos_turn))))
+
+
+def check_against_mount(calibration: Calibration, scene: Scene, max_shift_m: float,
+                        max_turn_deg: float) -> None:
+    """Refuse a calibration that puts the camera farther than ``max_shift_m`` (m) or turned more
+    than ``max_turn_deg`` (degrees) from the configured mount (``scene.T_cam_world``); a limit
+    of 0 is not checked.
+
+    The mount is measured to a few centimetres and degrees, so a calibration far from it means
+    doubtful detections of the docked UGV (e.g. two corners the network found badly: the 40 px
+    gate bounds the corners' pixels, not the depth along the optical axis) or a camera that
+    moved since the mount was measured; either way the vehicle must not drive on it.
+
+    Raises:
+        CalibrationError: naming the offset, the limits and what to check.
+    """
+    for name, limit in (("max_shift_m", max_shift_m), ("max_turn_deg", max_turn_deg)):
+        if not (math.isfinite(limit) and limit >= 0):
+            raise CalibrationError(f"{name} must be finite and >= 0, got {limit!r}")
+    shift, turn = mount_offset(calibration.T_world_cam, invert_transform(scene.T_cam_world))
+    if (max_shift_m and shift > max_shift_m) or (max_turn_deg and turn > max_turn_deg):
+        raise CalibrationError(
+            f"calibration refused: it puts the camera {shift:.2f} m and {turn:.1f} deg from the "
+            f"configured [mount] (limits {max_shift_m:g} m, {max_turn_deg:g} deg; "
+            f"{calibration.n_corners} corners, fit {calibration.reproj_px:.1f} px). The "
+            f"detections of the docked UGV are doubtful, or the camera moved: if it did, "
+            f"measure the mount again and update [mount]")

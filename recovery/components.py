@@ -134,7 +134,8 @@ class SystemSettings:
 
     tracker: "ekf" | "smoother"; controller: "mpc" | "baseline"; calibration_frames (count),
     calibration_gate_px (px), calibration_bias_px (px), calibration_min_corners (3 or 4),
-    calibration_max_residual_px (px, 0: no check);
+    calibration_max_residual_px (px, 0: no check), calibration_max_mount_shift_m (m) and
+    calibration_max_mount_turn_deg (degrees; 0: no check);
     max_future_s (s), max_dropped_frames
     (count); solver_deadline_s (s, None: no deadline).
     """
@@ -146,6 +147,8 @@ class SystemSettings:
     calibration_bias_px: float
     calibration_min_corners: int
     calibration_max_residual_px: float
+    calibration_max_mount_shift_m: float
+    calibration_max_mount_turn_deg: float
     max_future_s: float
     max_dropped_frames: int
     solver_deadline_s: float | None
@@ -164,6 +167,8 @@ def system_settings(config: Config, *, solver_deadline_s: Any = FROM_CONFIG,
                   calibration_bias_px=config.noise.calibration_bias_px,
                   calibration_min_corners=s.calibration_min_corners,
                   calibration_max_residual_px=s.calibration_max_residual_px,
+                  calibration_max_mount_shift_m=s.calibration_max_mount_shift_m,
+                  calibration_max_mount_turn_deg=s.calibration_max_mount_turn_deg,
                   max_future_s=config.tracker.max_future_s,
                   max_dropped_frames=s.max_dropped_frames)
     unknown = set(overrides) - set(values)
@@ -190,5 +195,7 @@ def make_intake(config: Config, settings: SystemSettings) -> Any:
                        CalibrationStep(settings.calibration_frames, settings.calibration_gate_px,
                                        settings.calibration_bias_px,
                                        settings.calibration_min_corners,
-                                       settings.calibration_max_residual_px),
+                                       settings.calibration_max_residual_px,
+                                       settings.calibration_max_mount_shift_m,
+                                       settings.calibration_max_mount_turn_deg),
                        config.noise.corner_sigma_px)

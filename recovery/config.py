@@ -7,7 +7,8 @@ that have a default in their dataclass (``camera.model``, ``detector.providers``
 ``tracker.max_future_s``, ``guidance.controller``, ``guidance.solver_deadline_s``,
 ``supervisor.max_dropped_frames``, ``supervisor.calibration_frames``,
 ``supervisor.calibration_gate_px``, ``supervisor.calibration_min_corners``,
-``supervisor.calibration_max_residual_px``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so
+``supervisor.calibration_max_residual_px``, ``supervisor.calibration_max_mount_shift_m``,
+``supervisor.calibration_max_mount_turn_deg``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so
 older files keep loading. An unknown key, a missing key, a value of the wrong type or a
 physically impossible value raises :class:`ConfigError` with the dotted key in the message
 (``camera.fx: must be > 0, got -1``).
@@ -196,6 +197,11 @@ class SupervisorConfig:
     #: error (px); above it, with calibration_min_corners = 3, the corner with the lowest mean
     #: heatmap score is left out and the other 3 give the calibration; 0 = no check; optional
     calibration_max_residual_px: float = 3.0
+    #: CALIBRATE: a calibration that puts the camera farther than this (m) from the configured
+    #: [mount], or turned more than calibration_max_mount_turn_deg (degrees), is refused and
+    #: CALIBRATE starts over (doubtful detections, or the camera moved); 0 = no check; optional
+    calibration_max_mount_shift_m: float = 0.3
+    calibration_max_mount_turn_deg: float = 8.0
 
 
 @dataclass(frozen=True)
@@ -421,6 +427,8 @@ def _check_physics(c: Config) -> None:
 MAX_SOLVER_DEADLINE_S = 1.0
 MAX_CALIBRATION_FRAMES = 1000
 MAX_CALIBRATION_GATE_PX = 200.0
+MAX_MOUNT_SHIFT_M = 5.0
+MAX_MOUNT_TURN_DEG = 90.0
 
 
 def _check_time_discipline(c: Config) -> None:
@@ -445,6 +453,16 @@ def _check_time_discipline(c: Config) -> None:
              "supervisor.calibration_max_residual_px",
              f"must lie in [0, {MAX_CALIBRATION_GATE_PX:g}] px (0: no check)",
              s.calibration_max_residual_px)
+    _require(math.isfinite(s.calibration_max_mount_shift_m)
+             and 0 <= s.calibration_max_mount_shift_m <= MAX_MOUNT_SHIFT_M,
+             "supervisor.calibration_max_mount_shift_m",
+             f"must lie in [0, {MAX_MOUNT_SHIFT_M:g}] m (0: no check)",
+             s.calibration_max_mount_shift_m)
+    _require(math.isfinite(s.calibration_max_mount_turn_deg)
+             and 0 <= s.calibration_max_mount_turn_deg <= MAX_MOUNT_TURN_DEG,
+             "supervisor.calibration_max_mount_turn_deg",
+             f"must lie in [0, {MAX_MOUNT_TURN_DEG:g}] deg (0: no check)",
+             s.calibration_max_mount_turn_deg)
     bias = c.noise.calibration_bias_px
     _require(math.isfinite(bias) and 0 <= bias <= 20.0, "noise.calibration_bias_px",
              "must lie in [0, 20] px", bias)

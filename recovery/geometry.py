@@ -12,7 +12,7 @@ frame a (``p_a = T_a_b @ p_b``). Lengths in metres, angles in radians, image poi
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -200,6 +200,11 @@ class Scene:
             T_world_cam, dtype=float)
         return cls(corners_ugv=ugv_corners(config.ugv), camera=camera_model(config.camera),
                    T_cam_world=invert_transform(Twc), ugv=config.ugv, frame=config.frame)
+
+    def with_camera(self, T_world_cam: ArrayLike) -> Scene:
+        """The same setup with the camera at ``T_world_cam`` (4x4, camera into F^W; e.g. a
+        calibration's)."""
+        return replace(self, T_cam_world=invert_transform(np.asarray(T_world_cam, dtype=float)))
 
     def ugv_pose(self, x: float, y: float, yaw: float) -> FloatArray:
         """``T_world_ugv`` on the ground or the frame at (x, y) m, heading ``yaw`` rad."""

@@ -135,10 +135,10 @@ class RecoverySystem:
         with self._lock:
             measurement, latency, frames = self.intake.observe(
                 detection, t, image_size, future_ref, self.scene, self.tracker)
-            if frames is not None:  # CALIBRATE is complete
-                self.set_calibration(self.calibration_step.calibrate(frames, self.scene))
-                self.calibration_cov = self.calibration_step.covariance(
-                    frames, self.scene, self.calibration.left_out)
+            if frames is not None:  # CALIBRATE has its frames
+                done = self.calibration_step.finish(frames, self.scene)
+                if done is not None:  # else refused, and CALIBRATE starts over
+                    self.set_calibration(*done)
         return measurement, latency
 
     def observe_tracks(self, t: float, v_left: float, v_right: float) -> None:

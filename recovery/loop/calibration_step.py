@@ -10,8 +10,12 @@ not measurements and never count. While it is not complete, every
 :data:`REPORT_EVERY_FRAMES` frames a warning says how it stands (usable detections so far, the
 most corners any detection found, and, for the frames of :meth:`CalibrationStep.note_image`,
 their median brightness, with a hint when it says the camera is under- or over-exposed), so a
-camera that never calibrates is not a silent wait. Pixels are those of the camera's working
-size (``camera.width`` x ``camera.height``).
+camera that never calibrates is not a silent wait. A calibration that cannot be made (PnP finds
+no pose) or that puts the camera beyond the mount tolerance
+(:func:`recovery.calibration.check_against_mount`) is refused: its frames are discarded and
+CALIBRATE starts over (the vehicle waits), with a warning the first time and the count and the
+last reason in every report after. Pixels are those of the camera's working size
+(``camera.width`` x ``camera.height``).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from recovery.calibration import Calibration, calibrate
+from recovery.calibration import Calibration, CalibrationError, calibrate, check_against_mount
 
 log = logging.getLogger(__name__)
 
@@ -55,10 +59,14 @@ class CalibrationStep:
         max_residual_px: 4 averaged corners fitting the UGV's rectangle worse than this (px)
             leave the least sure corner out when 3 may count (``[supervisor]
             calibration_max_residual_px``, :func:`recovery.calibration.calibrate`; 0: no check).
+        max_mount_shift_m, max_mount_turn_deg: a calibration whose camera lies farther (m) or
+            turned more (degrees) from the configured mount is refused (``[supervisor]
+            calibration_max_mount_shift_m`` / ``calibration_max_mount_turn_deg``; 0: no check).
     """
 
     def __init__(self, frames: int, gate_px: float, bias_px: float,
-                 min_corners: int = 4, max_residual_px: float = 0.0) -> None:
+                 min_corners: int = 4, max_residual_px: float = 0.0,
+                 max_mount_shift_m: float = 0.0, max_mount_turn_deg: float = 0.0) -> None:
         if int(frames) < 1:
             raise ValueError(f"calibration_frames must be >= 1, got {frames}")
         if min_corners not in (3, 4):
@@ -70,8 +78,16 @@ class CalibrationStep:
         if not (math.isfinite(max_residual_px) and max_residual_px >= 0):
             raise ValueError(f"calibration_max_residual_px must be finite and >= 0, got "
                              f"{max_residual_px}")
+        for name, limit in (("calibration_max_mount_shift_m", max_mount_shift_m),
+                            ("calibration_max_mount_turn_deg", max_mount_turn_deg)):
+            if not (math.isfinite(limit) and limit >= 0):
+                raise ValueError(f"{name} must be finite and >= 0, got {limit}")
         self.frames, self.gate_px, self.bias_px = int(frames), float(gate_px), float(bias_px)
         self.min_corners, self.max_residual_px = int(min_corners), float(max_residual_px)
+        self.max_mount_shift_m = float(max_mount_shift_m)
+        self.max_mount_turn_deg = float(max_mount_turn_deg)
+        self.refused = 0         # calibrations refused so far (each started CALIBRATE over)
+        self._last_refusal = ""
         self._collected: list[np.ndarray] = []
         self._scores: list[np.ndarray] = []
         self._gate_warned = False
@@ -118,9 +134,11 @@ class CalibrationStep:
                  else "no UGV detected at all")
         log.warning("CALIBRATE: %d frames, %d of %d usable detections (each needs >= %d found "
                     "corners within %.0f px of where the configured [mount] puts the docked "
-                    "UGV); %s%s. Check that the UGV stands on the frame in view, the lighting "
-                    "and the mount.", self._seen, len(self._collected), self.frames,
-                    self.min_corners, self.gate_px, found, self._exposure_note())
+                    "UGV); %s%s%s. Check that the UGV stands on the frame in view, the "
+                    "lighting and the mount.", self._seen, len(self._collected), self.frames,
+                    self.min_corners, self.gate_px, found, self._exposure_note(),
+                    f"; {self.refused} calibration(s) refused, the last: {self._last_refusal}"
+                    if self.refused else "")
 
     def _exposure_note(self) -> str:
         if not self._brightness:
@@ -135,12 +153,35 @@ class CalibrationStep:
     def calibrate(self, frames: np.ndarray, scene: Any) -> Calibration:
         """The camera-to-world calibration from the collected frames (recovery.calibration),
         with the corner scores of the frames :meth:`offer` collected when ``frames`` are
-        those."""
+        those; once a calibration was refused, the fit check's action is logged at debug level
+        (each retry of a static scene would repeat it)."""
         scores = np.stack(self._scores) if len(self._scores) == len(frames) else None
         if scores is not None and np.all(np.isnan(scores)):
             scores = None
         return calibrate(frames, scene, min_corners=self.min_corners, scores=scores,
-                         max_residual_px=self.max_residual_px)
+                         max_residual_px=self.max_residual_px, warn=not self.refused)
+
+    def finish(self, frames: np.ndarray, scene: Any) -> tuple[Calibration, np.ndarray] | None:
+        """The calibration and its 6x6 covariance from the ``frames`` :meth:`offer` returned,
+        ``scene`` being that of the configured mount; None when it is refused (no pose, or
+        beyond the mount tolerance): the frames are discarded and collecting starts over."""
+        try:
+            calibration = self.calibrate(frames, scene)
+            check_against_mount(calibration, scene, self.max_mount_shift_m,
+                                self.max_mount_turn_deg)
+        except CalibrationError as exc:
+            self._refuse(str(exc))
+            return None
+        calibrated = scene.with_camera(calibration.T_world_cam)
+        return calibration, self.covariance(frames, calibrated, calibration.left_out)
+
+    def _refuse(self, reason: str) -> None:
+        self.refused += 1
+        self._last_refusal = reason
+        self._collected.clear()
+        self._scores.clear()
+        if self.refused == 1:
+            log.warning("CALIBRATE: %s; collecting new frames (the vehicle waits)", reason)
 
     def covariance(self, frames: np.ndarray, calibrated_scene: Any,
                    left_out: int | None = None) -> np.ndarray:

@@ -5,7 +5,13 @@ import json
 import numpy as np
 import pytest
 
-from recovery.calibration import Calibration, CalibrationError, calibrate
+from recovery.calibration import (
+    Calibration,
+    CalibrationError,
+    calibrate,
+    check_against_mount,
+    mount_offset,
+)
 from recovery.config import load_config
 from recovery.geometry import Scene, euler_zxy_to_matrix, invert_transform, make_transform
 
@@ -169,3 +175,45 @@ def test_a_left_out_corner_is_saved_and_loaded(tmp_path, scene):
     (tmp_path / "bad.json").write_text(json.dumps(data))
     with pytest.raises(CalibrationError, match="left_out must be a corner 0..3"):
         Calibration.load(tmp_path / "bad.json")
+
+
+def test_mount_offset_is_the_centres_distance_and_the_turn_angle():
+    a = make_transform(euler_zxy_to_matrix(0.3, -0.2, 0.1), (1.0, -2.0, 1.4))
+    turned = a @ make_transform(euler_zxy_to_matrix(np.radians(4.0), 0.0, 0.0), (0.0, 0.0, 0.0))
+    shifted = make_transform(a[:3, :3], a[:3, 3] + (0.3, 0.0, -0.4))
+    np.testing.assert_allclose(mount_offset(a, a), (0.0, 0.0), atol=1e-6)
+    np.testing.assert_allclose(mount_offset(turned, a), (0.0, 4.0), atol=1e-6)
+    np.testing.assert_allclose(mount_offset(a, shifted), (0.5, 0.0), atol=1e-6)
+
+
+def _calibration_at(scene, shift_along_axis_m: float) -> Calibration:
+    """The calibration of exact corners seen from the mount moved along its optical axis."""
+    T_mount = invert_transform(scene.T_cam_world)
+    moved = scene.with_camera(T_mount @ make_transform(np.eye(3), (0.0, 0.0, shift_along_axis_m)))
+    px, _ = moved.project_corners(np.eye(4))
+    return calibrate(np.repeat(px[None], 3, axis=0), scene)
+
+
+def test_a_calibration_far_from_the_mount_is_refused_naming_the_offset(scene):
+    near, far = _calibration_at(scene, 0.1), _calibration_at(scene, -0.4)
+    check_against_mount(near, scene, max_shift_m=0.25, max_turn_deg=5.0)   # within: no error
+    with pytest.raises(CalibrationError, match=r"0\.40 m and 0\.0 deg from the configured "
+                                               r"\[mount\] \(limits 0\.25 m, 5 deg"):
+        check_against_mount(far, scene, max_shift_m=0.25, max_turn_deg=5.0)
+    check_against_mount(far, scene, max_shift_m=0.0, max_turn_deg=5.0)     # 0: not checked
+    turned = Calibration(invert_transform(scene.T_cam_world) @ make_transform(
+        euler_zxy_to_matrix(0.0, np.radians(6.0), 0.0), (0.0, 0.0, 0.0)), 0.5, 10)
+    with pytest.raises(CalibrationError, match=r"6\.0 deg"):
+        check_against_mount(turned, scene, max_shift_m=0.25, max_turn_deg=5.0)
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(CalibrationError, match="max_shift_m must be finite"):
+            check_against_mount(near, scene, max_shift_m=bad, max_turn_deg=5.0)
+
+
+def test_the_fit_checks_warning_can_be_kept_to_debug_level(scene, caplog):
+    _, frames, scores = _biased_k4(scene)
+    with caplog.at_level("DEBUG", logger="recovery.calibration"):
+        cal = calibrate(frames, scene, min_corners=3, scores=scores, max_residual_px=3.0,
+                        warn=False)
+    assert cal.left_out == 3
+    assert [r.levelname for r in caplog.records if "left out" in r.getMessage()] == ["DEBUG"]

@@ -1,6 +1,7 @@
 """The system's knobs in the configuration: [guidance] controller and solver_deadline_s,
-[supervisor] calibration_frames, calibration_gate_px, calibration_min_corners and
-calibration_max_residual_px (defaults, bounds, older files)."""
+[supervisor] calibration_frames, calibration_gate_px, calibration_min_corners,
+calibration_max_residual_px and the mount tolerance calibration_max_mount_shift_m /
+calibration_max_mount_turn_deg (defaults, bounds, older files)."""
 
 import tomllib
 
@@ -19,6 +20,8 @@ def test_shipped_values():
     assert c.supervisor.calibration_frames == 10 and c.supervisor.calibration_gate_px == 40.0
     assert c.supervisor.calibration_min_corners == 3
     assert c.supervisor.calibration_max_residual_px == 3.0
+    assert c.supervisor.calibration_max_mount_shift_m == 0.3
+    assert c.supervisor.calibration_max_mount_turn_deg == 8.0
 
 
 def test_older_files_without_the_keys_load_with_the_shipped_values():
@@ -27,7 +30,9 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
                          ("supervisor", "calibration_frames"),
                          ("supervisor", "calibration_gate_px"),
                          ("supervisor", "calibration_min_corners"),
-                         ("supervisor", "calibration_max_residual_px")):
+                         ("supervisor", "calibration_max_residual_px"),
+                         ("supervisor", "calibration_max_mount_shift_m"),
+                         ("supervisor", "calibration_max_mount_turn_deg")):
         del data[section][key]
     assert config_from_dict(data) == load_config()
 
@@ -46,6 +51,10 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
     ("supervisor", "calibration_min_corners", 5, "must be 3 or 4"),
     ("supervisor", "calibration_max_residual_px", -1.0, r"must lie in \[0, 200\] px"),
     ("supervisor", "calibration_max_residual_px", float("nan"), "must be finite"),
+    ("supervisor", "calibration_max_mount_shift_m", -0.1, r"must lie in \[0, 5\] m"),
+    ("supervisor", "calibration_max_mount_shift_m", float("nan"), "must be finite"),
+    ("supervisor", "calibration_max_mount_turn_deg", 91.0, r"must lie in \[0, 90\] deg"),
+    ("supervisor", "calibration_max_mount_turn_deg", float("inf"), "must be finite"),
 ])
 def test_bad_values_are_refused_by_name(section, key, value, message):
     data = defaults()
@@ -61,6 +70,10 @@ def test_bad_values_are_refused_by_name(section, key, value, message):
     ("supervisor", "calibration_min_corners", 4),
     ("supervisor", "calibration_max_residual_px", 0.0),
     ("supervisor", "calibration_max_residual_px", 200.0),
+    ("supervisor", "calibration_max_mount_shift_m", 0.0),
+    ("supervisor", "calibration_max_mount_shift_m", 5.0),
+    ("supervisor", "calibration_max_mount_turn_deg", 0.0),
+    ("supervisor", "calibration_max_mount_turn_deg", 90.0),
 ])
 def test_the_bounds_themselves_load(section, key, value):
     data = defaults()

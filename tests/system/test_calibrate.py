@@ -119,3 +119,79 @@ def test_calibrate_leaves_out_a_biased_corner_the_network_was_least_sure_of():
                                np.linalg.inv(Scene.from_config(config).T_cam_world), atol=1e-6)
     # its covariance is that of the 3 corners used: larger than the 4-corner one
     assert np.trace(system.calibration_cov) > np.trace(unchecked.calibration_cov)
+
+
+def _seen_from(scene: Scene, T_world_cam: np.ndarray) -> UgvDetection:
+    """Exact corners of the docked UGV seen from a camera at ``T_world_cam``."""
+    return _detection(scene.with_camera(T_world_cam).project_corners(np.eye(4))[0])
+
+
+def test_a_calibration_far_from_the_mount_is_refused_and_calibrate_starts_over(caplog):
+    """A camera 0.4 m behind its configured mount along the optical axis (its corners stay
+    within the 40 px gate): the calibration is refused with a warning naming the offset, the
+    vehicle stays in CALIBRATE, the frames are collected anew; with the check off it calibrates
+    there."""
+    from recovery.geometry import invert_transform, make_transform
+
+    config = load_config()
+    scene = Scene.from_config(config)
+    moved = invert_transform(scene.T_cam_world) @ make_transform(np.eye(3), (0.0, 0.0, -0.4))
+    det = _seen_from(scene, moved)
+    system = RecoverySystem(config, calibration_frames=3)
+    unchecked = RecoverySystem(config, calibration_frames=3, calibration_max_mount_shift_m=0.0)
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        for i in range(7):
+            assert system.observe(det, 0.1 * i)[0] == "calibrating"
+            unchecked.observe(det, 0.1 * i)
+    assert system.calibration is None and system.calibration_step.refused == 2
+    refused = [r.getMessage() for r in caplog.records if "calibration refused" in r.getMessage()]
+    assert len(refused) == 1 and "0.40 m" in refused[0]          # warned once, naming it
+    from recovery.loop.calibration_step import REPORT_EVERY_FRAMES
+
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        for i in range(2 * REPORT_EVERY_FRAMES):     # 1 in 3 completes a (refused) set
+            system.observe(det, 0.7 + 0.001 * i)
+    assert "calibration(s) refused, the last: calibration refused" in caplog.text
+    state, command, _, _ = system.control(1.0)
+    assert state is State.CALIBRATE and command.status == "stop"
+    np.testing.assert_allclose(unchecked.calibration.T_world_cam, moved, atol=1e-6)
+    # a camera where the mount says calibrates with the check on
+    for i in range(3):
+        system.observe(_seen_from(scene, invert_transform(scene.T_cam_world)), 1.1 + 0.1 * i)
+    assert system.calibration is not None
+
+
+def test_a_calibration_without_a_pose_is_refused_not_raised(caplog):
+    """Corners that give PnP no pose (all four on one pixel) are refused like a far camera:
+    a warning, the frames discarded, never an exception out of the frame loop."""
+    from recovery.loop.calibration_step import CalibrationStep
+
+    scene = Scene.from_config(load_config())
+    step = CalibrationStep(2, 40.0, 0.5, min_corners=3, max_mount_shift_m=0.25)
+    frames = np.full((2, 4, 2), 300.0)
+    with caplog.at_level(logging.WARNING, logger="recovery.loop.calibration_step"):
+        assert step.finish(frames, scene) is None
+    assert step.refused == 1 and "calibration PnP" in caplog.text
+
+
+def test_the_sweeps_calibration_from_two_weak_corners_is_refused():
+    """``sweep --perception rendered --n 40 --seed 1``, run 3, with the shipped network: k1 and
+    k4 on the docked UGV are weak (mean scores 0.36, 0.58), and the calibration they give puts
+    the camera 0.45 m and 12 deg from its mount (truth: 2 cm and 1 deg). It is refused; the
+    vehicle does not drive on it."""
+    from hil.render import SimulatedCamera, jitter_camera
+    from hil.sweep import SweepSpec, sample_params
+    from recovery.geometry import invert_transform
+
+    config = load_config()
+    params = sample_params(SweepSpec(n=40, seed=1, perception="rendered"), 3)
+    rng = np.random.default_rng([params.seed, 0x5CE])          # as hil.scenario draws the mount
+    scene = Scene.from_config(config)
+    T_true = jitter_camera(invert_transform(scene.T_cam_world), rng, 1.0, 0.5, 0.5, 0.02)
+    camera = SimulatedCamera(scene.with_camera(T_true), seed=params.seed, kind=params.kind)
+    system = RecoverySystem(config)
+    for i in range(30):
+        system.perceive(camera.capture(np.eye(4)).image, 0.1 * i)
+        if system.calibration_step.refused:
+            break
+    assert system.calibration is None and system.calibration_step.refused == 1

@@ -9,7 +9,9 @@ detects it as CALIBRATE does (the region around the configured mount's docked co
 gate, >= 3 found corners), and prints one JSON line: the corners' mean heatmap scores, the
 calibration with ``calibration_max_residual_px`` off (corners used, RMS residual px, camera
 position error cm against the true camera) and the corner the check would leave out with its
-error.
+error, and for the shipped checks' calibration (``calibration_max_residual_px`` as configured)
+its camera position error and how far it lies from the configured mount (shift cm, turn deg:
+what ``calibration_max_mount_shift_m`` / ``_turn_deg`` compare).
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import numpy as np
 
 from hil.render import SimulatedCamera, jitter_camera
 from hil.sweep import SweepSpec, sample_params
-from recovery.calibration import CalibrationError, calibrate
+from recovery.calibration import CalibrationError, calibrate, mount_offset
 from recovery.components import make_detector
 from recovery.config import load_config
 from recovery.geometry import Scene, invert_transform
@@ -70,6 +72,11 @@ def probe_run(index: int, config, detector, sweep_seed: int = 0) -> dict:
         return {**row, "error": str(exc)}
     row.update(corners=plain.n_corners, residual_px=round(plain.reproj_px, 2),
                error_cm=position_error_cm(plain.T_world_cam, T_true))
+    shipped = calibrate(px, mount, min_corners=3, scores=sc,
+                        max_residual_px=config.supervisor.calibration_max_residual_px)
+    shift, turn = mount_offset(shipped.T_world_cam, invert_transform(mount.T_cam_world))
+    row.update(shipped_error_cm=position_error_cm(shipped.T_world_cam, T_true),
+               mount_shift_cm=round(100.0 * shift, 1), mount_turn_deg=round(turn, 2))
     if plain.n_corners == 4:
         worst = int(np.nanargmin(mean_scores))
         without = px.copy()
