@@ -209,4 +209,5 @@ def check_against_mount(calibration: Calibration, scene: Scene, max_shift_m: flo
             f"configured [mount] (limits {max_shift_m:g} m, {max_turn_deg:g} deg; "
             f"{calibration.n_corners} corners, fit {calibration.reproj_px:.1f} px). The "
             f"detections of the docked UGV are doubtful, or the camera moved: if it did, "
-            f"measure the mount again and update [mount]")
+            f"measure the mount again and update [mount] ([supervisor] "
+            f"calibration_max_mount_shift_m / _turn_deg = 0 skip this check)")

@@ -77,8 +77,8 @@ class RecoverySystem:
 
     def set_calibration(self, calibration: Calibration, cov: np.ndarray | None = None) -> None:
         """Use a camera-to-world calibration (and its finite 6x6 covariance, if known): builds
-        the tracker and leaves CALIBRATE."""
-        cov = calibration_step.check_covariance(cov)
+        the tracker and leaves CALIBRATE; CalibrationError if beyond the mount tolerance."""
+        cov = self.calibration_step.admit(calibration, cov, Scene.from_config(self.config))
         with self._lock:
             self.calibration, self.calibration_cov = calibration, cov
             self.scene = Scene.from_config(self.config, T_world_cam=calibration.T_world_cam)

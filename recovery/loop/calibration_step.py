@@ -167,13 +167,26 @@ class CalibrationStep:
         beyond the mount tolerance): the frames are discarded and collecting starts over."""
         try:
             calibration = self.calibrate(frames, scene)
-            check_against_mount(calibration, scene, self.max_mount_shift_m,
-                                self.max_mount_turn_deg)
+            self.check_mount(calibration, scene)
         except CalibrationError as exc:
             self._refuse(str(exc))
             return None
         calibrated = scene.with_camera(calibration.T_world_cam)
         return calibration, self.covariance(frames, calibrated, calibration.left_out)
+
+    def check_mount(self, calibration: Calibration, scene: Any) -> None:
+        """CalibrationError if ``calibration`` lies beyond the mount tolerance from ``scene``'s
+        camera, the configured mount (:func:`recovery.calibration.check_against_mount`)."""
+        check_against_mount(calibration, scene, self.max_mount_shift_m, self.max_mount_turn_deg)
+
+    def admit(self, calibration: Calibration, cov: Any, scene: Any) -> np.ndarray | None:
+        """A calibration given to the system (made by CALIBRATE or loaded from a file), checked
+        against the configured mount of ``scene`` (:meth:`check_mount`: a saved calibration
+        of a camera that moved since is refused too); returns its 6x6 covariance ``cov`` as
+        floats (:func:`check_covariance`; None: unknown)."""
+        cov = check_covariance(cov)
+        self.check_mount(calibration, scene)
+        return cov
 
     def _refuse(self, reason: str) -> None:
         self.refused += 1

@@ -161,6 +161,22 @@ def test_a_calibration_far_from_the_mount_is_refused_and_calibrate_starts_over(c
     assert system.calibration is not None
 
 
+def test_a_saved_calibration_far_from_the_mount_is_refused_by_the_system():
+    """A calibration file of a camera that has moved 0.4 m since (or a mount configured
+    wrongly) is refused when the system is built with it, naming the check that refuses it;
+    with the check off it is used."""
+    from recovery.calibration import Calibration, CalibrationError
+    from recovery.geometry import invert_transform, make_transform
+
+    config = load_config()
+    mount = invert_transform(Scene.from_config(config).T_cam_world)
+    moved = Calibration(mount @ make_transform(np.eye(3), (0.4, 0.0, 0.0)), 0.5, 10)
+    with pytest.raises(CalibrationError, match="0.40 m .* calibration_max_mount_shift_m"):
+        RecoverySystem(config, calibration=moved)
+    system = RecoverySystem(config, calibration=moved, calibration_max_mount_shift_m=0.0)
+    assert system.calibration is moved and system.tracker is not None
+
+
 def test_a_calibration_without_a_pose_is_refused_not_raised(caplog):
     """Corners that give PnP no pose (all four on one pixel) are refused like a far camera:
     a warning, the frames discarded, never an exception out of the frame loop."""
