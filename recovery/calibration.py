@@ -178,18 +178,25 @@ def _solve(mean_px: np.ndarray, use: np.ndarray, scene: Scene) -> tuple[FloatArr
 def mount_offset(T_world_cam: ArrayLike, T_world_mount: ArrayLike) -> tuple[float, float]:
     """How far a camera pose lies from another (both 4x4, camera into F^W): the distance between
     the optical centres (m) and the angle of the rotation from one attitude to the other
-    (degrees)."""
+    (degrees; from the sine and cosine of the relative rotation, exact near 0 and 180)."""
     a, b = np.asarray(T_world_cam, dtype=float), np.asarray(T_world_mount, dtype=float)
     shift = float(np.linalg.norm(a[:3, 3] - b[:3, 3]))
-    cos_turn = (float(np.trace(a[:3, :3].T @ b[:3, :3])) - 1.0) / 2.0
-    return shift, math.degrees(math.acos(min(1.0, max(-1.0, cos_turn))))
+    R = a[:3, :3].T @ b[:3, :3]
+    sin_turn = 0.5 * float(np.linalg.norm([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0],
+                                           R[1, 0] - R[0, 1]]))
+    cos_turn = 0.5 * (float(np.trace(R)) - 1.0)
+    return shift, math.degrees(math.atan2(sin_turn, cos_turn))
+
+
+class MountToleranceError(CalibrationError):
+    """A calibration puts the camera beyond the mount tolerance from the configured mount."""
 
 
 def check_against_mount(calibration: Calibration, scene: Scene, max_shift_m: float,
                         max_turn_deg: float) -> None:
     """Refuse a calibration that puts the camera farther than ``max_shift_m`` (m) or turned more
     than ``max_turn_deg`` (degrees) from the configured mount (``scene.T_cam_world``); a limit
-    of 0 is not checked.
+    of 0 is not checked. A pose whose offset is not finite is refused by either limit.
 
     The mount is measured to a few centimetres and degrees, so a calibration far from it means
     doubtful detections of the docked UGV (e.g. two corners the network found badly: the 40 px
@@ -197,17 +204,20 @@ def check_against_mount(calibration: Calibration, scene: Scene, max_shift_m: flo
     moved since the mount was measured; either way the vehicle must not drive on it.
 
     Raises:
-        CalibrationError: naming the offset, the limits and what to check.
+        MountToleranceError: naming the offset, the limits and what to check.
+        CalibrationError: a limit that is negative or not finite.
     """
     for name, limit in (("max_shift_m", max_shift_m), ("max_turn_deg", max_turn_deg)):
         if not (math.isfinite(limit) and limit >= 0):
             raise CalibrationError(f"{name} must be finite and >= 0, got {limit!r}")
     shift, turn = mount_offset(calibration.T_world_cam, invert_transform(scene.T_cam_world))
-    if (max_shift_m and shift > max_shift_m) or (max_turn_deg and turn > max_turn_deg):
-        raise CalibrationError(
+    if (max_shift_m and not shift <= max_shift_m) or (max_turn_deg and not turn <= max_turn_deg):
+        limits = ", ".join(f"{v:g} {unit}" if v else f"no {unit} limit"
+                           for v, unit in ((max_shift_m, "m"), (max_turn_deg, "deg")))
+        raise MountToleranceError(
             f"calibration refused: it puts the camera {shift:.2f} m and {turn:.1f} deg from the "
-            f"configured [mount] (limits {max_shift_m:g} m, {max_turn_deg:g} deg; "
-            f"{calibration.n_corners} corners, fit {calibration.reproj_px:.1f} px). The "
-            f"detections of the docked UGV are doubtful, or the camera moved: if it did, "
-            f"measure the mount again and update [mount] ([supervisor] "
-            f"calibration_max_mount_shift_m / _turn_deg = 0 skip this check)")
+            f"configured [mount] (limits {limits}; {calibration.n_corners} corners, fit "
+            f"{calibration.reproj_px:.1f} px). The detections of the docked UGV are doubtful, "
+            f"or the camera moved: if it did, measure the mount again and update [mount] "
+            f"([supervisor] calibration_max_mount_shift_m = 0 skips the distance check, "
+            f"calibration_max_mount_turn_deg = 0 the angle check)")

@@ -198,9 +198,10 @@ class SupervisorConfig:
     #: heatmap score is left out and the other 3 give the calibration; 0 = no check; optional
     calibration_max_residual_px: float = 3.0
     #: CALIBRATE: a calibration that puts the camera farther than this (m) from the configured
-    #: [mount], or turned more than calibration_max_mount_turn_deg (degrees), is refused and
-    #: CALIBRATE starts over (doubtful detections, or the camera moved); 0 = no check; optional
+    #: [mount] is refused and CALIBRATE starts over (doubtful detections, or the camera moved);
+    #: 0 = no check; optional
     calibration_max_mount_shift_m: float = 0.3
+    #: CALIBRATE: ... or turned more than this (degrees) from it; 0 = no check; optional
     calibration_max_mount_turn_deg: float = 8.0
 
 

@@ -37,8 +37,8 @@ __all__ = ["RecoverySystem", "StepResult"]
 class RecoverySystem:
     """The whole per-frame pipeline, built from one :class:`~recovery.config.Config`.
 
-    ``calibration`` (and its 6x6 ``calibration_cov``, None: unknown) skips CALIBRATE; keywords
-    named as :class:`~recovery.components.SystemSettings` fields override the config.
+    ``calibration`` (its 6x6 ``calibration_cov``, None: unknown) skips CALIBRATE (CalibrationError
+    beyond the mount tolerance); keywords named as SystemSettings fields override the config.
     ``detector``: None builds one on the first image; ``use_roi``: search around the track;
     ``control_period`` / ``actuation_delay`` (s): the controller's rate and delay compensation.
     """

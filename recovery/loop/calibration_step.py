@@ -13,9 +13,9 @@ their median brightness, with a hint when it says the camera is under- or over-e
 camera that never calibrates is not a silent wait. A calibration that cannot be made (PnP finds
 no pose) or that puts the camera beyond the mount tolerance
 (:func:`recovery.calibration.check_against_mount`) is refused: its frames are discarded and
-CALIBRATE starts over (the vehicle waits), with a warning the first time and the count and the
-last reason in every report after. Pixels are those of the camera's working size
-(``camera.width`` x ``camera.height``).
+CALIBRATE starts over (the vehicle waits), with a warning the first time (of each kind: no
+pose, beyond the mount) and the count and the last reason in every report after. Pixels are
+those of the camera's working size (``camera.width`` x ``camera.height``).
 """
 
 from __future__ import annotations
@@ -88,6 +88,7 @@ class CalibrationStep:
         self.max_mount_turn_deg = float(max_mount_turn_deg)
         self.refused = 0         # calibrations refused so far (each started CALIBRATE over)
         self._last_refusal = ""
+        self._warned: set[type] = set()   # kinds of refusal warned about (the first of each)
         self._collected: list[np.ndarray] = []
         self._scores: list[np.ndarray] = []
         self._gate_warned = False
@@ -154,7 +155,8 @@ class CalibrationStep:
         """The camera-to-world calibration from the collected frames (recovery.calibration),
         with the corner scores of the frames :meth:`offer` collected when ``frames`` are
         those; once a calibration was refused, the fit check's action is logged at debug level
-        (each retry of a static scene would repeat it)."""
+        (each retry of a static scene would repeat it; a corner it leaves out in the calibration
+        finally used is still logged, by :func:`log_calibration`)."""
         scores = np.stack(self._scores) if len(self._scores) == len(frames) else None
         if scores is not None and np.all(np.isnan(scores)):
             scores = None
@@ -169,7 +171,7 @@ class CalibrationStep:
             calibration = self.calibrate(frames, scene)
             self.check_mount(calibration, scene)
         except CalibrationError as exc:
-            self._refuse(str(exc))
+            self._refuse(exc)
             return None
         calibrated = scene.with_camera(calibration.T_world_cam)
         return calibration, self.covariance(frames, calibrated, calibration.left_out)
@@ -188,13 +190,14 @@ class CalibrationStep:
         self.check_mount(calibration, scene)
         return cov
 
-    def _refuse(self, reason: str) -> None:
+    def _refuse(self, exc: CalibrationError) -> None:
         self.refused += 1
-        self._last_refusal = reason
+        self._last_refusal = str(exc)
         self._collected.clear()
         self._scores.clear()
-        if self.refused == 1:
-            log.warning("CALIBRATE: %s; collecting new frames (the vehicle waits)", reason)
+        if type(exc) not in self._warned:      # the first refusal of each kind warns
+            self._warned.add(type(exc))
+            log.warning("CALIBRATE: %s; collecting new frames (the vehicle waits)", exc)
 
     def covariance(self, frames: np.ndarray, calibrated_scene: Any,
                    left_out: int | None = None) -> np.ndarray:

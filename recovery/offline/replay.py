@@ -607,10 +607,13 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
 
     cfg = override_config(config, overrides)
     cal_cov = recording.calibration_cov if recording.calibration is not None else None
-    bias = ({} if recording.calibration_bias_px is None
+    knobs = ({} if recording.calibration_bias_px is None
             else {"calibration_bias_px": recording.calibration_bias_px})
+    if recording.calibration is not None:   # what the live system used: replayed as it was,
+        knobs.update(calibration_max_mount_shift_m=0.0,   # not checked against [mount] again
+                    calibration_max_mount_turn_deg=0.0)
     system = RecoverySystem(cfg, calibration=recording.calibration, calibration_cov=cal_cov,
-                            tracker=tracker, controller="baseline", **bias)
+                            tracker=tracker, controller="baseline", **knobs)
     tap = _OutcomeTap(system.tracker) if system.tracker is not None else None
     if tap is not None:
         system.tracker = tap

@@ -8,6 +8,7 @@ import pytest
 from recovery.calibration import (
     Calibration,
     CalibrationError,
+    MountToleranceError,
     calibrate,
     check_against_mount,
     mount_offset,
@@ -181,9 +182,13 @@ def test_mount_offset_is_the_centres_distance_and_the_turn_angle():
     a = make_transform(euler_zxy_to_matrix(0.3, -0.2, 0.1), (1.0, -2.0, 1.4))
     turned = a @ make_transform(euler_zxy_to_matrix(np.radians(4.0), 0.0, 0.0), (0.0, 0.0, 0.0))
     shifted = make_transform(a[:3, :3], a[:3, 3] + (0.3, 0.0, -0.4))
-    np.testing.assert_allclose(mount_offset(a, a), (0.0, 0.0), atol=1e-6)
-    np.testing.assert_allclose(mount_offset(turned, a), (0.0, 4.0), atol=1e-6)
-    np.testing.assert_allclose(mount_offset(a, shifted), (0.5, 0.0), atol=1e-6)
+    np.testing.assert_allclose(mount_offset(a, a), (0.0, 0.0), atol=1e-9)
+    np.testing.assert_allclose(mount_offset(turned, a), (0.0, 4.0), atol=1e-9)
+    np.testing.assert_allclose(mount_offset(a, shifted), (0.5, 0.0), atol=1e-9)
+    tiny = a @ make_transform(euler_zxy_to_matrix(0.0, 1e-7, 0.0), (0.0, 0.0, 0.0))
+    assert mount_offset(tiny, a)[1] == pytest.approx(np.degrees(1e-7), rel=1e-6)
+    flipped = a @ make_transform(euler_zxy_to_matrix(np.pi - 1e-7, 0.0, 0.0), (0.0, 0.0, 0.0))
+    assert mount_offset(flipped, a)[1] == pytest.approx(180.0, abs=1e-4)
 
 
 def _calibration_at(scene, shift_along_axis_m: float) -> Calibration:
@@ -208,6 +213,16 @@ def test_a_calibration_far_from_the_mount_is_refused_naming_the_offset(scene):
     for bad in (-0.1, float("nan")):
         with pytest.raises(CalibrationError, match="max_shift_m must be finite"):
             check_against_mount(near, scene, max_shift_m=bad, max_turn_deg=5.0)
+    with pytest.raises(MountToleranceError, match="limits 0.25 m, no deg limit"):
+        check_against_mount(far, scene, max_shift_m=0.25, max_turn_deg=0.0)
+
+
+def test_a_pose_without_a_finite_offset_is_refused(scene):
+    broken = Calibration(np.full((4, 4), np.nan), 0.0, 10)
+    with pytest.raises(MountToleranceError):
+        check_against_mount(broken, scene, max_shift_m=0.3, max_turn_deg=0.0)
+    with pytest.raises(MountToleranceError):
+        check_against_mount(broken, scene, max_shift_m=0.0, max_turn_deg=8.0)
 
 
 def test_the_fit_checks_warning_can_be_kept_to_debug_level(scene, caplog):

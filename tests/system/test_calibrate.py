@@ -156,9 +156,11 @@ def test_a_calibration_far_from_the_mount_is_refused_and_calibrate_starts_over(c
     assert state is State.CALIBRATE and command.status == "stop"
     np.testing.assert_allclose(unchecked.calibration.T_world_cam, moved, atol=1e-6)
     # a camera where the mount says calibrates with the check on
+    at_mount = RecoverySystem(config, calibration_frames=3)
     for i in range(3):
-        system.observe(_seen_from(scene, invert_transform(scene.T_cam_world)), 1.1 + 0.1 * i)
-    assert system.calibration is not None
+        at_mount.observe(_seen_from(scene, invert_transform(scene.T_cam_world)), 0.1 * i)
+    np.testing.assert_allclose(at_mount.calibration.T_world_cam,
+                               invert_transform(scene.T_cam_world), atol=1e-6)
 
 
 def test_a_saved_calibration_far_from_the_mount_is_refused_by_the_system():

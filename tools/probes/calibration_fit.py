@@ -72,18 +72,26 @@ def probe_run(index: int, config, detector, sweep_seed: int = 0) -> dict:
         return {**row, "error": str(exc)}
     row.update(corners=plain.n_corners, residual_px=round(plain.reproj_px, 2),
                error_cm=position_error_cm(plain.T_world_cam, T_true))
-    shipped = calibrate(px, mount, min_corners=3, scores=sc,
-                        max_residual_px=config.supervisor.calibration_max_residual_px)
-    shift, turn = mount_offset(shipped.T_world_cam, invert_transform(mount.T_cam_world))
-    row.update(shipped_error_cm=position_error_cm(shipped.T_world_cam, T_true),
-               mount_shift_cm=round(100.0 * shift, 1), mount_turn_deg=round(turn, 2))
-    if plain.n_corners == 4:
-        worst = int(np.nanargmin(mean_scores))
-        without = px.copy()
-        without[:, worst] = np.nan
-        three = calibrate(without, mount, min_corners=3)
-        row.update(least_sure=f"k{worst + 1}",
-                   error_without_cm=position_error_cm(three.T_world_cam, T_true))
+    s = config.supervisor
+    try:
+        shipped = calibrate(px, mount, min_corners=3, scores=sc,
+                            max_residual_px=s.calibration_max_residual_px)
+        shift, turn = mount_offset(shipped.T_world_cam, invert_transform(mount.T_cam_world))
+        refused = ((s.calibration_max_mount_shift_m and shift > s.calibration_max_mount_shift_m)
+                   or (s.calibration_max_mount_turn_deg
+                       and turn > s.calibration_max_mount_turn_deg))
+        row.update(shipped_error_cm=position_error_cm(shipped.T_world_cam, T_true),
+                   mount_shift_cm=round(100.0 * shift, 1), mount_turn_deg=round(turn, 2),
+                   refused_by_mount_check=bool(refused))
+        if plain.n_corners == 4:
+            worst = int(np.nanargmin(mean_scores))
+            without = px.copy()
+            without[:, worst] = np.nan
+            three = calibrate(without, mount, min_corners=3)
+            row.update(least_sure=f"k{worst + 1}",
+                       error_without_cm=position_error_cm(three.T_world_cam, T_true))
+    except CalibrationError as exc:
+        row["error"] = str(exc)
     return row
 
 

@@ -112,10 +112,31 @@ def test_the_calibration_of_the_mounts_own_pixels_is_the_mount(scene):
 @pytest.mark.parametrize("kw", [dict(frames=0, gate_px=40.0, bias_px=1.0),
                                 dict(frames=1, gate_px=0.0, bias_px=1.0),
                                 dict(frames=1, gate_px=40.0, bias_px=-1.0),
-                                dict(frames=1, gate_px=40.0, bias_px=1.0, min_corners=2)])
+                                dict(frames=1, gate_px=40.0, bias_px=1.0, min_corners=2),
+                                dict(frames=1, gate_px=40.0, bias_px=1.0, max_residual_px=-1.0),
+                                dict(frames=1, gate_px=40.0, bias_px=1.0,
+                                     max_mount_shift_m=-0.1),
+                                dict(frames=1, gate_px=40.0, bias_px=1.0,
+                                     max_mount_turn_deg=float("nan"))])
 def test_bad_settings_are_refused(kw):
     with pytest.raises(ValueError):
         CalibrationStep(**kw)
+
+
+def test_each_kind_of_refusal_warns_once(scene, caplog):
+    """No pose (all corners on one pixel), then beyond the mount (the mount's corners shrunk
+    about their centre: a camera farther back): each kind warns the first time only."""
+    step = CalibrationStep(frames=2, gate_px=40.0, bias_px=0.0, min_corners=3,
+                           max_mount_shift_m=0.3, max_mount_turn_deg=8.0)
+    px = expected_docked_corners(scene)
+    far = px.mean(axis=0) + 0.8 * (px - px.mean(axis=0))
+    with caplog.at_level("WARNING", logger="recovery.loop.calibration_step"):
+        for frames in (np.full((2, 4, 2), 300.0), np.full((2, 4, 2), 300.0),
+                       np.stack([far, far]), np.stack([far, far])):
+            assert step.finish(frames, scene) is None
+    warned = [r.getMessage() for r in caplog.records]
+    assert step.refused == 4 and len(warned) == 2
+    assert "calibration PnP" in warned[0] and "from the configured [mount]" in warned[1]
 
 
 def test_a_saved_covariance_must_be_a_finite_6x6():

@@ -55,6 +55,24 @@ def test_recomputed_calibration_matches_recorded(recordings):
     assert result.metrics().live_max_abs_diff <= 1e-9
 
 
+def test_a_recorded_calibration_replays_whatever_the_mount_tolerance(recordings):
+    """The recorded calibration is what the live system used: replay does not check it against
+    [mount] again (a recording from before the check, or a mount tolerance set tighter since,
+    still replays as it ran)."""
+    from recovery.calibration import Calibration
+    from recovery.geometry import make_transform
+
+    rec = load_recording(recordings["ekf"])
+    config = load_config()
+    tight = dataclasses.replace(config, supervisor=dataclasses.replace(
+        config.supervisor, calibration_max_mount_shift_m=1e-4,
+        calibration_max_mount_turn_deg=1e-4))
+    moved = Calibration(rec.calibration.T_world_cam @ make_transform(np.eye(3), (0, 0, -0.01)),
+                        rec.calibration.reproj_px, rec.calibration.n_frames)
+    result = replay(dataclasses.replace(rec, calibration=moved), tight, "ekf")
+    assert np.isfinite(result.est).any()
+
+
 def test_other_noise_changes_the_estimates_and_nis(recordings):
     rec = load_recording(recordings["ekf"])
     base = replay(rec, load_config(), "ekf").metrics()
