@@ -4,6 +4,14 @@ The measurement strings (what :meth:`recovery.system.RecoverySystem.observe` ret
 (nothing seen), "too few corners" (under ``MIN_TRACKED_CORNERS`` visible), "corners" (accepted),
 "restarted" (accepted, the track restarted after a gap), or the tracker's rejection reason
 ("too old", a gate, ...).
+
+Half a turn: the UGV's top is a rectangle, so a network that reads the front from the wrong end
+(an end-on view, a front and rear that look alike) labels k1..k4 as k3, k4, k1, k2: the same
+four pixels, the heading off by 180 deg. Every corner then lies a diagonal away from where the
+track expects it, the tracker's gates reject them all, and after ``max_gap_s`` the track would
+restart from them with the wrong heading. While the track knows its heading
+(:data:`HALF_TURN_MAX_YAW_STD`), :func:`resolve_half_turn` takes the labelling that lies nearer
+the predicted corners, when it is clearly nearer (:data:`HALF_TURN_RATIO`).
 """
 
 from __future__ import annotations
@@ -16,6 +24,29 @@ import numpy as np
 #: visible corners a detection needs to update the track (two pixels fix position and yaw with
 #: the ground-plane constraint)
 MIN_TRACKED_CORNERS = 2
+#: corner i of a UGV labelled half a turn round is really corner HALF_TURN[i] (an involution)
+HALF_TURN = np.array([2, 3, 0, 1])
+#: the half-turned labelling is taken when its mean distance to the predicted corners is below
+#: this share of the given labelling's (px / px)
+HALF_TURN_RATIO = 0.5
+#: ... and only while the track's heading standard deviation is below this (rad): a track that
+#: does not know its heading must not overrule the network's reading of the front
+HALF_TURN_MAX_YAW_STD = np.radians(20.0)
+
+
+def resolve_half_turn(px: np.ndarray, visible: np.ndarray, predicted: np.ndarray | None,
+                      yaw_std: float) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The corners ``px`` (4, 2) with their ``visible`` mask (4,) relabelled half a turn round
+    when that puts them clearly nearer the track's ``predicted`` corners (4, 2; same pixels) and
+    the track's heading is known to ``yaw_std`` (rad) below :data:`HALF_TURN_MAX_YAW_STD`;
+    returns (corners, visible, relabelled). ``predicted`` None: unchanged."""
+    if predicted is None or not yaw_std < HALF_TURN_MAX_YAW_STD or not visible.any():
+        return px, visible, False
+    given = np.linalg.norm(px - predicted, axis=1)[visible].mean()
+    turned = np.linalg.norm(px[HALF_TURN] - predicted, axis=1)[visible[HALF_TURN]].mean()
+    if turned < HALF_TURN_RATIO * given:
+        return px[HALF_TURN], visible[HALF_TURN], True
+    return px, visible, False
 
 
 def update_tracker(tracker: Any, t: float, px: np.ndarray, visible: np.ndarray,

@@ -3,9 +3,11 @@
 Per frame (under the system's lock): a bad stamp is a counted drop (:mod:`recovery.loop.clock`);
 an accepted one goes, with its detection's corners converted to the camera's working pixels,
 to the calibration step while there is no calibration, to the tracker afterwards
-(:mod:`recovery.loop.corners`). The intake also keeps the detection streak the supervisor
-sees: whether a detection was accepted since the last control tick (each is seen once, so a
-camera that stops loses the track) and how many frames in a row had one (a drop ends a run).
+(:mod:`recovery.loop.corners`; a detection labelled half a turn round against a track that
+knows its heading is relabelled first, counted in ``half_turns``). The intake also keeps the
+detection streak the supervisor sees: whether a detection was accepted since the last control
+tick (each is seen once, so a camera that stops loses the track) and how many frames in a row
+had one (a drop ends a run).
 """
 
 from __future__ import annotations
@@ -16,7 +18,8 @@ import numpy as np
 
 from recovery.loop.calibration_step import CalibrationStep
 from recovery.loop.clock import TOO_OLD, FrameClock
-from recovery.loop.corners import update_tracker
+from recovery.loop.corners import resolve_half_turn, update_tracker
+from recovery.loop.roi import predicted_corners
 
 
 class FrameIntake:
@@ -28,6 +31,7 @@ class FrameIntake:
         self.clock, self.calibration, self.corner_sigma_px = clock, calibration, corner_sigma_px
         self.pending = False     # a detection accepted since the last control tick
         self.consecutive = 0     # frames in a row with an accepted detection
+        self.half_turns = 0      # detections relabelled half a turn round (loop.corners)
 
     def check(self, t: Any, future_ref: float | None) -> str | None:
         """Why the frame stamp ``t`` is dropped (counted), or None to go on."""
@@ -57,8 +61,9 @@ class FrameIntake:
                 frames = self.calibration.offer(px, detection.visible_mask(), scene,
                                                 detection.scores)
             else:
+                px, visible = self._as_tracked(px, detection.visible_mask(), scene, tracker, t)
                 measurement, latency, accepted = update_tracker(
-                    tracker, t, px, detection.visible_mask(), self.corner_sigma_px)
+                    tracker, t, px, visible, self.corner_sigma_px)
         elif tracker is None:
             self.calibration.missed()
         if measurement == TOO_OLD:
@@ -66,6 +71,18 @@ class FrameIntake:
         self.consecutive = self.consecutive + 1 if accepted else 0
         self.pending = self.pending or accepted
         return measurement, latency, frames
+
+    def _as_tracked(self, px: np.ndarray, visible: np.ndarray, scene: Any, tracker: Any,
+                    t: float) -> tuple[np.ndarray, np.ndarray]:
+        """The corners labelled as the track sees the UGV (recovery.loop.corners, half a
+        turn); counts the relabelled detections in ``half_turns``."""
+        if not tracker.initialised:
+            return px, visible
+        yaw_std = float(np.sqrt(tracker.estimate(max(t, tracker.time)).cov[2, 2]))
+        px, visible, turned = resolve_half_turn(px, visible, predicted_corners(tracker, scene, t),
+                                                yaw_std)
+        self.half_turns += int(turned)
+        return px, visible
 
     def take(self) -> tuple[bool, int]:
         """For a control tick: (a detection accepted since the last tick, frames in a row)."""

@@ -192,24 +192,24 @@ def test_a_calibration_without_a_pose_is_refused_not_raised(caplog):
     assert step.refused == 1 and "calibration PnP" in caplog.text
 
 
-def test_the_sweeps_calibration_from_two_weak_corners_is_refused():
-    """``sweep --perception rendered --n 40 --seed 1``, run 3, with the shipped network: k1 and
-    k4 on the docked UGV are weak (mean scores 0.36, 0.58), and the calibration they give puts
-    the camera 0.45 m and 12 deg from its mount (truth: 2 cm and 1 deg). It is refused; the
-    vehicle does not drive on it."""
-    from hil.render import SimulatedCamera, jitter_camera
-    from hil.sweep import SweepSpec, sample_params
-    from recovery.geometry import invert_transform
-
+def test_a_calibration_from_two_weak_biased_corners_is_refused():
+    """What ``sweep --perception rendered --n 40 --seed 1`` run 3 met with session 7's network:
+    the far corners k1 and k4 of the docked UGV weak (mean scores 0.36, 0.58) and both slid
+    12 px down and inwards. The 4 corners fit badly, the fit check leaves k1 out, and the 3 left
+    put the camera 0.32 m and 8.6 deg from its mount: refused, CALIBRATE waits; with the mount
+    tolerance off the system would drive on that calibration."""
     config = load_config()
-    params = sample_params(SweepSpec(n=40, seed=1, perception="rendered"), 3)
-    rng = np.random.default_rng([params.seed, 0x5CE])          # as hil.scenario draws the mount
-    scene = Scene.from_config(config)
-    T_true = jitter_camera(invert_transform(scene.T_cam_world), rng, 1.0, 0.5, 0.5, 0.02)
-    camera = SimulatedCamera(scene.with_camera(T_true), seed=params.seed, kind=params.kind)
+    expected = RecoverySystem(config).expected_docked_corners()
+    biased = expected.copy()
+    biased[0] += (12.0, 12.0)
+    biased[3] += (-12.0, 12.0)
+    det = UgvDetection(corners=biased, present=np.ones(4, bool), inferred=np.zeros(4, bool),
+                       scores=np.array([0.36, 0.97, 0.98, 0.58]), score=0.7)
     system = RecoverySystem(config)
-    for i in range(30):
-        system.perceive(camera.capture(np.eye(4)).image, 0.1 * i)
-        if system.calibration_step.refused:
-            break
+    unchecked = RecoverySystem(config, calibration_max_mount_shift_m=0.0,
+                               calibration_max_mount_turn_deg=0.0)
+    for i in range(config.supervisor.calibration_frames):
+        system.observe(det, 0.1 * i)
+        unchecked.observe(det, 0.1 * i)
     assert system.calibration is None and system.calibration_step.refused == 1
+    assert unchecked.calibration is not None and unchecked.calibration.left_out == 0

@@ -24,6 +24,8 @@ def detection(px, visible=(True, True, True, True)):
 
 
 class Tracker:
+    initialised = False        # an uninitialised track: no prediction to relabel against
+
     def __init__(self, outcomes):
         self.outcomes = list(outcomes)
 
@@ -60,3 +62,59 @@ def test_the_streak_counts_accepted_frames_and_a_drop_ends_it(setup):
     assert intake.observe(detection(px), 0.4, None, None, scene, tracker)[0] == \
         "stamp not increasing"
     assert intake.clock.dropped_run == 2
+
+
+def _tracked(setup, pose=(0.5, 3.0, 0.3), frames=5):
+    """A real EKF that has tracked the UGV standing at ``pose`` for ``frames`` frames."""
+    from recovery.components import make_tracker
+
+    intake, scene = setup
+    tracker = make_tracker("ekf", scene, load_config())
+    px, _ = scene.project_corners(scene.ugv_pose(*pose))
+    for i in range(frames):
+        assert intake.observe(detection(px), 0.1 * (i + 1), None, None, scene, tracker)[0] in (
+            "corners", "restarted")
+    return intake, scene, tracker, px
+
+
+def test_a_half_turned_labelling_is_taken_back_by_a_track_that_knows_its_heading(setup):
+    """The network reads the front from the wrong end (k1..k4 labelled k3, k4, k1, k2): the
+    track relabels the detection, accepts it and keeps its heading."""
+    from recovery.loop.corners import HALF_TURN
+
+    intake, scene, tracker, px = _tracked(setup)
+    measurement = intake.observe(detection(px[HALF_TURN]), 0.6, None, None, scene, tracker)[0]
+    assert measurement == "corners" and intake.half_turns == 1
+    assert tracker.estimate().yaw == pytest.approx(0.3, abs=0.02)
+    # the labelling as given is kept when it fits
+    assert intake.observe(detection(px), 0.7, None, None, scene, tracker)[0] == "corners"
+    assert intake.half_turns == 1
+
+
+def test_without_the_relabelling_the_half_turned_corners_are_all_gated(setup):
+    from recovery.loop.corners import HALF_TURN
+
+    intake, scene, tracker, px = _tracked(setup)
+    outcome = tracker.update_corners(0.6, px[HALF_TURN], np.ones(4, bool), 2.2)
+    assert not outcome.accepted and outcome.reason == "no corners"
+
+
+def test_resolve_half_turn_needs_a_known_heading_and_a_clear_winner():
+    from recovery.loop.corners import HALF_TURN, HALF_TURN_MAX_YAW_STD, resolve_half_turn
+
+    predicted = np.array([[100.0, 100.0], [100.0, 160.0], [180.0, 160.0], [180.0, 100.0]])
+    vis = np.ones(4, bool)
+    turned = predicted[HALF_TURN] + 2.0
+    out, out_vis, relabelled = resolve_half_turn(turned, vis, predicted, 0.05)
+    assert relabelled and np.allclose(out, predicted + 2.0) and out_vis.all()
+    for yaw_std in (HALF_TURN_MAX_YAW_STD, 1.0, float("nan")):   # heading not known: as given
+        assert not resolve_half_turn(turned, vis, predicted, yaw_std)[2]
+    assert not resolve_half_turn(turned, vis, None, 0.05)[2]      # no prediction
+    assert not resolve_half_turn(predicted + 2.0, vis, predicted, 0.05)[2]   # fits as given
+    # a visibility mask travels with its corners: k1 hidden in the half-turned labelling is k3
+    hidden = np.array([False, True, True, True])
+    out, out_vis, relabelled = resolve_half_turn(turned, hidden, predicted, 0.05)
+    assert relabelled and list(out_vis) == [True, True, False, True]
+    # a degenerate view where both labellings lie equally far: as given
+    middle = np.repeat(predicted.mean(axis=0, keepdims=True), 4, axis=0)
+    assert not resolve_half_turn(middle, vis, predicted, 0.05)[2]
