@@ -40,7 +40,7 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                      help="stop after N frames (a camera runs until Ctrl-C otherwise)")
     p.add_argument("--model", type=str, default=None,
                    help="ONNX model: a path, or a shipped one: 'full' / 'star' / 'star-dr' / "
-                        "'star-authors' (default: the config's detector.model)")
+                        "'star-dr-wide' / 'star-authors' (default: the config's detector.model)")
     p.add_argument("--config", type=Path, default=None,
                    help="configuration TOML (default: shipped)")
     p.add_argument("--threads", type=int, default=None,

@@ -44,8 +44,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                         "folder, its images/ and a CVAT export's root; docs/data.md)")
     p.add_argument("--model", type=str, default=None,
                    help="ONNX model: a path, or a shipped one: 'full' / 'star' / 'star-dr' / "
-                        "'star-authors' (default: the config's detector.model, as detect and "
-                        "the system use)")
+                        "'star-dr-wide' / 'star-authors' (default: the config's detector.model, "
+                        "as detect and the system use)")
     p.add_argument("--config", type=Path, default=None,
                    help="configuration TOML for the default model (default: shipped)")
     p.add_argument("--threads", type=int, default=2, help="onnxruntime threads (default 2)")

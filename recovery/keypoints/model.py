@@ -39,7 +39,7 @@ MODELS_DIR = Path(__file__).resolve().parent.parent / "data" / "models"
 SUMS_FILE = MODELS_DIR / "SHA256SUMS"
 #: Shipped model names and their files.
 SHIPPED = {"full": "ugv_kpnet.onnx", "star": "ugv_kpnet_star.onnx",
-           "star-dr": "ugv_kpnet_star_dr.onnx",
+           "star-dr": "ugv_kpnet_star_dr.onnx", "star-dr-wide": "ugv_kpnet_star_dr_wide.onnx",
            "star-authors": "ugv_kpnet_star_authors.onnx"}
 DEFAULT_PROVIDERS = ("CPUExecutionProvider",)
 
@@ -71,7 +71,8 @@ class ModelInfo:
 
 def default_model_path(variant: str = "full") -> Path:
     """The model shipped in the package: ugv_kpnet.onnx (full), ugv_kpnet_star.onnx (star),
-    ugv_kpnet_star_dr.onnx (star-dr, UGV-KPNet* trained with domain randomisation) or
+    ugv_kpnet_star_dr.onnx (star-dr, UGV-KPNet* trained with domain randomisation),
+    ugv_kpnet_star_dr_wide.onnx (star-dr-wide, the same with every channel x 1.5) or
     ugv_kpnet_star_authors.onnx (star-authors, the paper authors' released weights)."""
     if variant not in SHIPPED:
         raise ValueError(f"variant must be one of {sorted(SHIPPED)}, got {variant!r}")
@@ -80,8 +81,8 @@ def default_model_path(variant: str = "full") -> Path:
 
 def resolve_model(model: str | Path | None) -> Path:
     """The ONNX file of a model name or path: None / "" = the shipped full model, "full" /
-    "star" / "star-dr" / "star-authors" = a shipped model, anything else a path (``~``
-    expanded)."""
+    "star" / "star-dr" / "star-dr-wide" / "star-authors" = a shipped model, anything else a
+    path (``~`` expanded)."""
     if model is None or str(model) == "":
         return default_model_path("full")
     if isinstance(model, str) and model in SHIPPED:
