@@ -608,7 +608,7 @@ def replay(recording: Recording, config: Config, tracker: str = "ekf",
     cfg = override_config(config, overrides)
     cal_cov = recording.calibration_cov if recording.calibration is not None else None
     knobs = ({} if recording.calibration_bias_px is None
-            else {"calibration_bias_px": recording.calibration_bias_px})
+             else {"calibration_bias_px": recording.calibration_bias_px})
     if recording.calibration is not None:   # what the live system used: replayed as it was,
         knobs.update(calibration_max_mount_shift_m=0.0,   # not checked against [mount] again
                     calibration_max_mount_turn_deg=0.0)
