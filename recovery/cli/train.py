@@ -18,6 +18,11 @@ continues the run (model, optimizer, epoch, elapsed time) with the checkpoint's 
 options given replace the checkpoint's (other data or validation files, more epochs, a new
 total time limit, another lr); --device, --precision, --threads and --workers are this
 machine's; --out defaults to the checkpoint's folder.
+
+Fine-tune: ``ugv-recovery train --init CKPT --data ... --out DIR [...]`` starts a new run from
+CKPT's weights with CKPT's recipe (architecture, input and crop sizes, targets, background
+sampling, augmentation; the options given replace them and are logged) and a fresh optimizer,
+schedule, budget and seed from the command line.
 """
 
 from __future__ import annotations
@@ -117,8 +122,10 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                         "MODELS.md)")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
     p.add_argument("--init", metavar="CKPT",
-                   help="fine-tune: start from this checkpoint's weights with a fresh optimizer "
-                        "and schedule (the architecture options must match it)")
+                   help="fine-tune: start from this checkpoint's weights and recipe "
+                        "(architecture, sizes, targets, augmentation; options given replace "
+                        "them, the architecture's must match) with a fresh optimizer and "
+                        "schedule")
     p.add_argument("--fresh-heads", action="store_true",
                    help="with --init: keep the backbone, re-initialise the prediction stages "
                         "(a fine-tune to another --target kind)")
@@ -200,10 +207,16 @@ def run(args: argparse.Namespace) -> int:
     if arg_err:
         print(f"ugv-recovery train: {arg_err}", file=sys.stderr)
         return 2
-    if args.resume:
-        from recovery.kpnet.train import config_for_resume
+    from recovery.kpnet.train import config_for_init, config_for_resume
 
-        cfg = config_for_resume(args.resume, cfg, _given_fields(args))
+    try:
+        if args.resume:
+            cfg = config_for_resume(args.resume, cfg, _given_fields(args))
+        elif args.init:
+            cfg = config_for_init(args.init, cfg, _given_fields(args))
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"ugv-recovery train: {exc}", file=sys.stderr)
+        return 2
     from recovery.coco import CocoError
 
     try:

@@ -20,12 +20,12 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import replace
 from pathlib import Path
 
 log = logging.getLogger(__name__)
 
-#: TrainConfig fields of the fine-tuning recipe (the rest: the checkpoint's architecture).
+#: TrainConfig fields of the fine-tuning recipe (the rest: the checkpoint's recipe, its
+#: architecture, targets and augmentation; :func:`recovery.kpnet.train.config_for_init`).
 FINETUNE_RECIPE = {"lr": 3e-4, "epochs": 30, "epoch_size": 64, "batch": 8, "bg_start": 1.0,
                    "bg_step": 0.0, "warmup_steps": 20, "schedule": "steps", "val_limit": 0,
                    "crop": (160, 256)}
@@ -42,23 +42,13 @@ def finetune(data: str | Path, init: str | Path, out: str | Path, images: str | 
     """Fine-tune checkpoint ``init`` on COCO file ``data``; returns the exported ONNX path
     (``out/model.onnx``; the checkpoint is ``out/last.pt``). ``overrides``: TrainConfig
     fields that replace :data:`FINETUNE_RECIPE`'s."""
-    import torch
-
     from recovery.kpnet.export import export_checkpoint
-    from recovery.kpnet.model import KPNetSpec
-    from recovery.kpnet.train import TrainConfig, Trainer
+    from recovery.kpnet.train import TrainConfig, Trainer, config_for_init
 
-    ck = torch.load(str(init), map_location="cpu", weights_only=False)
-    if "spec" not in ck or "model" not in ck:
-        raise ValueError(f"{init} is not a UGV-KPNet checkpoint (no 'spec'/'model')")
-    spec = KPNetSpec.from_dict(ck["spec"])
     recipe = {**FINETUNE_RECIPE, **overrides}
-    cfg = TrainConfig(data=str(data), out=str(out), model=spec.variant, init=str(init),
-                      images=images, threads=threads, seed=seed, **recipe)
-    cfg = replace(cfg, stages=spec.stages)
-    trainer = Trainer(cfg)
-    if trainer.spec != spec:
-        raise ValueError(f"{init}: its architecture differs from the {spec.variant!r} recipe")
+    given = TrainConfig(data=str(data), out=str(out), images=images, threads=threads, seed=seed,
+                        **recipe)
+    trainer = Trainer(config_for_init(init, given, replace=set(recipe)))
     trainer.run(progress=False)
     onnx_path = Path(out) / "model.onnx"
     export_checkpoint(Path(out) / "last.pt", onnx_path)

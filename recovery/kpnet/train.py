@@ -903,3 +903,73 @@ def config_for_resume(path: str | Path, given: TrainConfig,
     merged["init"] = None
     merged["fresh_heads"] = False
     return TrainConfig(**merged)
+
+
+#: fields a fine-tune (``init``) starts afresh, from the config given: the files, the budget,
+#: the optimizer and its schedule, the seed. The rest of the recipe (architecture, input and
+#: crop sizes, targets, background sampling, augmentation) is the checkpoint's unless replaced.
+FRESH_FIELDS = RESUME_FIELDS + ("epoch_size", "batch", "optimizer", "lr", "weight_decay",
+                                "momentum", "warmup_steps", "plateau_patience", "seed",
+                                "val_limit", "schedule")
+#: the architecture fields: the checkpoint's weights load only into the same network
+ARCHITECTURE_FIELDS = ("model", "isb", "mc", "ra", "stages", "width")
+
+
+def _architecture_of(spec: KPNetSpec) -> dict:
+    """The TrainConfig architecture fields that build ``spec`` (for a checkpoint that has
+    weights and a spec but no training config, such as one converted from ONNX)."""
+    base = spec_for(spec.variant, isb=spec.isb, mc=spec.mc, ra=spec.ra, stages=spec.stages)
+    return {"model": spec.variant, "isb": spec.isb, "mc": spec.mc, "ra": spec.ra,
+            "stages": spec.stages, "width": spec.stem_c / base.stem_c}
+
+
+def config_for_init(path: str | Path, given: TrainConfig,
+                    replace: set[str] | frozenset[str] = frozenset()) -> TrainConfig:
+    """The config of a fine-tune from checkpoint ``path``: the checkpoint's recipe (its
+    architecture, input and crop sizes, targets, background sampling and augmentation; only
+    the architecture when it has no training config), except
+
+    - the :data:`FRESH_FIELDS` (files, budget, optimizer, schedule, seed) and the
+      :data:`MACHINE_FIELDS`, which come from ``given``;
+    - the fields named in ``replace`` (the options given on the command line), from
+      ``given``; an architecture field cannot be replaced by another value (the weights would
+      not load: ValueError naming it);
+    - ``init``: ``path``.
+
+    Logs the recipe fields that differ from the checkpoint's. ValueError for a file that is
+    not a UGV-KPNet checkpoint; FileNotFoundError for a missing one.
+    """
+    known = {f.name for f in fields(TrainConfig)}
+    unknown = set(replace) - known
+    if unknown:
+        raise ValueError(f"not TrainConfig fields: {sorted(unknown)}")
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"checkpoint {path} not found")
+    ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    if not isinstance(ck, dict) or "spec" not in ck or "model" not in ck:
+        raise ValueError(f"{path} is not a UGV-KPNet checkpoint (no 'spec'/'model')")
+    spec = KPNetSpec.from_dict(ck["spec"])
+    old = {k: v for k, v in dict(ck.get("config") or {}).items() if k in known}
+    for k, v in _architecture_of(spec).items():   # a config's own values where it has them
+        old.setdefault(k, v)
+    merged = asdict(given)
+    for k in ARCHITECTURE_FIELDS:
+        if k in replace and merged[k] != old[k]:
+            raise ValueError(f"checkpoint {path} holds a network with {k} = {old[k]!r}; "
+                             f"{k} = {merged[k]!r} cannot load its weights (leave it out: "
+                             f"the checkpoint's is taken)")
+    keep = set(FRESH_FIELDS) | set(MACHINE_FIELDS) | set(replace)
+    for k, v in old.items():
+        if k not in keep:
+            merged[k] = v
+    merged["init"] = str(path)
+    cfg = TrainConfig(**merged)
+    changed = {k: ab for k, ab in recipe_changes(old, asdict(cfg)).items()
+               if k not in FRESH_FIELDS}
+    if changed:
+        log.info("fine-tune from %s with its recipe, changed by what was given: %s", path,
+                 ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changed.items()))
+    else:
+        log.info("fine-tune from %s with its recipe (architecture, sizes, targets, "
+                 "augmentation)", path)
+    return cfg

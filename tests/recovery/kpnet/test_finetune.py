@@ -9,7 +9,7 @@ import pytest
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
 
 from recovery.kpnet.finetune import leave_one_out  # noqa: E402
-from recovery.kpnet.model import build_model  # noqa: E402
+from recovery.kpnet.model import UGVKPNet, build_model, spec_for, widen  # noqa: E402
 from tests.recovery.kpnet.conftest import write_tiny_coco  # noqa: E402
 
 
@@ -50,6 +50,23 @@ def test_leave_one_out_scores_every_frame_once(tmp_path, sim_checkpoint):
         assert len(train["images"]) == 2 and len(test["images"]) == 1
         assert test["images"][0]["id"] not in {im["id"] for im in train["images"]}
     assert result["summary"]["finetuned"]["n"] == 3
+
+
+def test_finetune_keeps_the_architecture_of_a_wider_checkpoint(tmp_path):
+    """A checkpoint of a network the variant's defaults do not build (x 1.5 channels, one
+    stage; e.g. the shipped star-dr-wide) fine-tunes into the same network."""
+    from recovery.keypoints.detector import KeypointDetector
+    from recovery.kpnet.finetune import finetune
+    torch.manual_seed(0)
+    model = UGVKPNet(widen(spec_for("star", stages=1), 1.5))
+    init = tmp_path / "wide.pt"
+    torch.save({"model": model.state_dict(), "spec": model.spec.to_dict()}, init)
+    data = write_tiny_coco(tmp_path / "real", n=2, seed=6)
+    onnx = finetune(data, init, tmp_path / "ft", threads=1, epochs=1, epoch_size=8)
+    ck = torch.load(tmp_path / "ft" / "last.pt", weights_only=False)
+    assert ck["spec"] == model.spec.to_dict()
+    assert (ck["config"]["width"], ck["config"]["stages"]) == (1.5, 1)
+    assert KeypointDetector(str(onnx), threads=1, sha256=None).info.variant == "star"
 
 
 def test_finetune_refuses_a_file_that_is_not_a_checkpoint(tmp_path, capsys):

@@ -1,0 +1,109 @@
+"""A fine-tune (``init``) starts from the checkpoint's weights *and* its recipe: architecture,
+sizes, targets and augmentation come from the checkpoint unless given; the optimizer, schedule,
+budget and seed start afresh (recovery.kpnet.train.config_for_init, ``train --init``)."""
+
+from __future__ import annotations
+
+import pytest
+
+torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
+
+from recovery.kpnet.model import UGVKPNet, spec_for, widen  # noqa: E402
+from recovery.kpnet.train import TrainConfig, Trainer, config_for_init  # noqa: E402
+
+#: a recipe unlike TrainConfig's defaults in every field a fine-tune keeps
+RECIPE = dict(model="star", stages=1, width=1.5, crop=(64, 96), input_hw=(96, 160),
+              target_kind="gaussian", sigma=3.0, paf_width=4.0, bg_start=1.0, bg_step=0.0,
+              plate_mix=0.1, photometric="basic", squash=0.2)
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_coco, tmp_path_factory):
+    """A checkpoint of one tiny epoch with :data:`RECIPE`, lr 1e-3 and seed 1."""
+    out = tmp_path_factory.mktemp("run")
+    Trainer(TrainConfig(data=str(tiny_coco), out=str(out), epochs=1, epoch_size=4, batch=2,
+                        lr=1e-3, seed=1, warmup_steps=1, val_limit=0, threads=1,
+                        **RECIPE)).run(progress=False)
+    return out / "last.pt"
+
+
+def test_the_checkpoints_recipe_and_the_given_schedule(tiny_coco, tmp_path, trained, caplog):
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), epochs=2, lr=2e-4,
+                        seed=9)
+    with caplog.at_level("INFO", logger="recovery.kpnet.train"):
+        cfg = config_for_init(trained, given, {"data", "out", "epochs", "lr", "seed"})
+    for k, v in RECIPE.items():
+        assert getattr(cfg, k) == v, k
+    assert (cfg.lr, cfg.epochs, cfg.seed, cfg.init) == (2e-4, 2, 9, str(trained))
+    assert cfg.warmup_steps == given.warmup_steps and cfg.val_limit == given.val_limit
+    assert "with its recipe" in caplog.text
+    t = Trainer(cfg)   # the weights load into the network the recipe builds
+    for name, value in t.model.state_dict().items():
+        ref = torch.load(trained, map_location="cpu", weights_only=False)["model"][name]
+        assert torch.equal(value, ref), name
+    assert t.epoch == 0 and t.step == 0 and not t.history
+
+
+def test_a_recipe_field_given_replaces_the_checkpoints_and_is_logged(tiny_coco, tmp_path,
+                                                                     trained, caplog):
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), crop=(48, 80))
+    with caplog.at_level("INFO", logger="recovery.kpnet.train"):
+        cfg = config_for_init(trained, given, {"data", "out", "crop"})
+    assert cfg.crop == (48, 80) and cfg.target_kind == "gaussian"
+    assert "crop (64, 96) -> (48, 80)" in caplog.text
+
+
+def test_another_architecture_given_is_refused_by_name(tiny_coco, tmp_path, trained):
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), model="star", width=1.0)
+    with pytest.raises(ValueError, match=r"width = 1.5; width = 1.0 cannot load"):
+        config_for_init(trained, given, {"data", "out", "model", "width"})
+    same = config_for_init(trained, given, {"data", "out", "model"})   # width not given
+    assert same.width == 1.5
+
+
+def test_a_checkpoint_without_a_config_gives_its_architecture(tiny_coco, tmp_path):
+    """Weights and a spec only (converted from ONNX, or made by hand): the architecture comes
+    from the spec, the rest from the config given."""
+    model = UGVKPNet(widen(spec_for("star", stages=1), 1.5))
+    path = tmp_path / "bare.pt"
+    torch.save({"model": model.state_dict(), "spec": model.spec.to_dict()}, path)
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), crop=(64, 96),
+                        input_hw=(96, 160))
+    cfg = config_for_init(path, given, {"data", "out"})
+    assert (cfg.model, cfg.stages, cfg.width) == ("star", 1, 1.5)
+    assert cfg.spec() == model.spec
+    assert cfg.crop == (64, 96)   # nothing to take from the checkpoint: as given
+
+
+def test_not_a_checkpoint_or_missing(tiny_coco, tmp_path):
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"))
+    bad = tmp_path / "bad.pt"
+    torch.save({"weights": 1}, bad)
+    with pytest.raises(ValueError, match="not a UGV-KPNet checkpoint"):
+        config_for_init(bad, given)
+    with pytest.raises(FileNotFoundError, match="not found"):
+        config_for_init(tmp_path / "nothing.pt", given)
+    with pytest.raises(ValueError, match="not TrainConfig fields"):
+        config_for_init(bad, given, {"no_such_field"})
+
+
+def test_cli_init_takes_the_recipe_and_names_bad_files(tiny_coco, tmp_path, trained, capsys):
+    from recovery.cli import main
+
+    out = tmp_path / "ft"
+    # no --model / --width / --stages / --crop / --input / --target: the checkpoint's
+    assert main(["train", "--init", str(trained), "--data", str(tiny_coco), "--out", str(out),
+                 "--epochs", "1", "--epoch-size", "4", "--batch", "2", "--val-limit", "0",
+                 "--lr", "1e-4", "--threads", "1", "--precision", "fp32",
+                 "--no-progress"]) == 0
+    c = torch.load(out / "last.pt", map_location="cpu", weights_only=False)["config"]
+    for k, v in RECIPE.items():
+        assert c[k] == v, k
+    assert (c["lr"], c["init"]) == (1e-4, str(trained))
+    capsys.readouterr()
+    assert main(["train", "--init", str(tmp_path / "none.pt"), "--data", str(tiny_coco),
+                 "--out", str(tmp_path / "x")]) == 2
+    assert "none.pt not found" in capsys.readouterr().err
+    assert main(["train", "--init", str(trained), "--data", str(tiny_coco), "--out",
+                 str(tmp_path / "y"), "--width", "2"]) == 2
+    assert "width = 2.0 cannot load its weights" in capsys.readouterr().err
