@@ -5,7 +5,11 @@ Before the first UGV track the UGV stands on the frame, and ``frames`` detection
 transform (the paper's definition, :mod:`recovery.calibration`). The configured mount says where
 the docked UGV's corners must appear (:func:`expected_docked_corners`): only detections whose
 found corners all lie within ``gate_px`` of those pixels count, so a stray detection elsewhere
-never enters the calibration. Corners the network inferred (the parallelogram completion) are
+never enters the calibration. A detection read end for end (k1..k4 as k3, k4, k1, k2: the
+front taken for the rear, the corner identity being the network's weakest point on real
+frames) is relabelled when only that labelling lies within the gate: the top face is a
+rectangle, so the docked UGV read half a turn round shows the same four corner pixels, and
+the mount says which is which. Corners the network inferred (the parallelogram completion) are
 not measurements and never count. While it is not complete, every
 :data:`REPORT_EVERY_FRAMES` frames a warning says how it stands (usable detections so far, the
 most corners any detection found, and, for the frames of :meth:`CalibrationStep.note_image`,
@@ -28,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from recovery.calibration import Calibration, CalibrationError, calibrate, check_against_mount
+from recovery.loop.corners import HALF_TURN
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +92,7 @@ class CalibrationStep:
         self.max_mount_shift_m = float(max_mount_shift_m)
         self.max_mount_turn_deg = float(max_mount_turn_deg)
         self.refused = 0         # calibrations refused so far (each started CALIBRATE over)
+        self.half_turns = 0      # detections relabelled half a turn round by the gate
         self._last_refusal = ""
         self._warned: set[type] = set()   # kinds of refusal warned about (the first of each)
         self._collected: list[np.ndarray] = []
@@ -109,7 +115,10 @@ class CalibrationStep:
         visible = np.asarray(visible, dtype=bool)
         self._most_found = max(self._most_found, int(visible.sum()))
         enough = int(visible.sum()) >= self.min_corners
-        gap = np.linalg.norm(px - expected_docked_corners(scene), axis=1)[visible]
+        expected = expected_docked_corners(scene)
+        px, visible, scores = self._labelled_to_fit(np.asarray(px, float), visible, scores,
+                                                    expected)
+        gap = np.linalg.norm(px - expected, axis=1)[visible]
         if enough and bool(np.all(gap <= self.gate_px)):
             self._collected.append(np.where(visible[:, None], px, np.nan))
             self._scores.append(np.where(visible, np.nan if scores is None else scores, np.nan))
@@ -122,6 +131,25 @@ class CalibrationStep:
             return np.stack(self._collected)
         self._count_frame()
         return None
+
+    def _labelled_to_fit(self, px: np.ndarray, visible: np.ndarray, scores: np.ndarray | None,
+                         expected: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                        np.ndarray | None]:
+        """The detection as given, or relabelled half a turn round (:data:`HALF_TURN`) when
+        only that labelling puts its found corners within the gate of the ``expected`` docked
+        corners (module doc); counted in :attr:`half_turns`, the first one logged."""
+        def fits(p: np.ndarray, v: np.ndarray) -> bool:
+            return bool(v.any()) and bool(np.all(
+                np.linalg.norm(p - expected, axis=1)[v] <= self.gate_px))
+
+        if fits(px, visible) or not fits(px[HALF_TURN], visible[HALF_TURN]):
+            return px, visible, scores
+        if not self.half_turns:
+            log.info("CALIBRATE: a detection of the docked UGV read end for end (its front "
+                     "taken for the rear) is relabelled by where the [mount] puts its corners")
+        self.half_turns += 1
+        return (px[HALF_TURN], visible[HALF_TURN],
+                None if scores is None else np.asarray(scores)[HALF_TURN])
 
     def missed(self) -> None:
         """A frame in which nothing was detected."""

@@ -146,3 +146,31 @@ def test_a_saved_covariance_must_be_a_finite_6x6():
         check_covariance(np.eye(3))
     with pytest.raises(ValueError, match="finite 6x6"):
         check_covariance(np.full((6, 6), np.nan))
+
+
+def test_a_docked_ugv_read_end_for_end_is_relabelled_by_the_mount(scene, caplog):
+    """k1..k4 detected as k3, k4, k1, k2 (front taken for the rear): the same four pixels of
+    the docked rectangle, so the gate takes the half-turned labelling, scores turned with it."""
+    step = CalibrationStep(frames=2, gate_px=10.0, bias_px=1.0, min_corners=3)
+    px = expected_docked_corners(scene)
+    turned = px[[2, 3, 0, 1]] + 1.0
+    seen = np.array([True, True, True, False])    # k4 not found: in truth k2 is missing
+    scores = np.array([0.9, 0.8, 0.7, np.nan])
+    with caplog.at_level(logging.INFO, logger="recovery.loop.calibration_step"):
+        assert step.offer(turned, seen, scene, scores) is None
+    assert step.half_turns == 1 and "read end for end" in caplog.text
+    frames = step.offer(px, ALL, scene)
+    assert frames.shape == (2, 4, 2)
+    np.testing.assert_allclose(frames[0, [0, 2, 3]], px[[0, 2, 3]] + 1.0)
+    assert np.all(np.isnan(frames[0, 1]))          # the corner not found, in its true slot
+    np.testing.assert_array_equal(step._scores[0], [0.7, np.nan, 0.9, 0.8])
+    assert step.half_turns == 1                    # the second was read right: kept as given
+
+
+def test_a_detection_that_fits_neither_labelling_is_not_used(scene):
+    step = CalibrationStep(frames=1, gate_px=10.0, bias_px=1.0)
+    px = expected_docked_corners(scene)
+    assert step.offer(px[[2, 3, 0, 1]] + 30.0, ALL, scene) is None   # turned, and off
+    mirrored = px[[1, 0, 3, 2]]                    # port and starboard swapped: no symmetry
+    assert step.offer(mirrored, ALL, scene) is None
+    assert step.half_turns == 0
