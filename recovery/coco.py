@@ -331,7 +331,9 @@ class _Drop(Exception):
 def _read_json(path: Path) -> dict:
     name = str(path)
     if not path.is_file():
-        raise CocoError(f"{name}: no such file")
+        raise CocoError(f"{name}: no such file (renders: `ugv-recovery render --n N --out DIR "
+                        f"--split test:1.0` writes DIR/test.json; real frames: a COCO keypoint "
+                        f"file, docs/data.md)")
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except json.JSONDecodeError as exc:

@@ -22,5 +22,6 @@ def test_shipped_data_is_package_data():
     shipped = {p.relative_to(ROOT / "recovery") for pattern in patterns
                for p in (ROOT / "recovery").glob(pattern)}
     for needed in ("data/default.toml", "data/ugv.dbc", "data/models/SHA256SUMS",
-                   "data/models/ugv_kpnet_star.onnx"):
+                   "data/models/ugv_kpnet_star.onnx",
+                   "data/checkpoints/ugv_kpnet_star_dr.pt"):   # what a fine-tune starts from
         assert Path(needed) in shipped, needed

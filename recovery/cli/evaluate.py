@@ -14,7 +14,8 @@ params_m, gflops, precision, recall, iou, dist_px, fps (and more).
 PX pixels (what a tracker's prediction would give). --tune searches the assembly thresholds on
 cached network outputs of this set and reports the best ones (use a validation split).
 --zoom JSON sets the two-pass zoom of small UGVs (the config's ``[detector]`` zoom keys, e.g.
-'{"zoom_small_px": 30, "zoom_factor": 2}'; default: the config's, off when shipped); the zoom's
+'{"zoom_small_px": 30, "zoom_factor": 2}'; default: the config's, on as shipped: 45 px, x 1.25, 3
+passes; '{"zoom_small_px": 0}' turns it off); the zoom's
 passes per frame and per-stage times are printed with the timings.
 --plate-swap DONOR_JSON pastes the top plate of each donor image onto each UGV of --data
 (recovery.offline.keypoint_eval.plate_swap; one-UGV images, at most --plate-swap-limit of each)
@@ -188,8 +189,8 @@ def run(args: argparse.Namespace) -> int:
     def pct(v):
         return "   n/a" if v is None or v != v else f"{100 * v:6.2f}"
 
-    print(f"model {row['model']} ({row['variant']}), {m.n_images} images, {m.n_gt} UGVs, "
-          f"mode {row['mode']}, {args.threads} threads")
+    print(f"model {row['model']} (architecture {row['variant']}), {m.n_images} images, "
+          f"{m.n_gt} UGVs, mode {row['mode']}, {args.threads} threads")
     print(f"data {args.data}: {_describe(row['data_info'])}")
     print("| params M | GFLOPs | P % | R % | IoU % | Dist px | FPS | OKS AP |")
     print("|---|---|---|---|---|---|---|---|")
@@ -212,7 +213,8 @@ def run(args: argparse.Namespace) -> int:
     if m.dist_px == m.dist_px:   # some UGV found: how far its corner error lets recall go
         ceiling = iou_ceiling(res.records, m.dist_px)
         row["iou_ceiling"] = ceiling
-        print(f"IoU ceiling (every UGV found with corners {m.dist_px:.2f} px off, IoU > "
+        print(f"IoU ceiling (a bound, not a measurement: the recall if every UGV were found "
+              f"with random corner errors of this set's Dist, {m.dist_px:.2f} px, IoU > "
               f"{ceiling['iou_threshold']}): recall " + ", ".join(
                   f"{k} {pct(v).strip()} %" for k, v in ceiling["recall"].items()))
     if args.tune:

@@ -11,12 +11,12 @@ Exit status 2 on a bad recording (any malformed record, a CRC mismatch, a missin
 the message names the record's byte offset) or argument. A recording whose writer was killed (no
 footer) replays up to its last complete chunk, with a note on stderr.
 
-``--redetect`` re-runs the detector (the configured model, or ``--model full|star|star-authors|
-PATH``) on the recorded camera images (/camera/image, foxglove.CompressedImage; a rendered run),
-in the region the live system searched, and feeds the trackers from those detections instead of
-the recorded ones; it prints how many frames were re-detected and how far the new corners lie
-from the recorded ones (median, 95th percentile, max px). Reads recording versions 1 and 2; a
-newer version is refused naming it.
+``--redetect`` re-runs the detector (the configured model, or ``--model`` a shipped one: star-dr,
+star-dr-wide, star, full, star-authors; or a PATH) on the recorded camera images (/camera/image,
+foxglove.CompressedImage; a rendered run), in the region the live system searched, and feeds the
+trackers from those detections instead of the recorded ones; it prints how many frames were
+re-detected and how far the new corners lie from the recorded ones (median, 95th percentile, max
+px). Reads recording versions 1 and 2; a newer version is refused naming it.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ import argparse
 import json
 import sys
 from pathlib import Path
+
+from recovery.keypoints.model import SHIPPED
 
 
 def add_parser(sub: argparse._SubParsersAction, name: str,
@@ -41,8 +43,8 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="re-run the detector on the recorded camera images and track from its "
                         "detections")
     p.add_argument("--model", default=None,
-                   help="with --redetect: detector model (full, star, star-authors or an ONNX "
-                        "path; default: the configured one)")
+                   help="with --redetect: detector model (a shipped one: "
+                        f"{', '.join(SHIPPED)}; or an ONNX path; default: the configured one)")
     p.add_argument("--json", action="store_true", help="one JSON object on the last line")
     p.set_defaults(func=run)
     return p

@@ -198,8 +198,8 @@ def open_session(path: str | Path | None = None, threads: int = 2,
 
     p = resolve_model(path)
     if not p.is_file():
-        raise ModelError(f"ONNX model not found: {p} (give a path, or 'full' / 'star' for the "
-                         f"shipped models)")
+        raise ModelError(f"ONNX model not found: {p} (give a path, or one of the shipped "
+                         f"models: {' / '.join(repr(k) for k in SHIPPED)})")
     if threads < 1:
         raise ValueError(f"threads must be >= 1, got {threads}")
     wanted = check_providers(providers)

@@ -182,7 +182,8 @@ def load_recording(path: str | Path, images: bool = False) -> Recording:
 
     path = Path(path)
     if not path.is_file():
-        raise RecordingError(f"{path}: no such recording")
+        raise RecordingError(f"{path}: no such recording (`ugv-recovery demo --out DIR` records "
+                             f"one as DIR/run.mcap)")
     topics = ("/detection", "/tracks", "/ground_truth", "/estimate", "/calibration", "/command",
               "/supervisor", "/camera/calibration") + (("/camera/image",) if images else ())
     scan = scan_recording(path, topics=topics)
