@@ -1,6 +1,10 @@
-"""``ugv-recovery finetune --data COCO --init CKPT --out DIR [--leave-one-out]``: fine-tune a
-sim-pretrained UGV-KPNet on a few real labelled frames (needs the train extra); see
-:mod:`recovery.kpnet.finetune` for the recipe."""
+"""``ugv-recovery finetune --data COCO --init CKPT --out DIR [--leave-one-out]
+[--assembler-from MODEL]``: fine-tune a sim-pretrained UGV-KPNet on a few real labelled frames
+(needs the train extra); see :mod:`recovery.kpnet.finetune` for the recipe. The fine-tuned ONNX
+(and, with --leave-one-out, the pretrained one it is compared with) carries the assembly
+thresholds of --assembler or of --assembler-from's model (e.g. ``--init
+recovery/data/checkpoints/ugv_kpnet_star_dr.pt --assembler-from star-dr``: the thresholds tuned
+for those weights), else the library's defaults."""
 
 from __future__ import annotations
 
@@ -24,6 +28,13 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="score by leave-one-out over the frames instead of one fine-tune")
     p.add_argument("--epochs", type=int, default=FINETUNE_RECIPE["epochs"])
     p.add_argument("--lr", type=float, default=FINETUNE_RECIPE["lr"])
+    how = p.add_mutually_exclusive_group()
+    how.add_argument("--assembler", metavar="JSON", default=None,
+                     help="assembly thresholds the fine-tuned ONNX carries, e.g. "
+                          "'{\"peak_threshold\": 0.2}' (default: the library's)")
+    how.add_argument("--assembler-from", metavar="MODEL", default=None,
+                     help="take the assembly thresholds of this ONNX model (a path, or a shipped "
+                          "one such as star-dr: the thresholds tuned for the weights --init holds)")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
@@ -36,10 +47,19 @@ def run(args: argparse.Namespace) -> int:
         print("ugv-recovery finetune: needs torch (pip install -e '.[train]')", file=sys.stderr)
         return 2
     from recovery.coco import CocoError
+    from recovery.keypoints.model import ModelError
     from recovery.kpnet.finetune import finetune, leave_one_out
 
     kw = {"epochs": args.epochs, "lr": args.lr}
     try:
+        if args.assembler_from:
+            from recovery.kpnet.finetune import model_assembler_params
+            kw["assembler"] = model_assembler_params(args.assembler_from)
+        elif args.assembler:
+            kw["assembler"] = json.loads(args.assembler)
+            if not isinstance(kw["assembler"], dict):
+                raise ValueError(f"--assembler must be a JSON object, got {args.assembler!r}")
+            _check_assembler(kw["assembler"])
         if args.leave_one_out:
             result = leave_one_out(args.data, args.init, args.out, images=args.images,
                                    threads=args.threads, seed=args.seed, **kw)
@@ -51,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
                             threads=args.threads, seed=args.seed, **kw)
             result = {"onnx": str(path)}
             print(f"fine-tuned model: {path}")
-    except (CocoError, ValueError, FileNotFoundError) as exc:
+    except (CocoError, ModelError, ValueError, FileNotFoundError) as exc:
         print(f"ugv-recovery finetune: {exc}", file=sys.stderr)
         return 2
     if args.json:
@@ -59,3 +79,13 @@ def run(args: argparse.Namespace) -> int:
         from recovery.json_safe import json_safe
         print(json.dumps(json_safe(result), default=str))
     return 0
+
+
+def _check_assembler(params: dict) -> None:
+    """ValueError naming an unknown or out-of-range threshold (before any training)."""
+    from recovery.keypoints.assembly import QuadAssembler
+
+    try:
+        QuadAssembler(**params)
+    except TypeError as exc:
+        raise ValueError(f"--assembler: {exc}") from None

@@ -38,10 +38,13 @@ def _subset(coco: dict, keep_ids: set[int]) -> dict:
 
 
 def finetune(data: str | Path, init: str | Path, out: str | Path, images: str | None = None,
-             threads: int = 2, seed: int = 0, **overrides) -> Path:
+             threads: int = 2, seed: int = 0, assembler: dict | None = None,
+             **overrides) -> Path:
     """Fine-tune checkpoint ``init`` on COCO file ``data``; returns the exported ONNX path
-    (``out/model.onnx``; the checkpoint is ``out/last.pt``). ``overrides``: TrainConfig
-    fields that replace :data:`FINETUNE_RECIPE`'s."""
+    (``out/model.onnx``; the checkpoint is ``out/last.pt``). ``assembler``: the assembly
+    thresholds the ONNX carries (None: the library's defaults; :func:`model_assembler_params`
+    reads a shipped model's). ``overrides``: TrainConfig fields that replace
+    :data:`FINETUNE_RECIPE`'s."""
     from recovery.kpnet.export import export_checkpoint
     from recovery.kpnet.train import TrainConfig, Trainer, config_for_init
 
@@ -51,12 +54,26 @@ def finetune(data: str | Path, init: str | Path, out: str | Path, images: str | 
     trainer = Trainer(config_for_init(init, given, replace=set(recipe)))
     trainer.run(progress=False)
     onnx_path = Path(out) / "model.onnx"
-    export_checkpoint(Path(out) / "last.pt", onnx_path)
+    export_checkpoint(Path(out) / "last.pt", onnx_path, assembler=assembler)
     return onnx_path
 
 
+def model_assembler_params(model: str | Path) -> dict | None:
+    """The assembly thresholds an ONNX model carries (its ``assembler`` metadata; a path or a
+    shipped name such as "star-dr"), None when it carries none."""
+    from recovery.keypoints.detector import model_assembler
+    from recovery.keypoints.model import open_session
+
+    _, info = open_session(model, threads=1)
+    if not info.metadata.get("assembler"):
+        return None
+    model_assembler(info)   # a malformed entry is a ModelError naming the file
+    return dict(json.loads(info.metadata["assembler"]))
+
+
 def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: str | None = None,
-                  threads: int = 2, seed: int = 0, **overrides) -> dict:
+                  threads: int = 2, seed: int = 0, assembler: dict | None = None,
+                  **overrides) -> dict:
     """Leave-one-out over the images of ``data``: per fold, fine-tune on the others and score
     on the one left out (the paper's metrics and the 8-px corner check); also the
     sim-pretrained model's score on the same frames. Returns {"folds": [...], "summary": ...}."""
@@ -77,7 +94,7 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     base_onnx = out / "pretrained.onnx"
-    export_checkpoint(init, base_onnx)
+    export_checkpoint(init, base_onnx, assembler=assembler)
     folds = []
     for k, held in enumerate(ids):
         fold = out / f"fold{k}"
@@ -85,7 +102,8 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
         train_json, test_json = fold / "train.json", fold / "test.json"
         train_json.write_text(json.dumps(_subset(coco, set(ids) - {held})), encoding="utf-8")
         test_json.write_text(json.dumps(_subset(coco, {held})), encoding="utf-8")
-        model = finetune(train_json, init, fold, threads=threads, seed=seed + k, **overrides)
+        model = finetune(train_json, init, fold, threads=threads, seed=seed + k,
+                         assembler=assembler, **overrides)
         test = load_coco_keypoints(test_json)
         row = {"image": str(test.images[0].path.name)}
         for name, path in (("pretrained", base_onnx), ("finetuned", model)):
@@ -101,4 +119,5 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
                       "fp": sum(f[name]["fp"] for f in folds),
                       "found_8px": sum(f[name]["found_8px"] for f in folds),
                       "n": len(folds)} for name in ("pretrained", "finetuned")}
-    return {"folds": folds, "summary": summary, "recipe": {**FINETUNE_RECIPE, **overrides}}
+    return {"folds": folds, "summary": summary, "recipe": {**FINETUNE_RECIPE, **overrides},
+            "assembler": assembler}

@@ -69,6 +69,26 @@ def test_finetune_keeps_the_architecture_of_a_wider_checkpoint(tmp_path):
     assert KeypointDetector(str(onnx), threads=1, sha256=None).info.variant == "star"
 
 
+def test_finetune_takes_a_shipped_models_assembly_thresholds(tmp_path, sim_checkpoint, capsys):
+    """--assembler-from star-dr: the fine-tuned ONNX carries the thresholds tuned for the
+    shipped weights (not the library's defaults); a bad --assembler is named, before training."""
+    from recovery.cli import main
+    from recovery.keypoints.detector import KeypointDetector
+    from recovery.keypoints.model import resolve_model
+    data = write_tiny_coco(tmp_path / "real", n=2)
+    out = tmp_path / "ft"
+    assert main(["finetune", "--data", str(data), "--init", str(sim_checkpoint), "--out",
+                 str(out), "--epochs", "1", "--threads", "1", "--assembler-from", "star-dr",
+                 "--json"]) == 0
+    onnx = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["onnx"]
+    tuned = KeypointDetector(onnx, threads=1, sha256=None).assembler.params()
+    shipped = KeypointDetector(resolve_model("star-dr"), threads=1).assembler.params()
+    assert tuned == shipped and tuned["peak_threshold"] == 0.2   # the library's default: 0.4
+    assert main(["finetune", "--data", str(data), "--init", str(sim_checkpoint), "--out",
+                 str(tmp_path / "bad"), "--assembler", '{"no_such": 1}']) == 2
+    assert "--assembler:" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+
+
 def test_finetune_refuses_a_file_that_is_not_a_checkpoint(tmp_path, capsys):
     from recovery.cli import main
     bad = tmp_path / "bad.pt"
