@@ -56,10 +56,10 @@ def run(args: argparse.Namespace) -> int:
             from recovery.kpnet.finetune import model_assembler_params
             kw["assembler"] = model_assembler_params(args.assembler_from)
         elif args.assembler:
-            kw["assembler"] = json.loads(args.assembler)
-            if not isinstance(kw["assembler"], dict):
-                raise ValueError(f"--assembler must be a JSON object, got {args.assembler!r}")
-            _check_assembler(kw["assembler"])
+            try:
+                kw["assembler"] = json.loads(args.assembler)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"--assembler is not JSON ({exc}): {args.assembler!r}") from None
         if args.leave_one_out:
             result = leave_one_out(args.data, args.init, args.out, images=args.images,
                                    threads=args.threads, seed=args.seed, **kw)
@@ -80,12 +80,3 @@ def run(args: argparse.Namespace) -> int:
         print(json.dumps(json_safe(result), default=str))
     return 0
 
-
-def _check_assembler(params: dict) -> None:
-    """ValueError naming an unknown or out-of-range threshold (before any training)."""
-    from recovery.keypoints.assembly import QuadAssembler
-
-    try:
-        QuadAssembler(**params)
-    except TypeError as exc:
-        raise ValueError(f"--assembler: {exc}") from None

@@ -2,8 +2,8 @@
 
 One command from the sim-pretrained weights to an ONNX model for the detector::
 
-    ugv-recovery finetune --data labels.json --init recovery/data/checkpoints/ugv_kpnet_star.pt \
-        --out runs/ft [--images ROOT]
+    ugv-recovery finetune --data labels.json --init recovery/data/checkpoints/ugv_kpnet_star_dr.pt \
+        --assembler-from star-dr --out runs/ft [--images ROOT]
 
 and its honest score on few frames, leave-one-out (train on all but one frame, test on that one,
 for every frame)::
@@ -48,6 +48,7 @@ def finetune(data: str | Path, init: str | Path, out: str | Path, images: str | 
     from recovery.kpnet.export import export_checkpoint
     from recovery.kpnet.train import TrainConfig, Trainer, config_for_init
 
+    check_assembler(assembler)
     recipe = {**FINETUNE_RECIPE, **overrides}
     given = TrainConfig(data=str(data), out=str(out), images=images, threads=threads, seed=seed,
                         **recipe)
@@ -58,15 +59,34 @@ def finetune(data: str | Path, init: str | Path, out: str | Path, images: str | 
     return onnx_path
 
 
-def model_assembler_params(model: str | Path) -> dict | None:
+def check_assembler(params: dict | None) -> None:
+    """ValueError naming an unknown, out-of-range or fixed (``stride``: the network's) assembly
+    threshold of ``params`` (None: the library's defaults, nothing to check)."""
+    from recovery.keypoints.assembly import QuadAssembler
+
+    if params is None:
+        return
+    if not isinstance(params, dict):
+        raise ValueError(f"assembler thresholds must be a JSON object, got {params!r}")
+    if "stride" in params:
+        raise ValueError("assembler: 'stride' is the network's, not a threshold")
+    try:
+        QuadAssembler(**params)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"assembler: {exc}") from None
+
+
+def model_assembler_params(model: str | Path) -> dict:
     """The assembly thresholds an ONNX model carries (its ``assembler`` metadata; a path or a
-    shipped name such as "star-dr"), None when it carries none."""
+    shipped name such as "star-dr"); ValueError when it carries none."""
     from recovery.keypoints.detector import model_assembler
     from recovery.keypoints.model import open_session
 
     _, info = open_session(model, threads=1)
     if not info.metadata.get("assembler"):
-        return None
+        raise ValueError(f"model {info.path} carries no assembly thresholds (no 'assembler' "
+                         f"metadata: it runs with the library's defaults, which a fine-tune "
+                         f"without --assembler-from gets too)")
     model_assembler(info)   # a malformed entry is a ModelError naming the file
     return dict(json.loads(info.metadata["assembler"]))
 
@@ -76,13 +96,15 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
                   **overrides) -> dict:
     """Leave-one-out over the images of ``data``: per fold, fine-tune on the others and score
     on the one left out (the paper's metrics and the 8-px corner check); also the
-    sim-pretrained model's score on the same frames. Returns {"folds": [...], "summary": ...}."""
+    sim-pretrained model's score on the same frames, both exported with ``assembler``'s
+    thresholds. Returns {"folds": [...], "summary": ...}."""
     from recovery.coco import load_coco_keypoints, to_coco_dict
     from recovery.keypoints.detector import KeypointDetector
     from recovery.kpnet.export import export_checkpoint
     from recovery.offline.keypoint_eval.breakdown import breakdown
     from recovery.offline.keypoint_eval.evaluation import evaluate
 
+    check_assembler(assembler)
     dataset = load_coco_keypoints(data, images_root=images)
     coco = to_coco_dict(dataset)
     paths = {im.image_id: str(im.path.resolve()) for im in dataset.images}

@@ -917,10 +917,31 @@ ARCHITECTURE_FIELDS = ("model", "isb", "mc", "ra", "stages", "width")
 
 def _architecture_of(spec: KPNetSpec) -> dict:
     """The TrainConfig architecture fields that build ``spec`` (for a checkpoint that has
-    weights and a spec but no training config, such as one converted from ONNX)."""
+    weights and a spec but no training config, such as one converted from ONNX): the width is
+    the stem's ratio when that rebuilds every width, else the first factor on a 0.01 grid that
+    does (widths are rounded to even counts, so a ratio of rounded widths may not)."""
     base = spec_for(spec.variant, isb=spec.isb, mc=spec.mc, ra=spec.ra, stages=spec.stages)
+    ratio = spec.stem_c / base.stem_c
+    width = next((f for f in (ratio, *np.arange(0.05, 8.0, 0.01).round(2).tolist())
+                  if widen(base, f) == spec), ratio)
     return {"model": spec.variant, "isb": spec.isb, "mc": spec.mc, "ra": spec.ra,
-            "stages": spec.stages, "width": spec.stem_c / base.stem_c}
+            "stages": spec.stages, "width": width}
+
+
+def _load_init_checkpoint(path: str | Path) -> tuple[dict, KPNetSpec]:
+    """(checkpoint dict, its network's spec); FileNotFoundError for a missing file,
+    ValueError for a file that is not a UGV-KPNet training or weights checkpoint."""
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"checkpoint {path} not found")
+    try:
+        ck = torch.load(str(path), map_location="cpu", weights_only=False)
+    except Exception as exc:   # a pickle error, a zip error, a text file: not ours
+        raise ValueError(f"{path} is not a PyTorch checkpoint ({type(exc).__name__}); an "
+                         f"ONNX model becomes one with `python -m recovery.kpnet.from_onnx`"
+                         ) from None
+    if not isinstance(ck, dict) or "spec" not in ck or "model" not in ck:
+        raise ValueError(f"{path} is not a UGV-KPNet checkpoint (no 'spec'/'model')")
+    return ck, KPNetSpec.from_dict(ck["spec"])
 
 
 def config_for_init(path: str | Path, given: TrainConfig,
@@ -932,8 +953,8 @@ def config_for_init(path: str | Path, given: TrainConfig,
     - the :data:`FRESH_FIELDS` (files, budget, optimizer, schedule, seed) and the
       :data:`MACHINE_FIELDS`, which come from ``given``;
     - the fields named in ``replace`` (the options given on the command line), from
-      ``given``; an architecture field cannot be replaced by another value (the weights would
-      not load: ValueError naming it);
+      ``given``; architecture fields given must build the checkpoint's network (ValueError
+      naming those that do not: the weights would not load);
     - ``init``: ``path``.
 
     Logs the recipe fields that differ from the checkpoint's. ValueError for a file that is
@@ -943,27 +964,25 @@ def config_for_init(path: str | Path, given: TrainConfig,
     unknown = set(replace) - known
     if unknown:
         raise ValueError(f"not TrainConfig fields: {sorted(unknown)}")
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"checkpoint {path} not found")
-    ck = torch.load(str(path), map_location="cpu", weights_only=False)
-    if not isinstance(ck, dict) or "spec" not in ck or "model" not in ck:
-        raise ValueError(f"{path} is not a UGV-KPNet checkpoint (no 'spec'/'model')")
-    spec = KPNetSpec.from_dict(ck["spec"])
+    ck, spec = _load_init_checkpoint(path)
     old = {k: v for k, v in dict(ck.get("config") or {}).items() if k in known}
     for k, v in _architecture_of(spec).items():   # a config's own values where it has them
         old.setdefault(k, v)
     merged = asdict(given)
-    for k in ARCHITECTURE_FIELDS:
-        if k in replace and merged[k] != old[k]:
-            raise ValueError(f"checkpoint {path} holds a network with {k} = {old[k]!r}; "
-                             f"{k} = {merged[k]!r} cannot load its weights (leave it out: "
-                             f"the checkpoint's is taken)")
     keep = set(FRESH_FIELDS) | set(MACHINE_FIELDS) | set(replace)
     for k, v in old.items():
         if k not in keep:
             merged[k] = v
     merged["init"] = str(path)
     cfg = TrainConfig(**merged)
+    if cfg.spec() != spec:
+        named = [k for k in ARCHITECTURE_FIELDS if k in replace and merged[k] != old[k]]
+        given_txt = ", ".join(f"{k} = {merged[k]!r} (the checkpoint's: {old[k]!r})"
+                              for k in named)
+        raise ValueError(f"checkpoint {path} holds another network than "
+                         f"{given_txt or 'its recorded architecture fields'} build: its weights "
+                         f"cannot load" + ("; leave these options out (the checkpoint's are "
+                                           "taken)" if named else ""))
     changed = {k: ab for k, ab in recipe_changes(old, asdict(cfg)).items()
                if k not in FRESH_FIELDS}
     if changed:

@@ -116,8 +116,9 @@ class CalibrationStep:
         self._most_found = max(self._most_found, int(visible.sum()))
         enough = int(visible.sum()) >= self.min_corners
         expected = expected_docked_corners(scene)
-        px, visible, scores = self._labelled_to_fit(np.asarray(px, float), visible, scores,
-                                                    expected)
+        if enough:
+            px, visible, scores = self._labelled_to_fit(np.asarray(px, float), visible, scores,
+                                                        expected)
         gap = np.linalg.norm(px - expected, axis=1)[visible]
         if enough and bool(np.all(gap <= self.gate_px)):
             self._collected.append(np.where(visible[:, None], px, np.nan))
@@ -136,13 +137,17 @@ class CalibrationStep:
                          expected: np.ndarray) -> tuple[np.ndarray, np.ndarray,
                                                         np.ndarray | None]:
         """The detection as given, or relabelled half a turn round (:data:`HALF_TURN`) when
-        only that labelling puts its found corners within the gate of the ``expected`` docked
-        corners (module doc); counted in :attr:`half_turns`, the first one logged."""
-        def fits(p: np.ndarray, v: np.ndarray) -> bool:
-            return bool(v.any()) and bool(np.all(
-                np.linalg.norm(p - expected, axis=1)[v] <= self.gate_px))
+        that labelling puts its found corners within the gate of the ``expected`` docked
+        corners and the given one does not, or both do and the turned one lies nearer on
+        average (a gate wider than half the quad's diagonal; module doc); counted in
+        :attr:`half_turns`, the first one logged. ``visible`` must have a corner."""
+        def gaps(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+            return np.linalg.norm(p - expected, axis=1)[v]
 
-        if fits(px, visible) or not fits(px[HALF_TURN], visible[HALF_TURN]):
+        given, turned = gaps(px, visible), gaps(px[HALF_TURN], visible[HALF_TURN])
+        turned_fits = bool(np.all(turned <= self.gate_px))
+        given_fits = bool(np.all(given <= self.gate_px))
+        if not turned_fits or (given_fits and given.mean() <= turned.mean()):
             return px, visible, scores
         if not self.half_turns:
             log.info("CALIBRATE: a detection of the docked UGV read end for end (its front "

@@ -84,9 +84,14 @@ def test_finetune_takes_a_shipped_models_assembly_thresholds(tmp_path, sim_check
     tuned = KeypointDetector(onnx, threads=1, sha256=None).assembler.params()
     shipped = KeypointDetector(resolve_model("star-dr"), threads=1).assembler.params()
     assert tuned == shipped and tuned["peak_threshold"] == 0.2   # the library's default: 0.4
+    for bad, says in (('{"no_such": 1}', "assembler: "), ('{"stride": 4}', "'stride' is the "),
+                      ('{"peak_threshold": -1}', "assembler: "), ("{no json", "is not JSON")):
+        assert main(["finetune", "--data", str(data), "--init", str(sim_checkpoint), "--out",
+                     str(tmp_path / "bad"), "--assembler", bad]) == 2, bad
+        assert says in capsys.readouterr().err and not (tmp_path / "bad").exists()
     assert main(["finetune", "--data", str(data), "--init", str(sim_checkpoint), "--out",
-                 str(tmp_path / "bad"), "--assembler", '{"no_such": 1}']) == 2
-    assert "--assembler:" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+                 str(tmp_path / "bad"), "--assembler-from", "star"]) == 2
+    assert "carries no assembly thresholds" in capsys.readouterr().err
 
 
 def test_finetune_refuses_a_file_that_is_not_a_checkpoint(tmp_path, capsys):

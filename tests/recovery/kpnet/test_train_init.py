@@ -55,7 +55,8 @@ def test_a_recipe_field_given_replaces_the_checkpoints_and_is_logged(tiny_coco, 
 
 def test_another_architecture_given_is_refused_by_name(tiny_coco, tmp_path, trained):
     given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), model="star", width=1.0)
-    with pytest.raises(ValueError, match=r"width = 1.5; width = 1.0 cannot load"):
+    with pytest.raises(ValueError, match=r"width = 1.0 \(the checkpoint's: 1.5\) build: its "
+                                         r"weights cannot load; leave these options out"):
         config_for_init(trained, given, {"data", "out", "model", "width"})
     same = config_for_init(trained, given, {"data", "out", "model"})   # width not given
     assert same.width == 1.5
@@ -106,4 +107,36 @@ def test_cli_init_takes_the_recipe_and_names_bad_files(tiny_coco, tmp_path, trai
     assert "none.pt not found" in capsys.readouterr().err
     assert main(["train", "--init", str(trained), "--data", str(tiny_coco), "--out",
                  str(tmp_path / "y"), "--width", "2"]) == 2
-    assert "width = 2.0 cannot load its weights" in capsys.readouterr().err
+    assert "width = 2.0 (the checkpoint's: 1.5) build" in capsys.readouterr().err
+
+
+def test_the_shipped_checkpoints_start_a_fine_tune(tiny_coco, tmp_path):
+    """star-dr's config says stages None (the default, 2): --stages 2 builds the same network;
+    the wide one trained on a time schedule: a fine-tune gets the schedule it is given."""
+    from pathlib import Path
+
+    ckpts = Path(__file__).resolve().parents[3] / "recovery" / "data" / "checkpoints"
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), stages=2, epochs=3)
+    cfg = config_for_init(ckpts / "ugv_kpnet_star_dr.pt", given, {"data", "out", "stages"})
+    assert (cfg.model, cfg.stages, cfg.crop) == ("star", 2, (192, 320))
+    wide = config_for_init(ckpts / "ugv_kpnet_star_dr_wide.pt", given, {"data", "out"})
+    assert (wide.width, wide.schedule, wide.time_limit_min, wide.epochs) == (1.5, "steps",
+                                                                             None, 3)
+
+
+def test_a_width_whose_ratio_does_not_rebuild_the_network_is_found(tiny_coco, tmp_path):
+    """x 1.3 rounds the stem to 32 channels (ratio 1.33, which rounds other widths otherwise):
+    a checkpoint without a config still gives a width that builds its network."""
+    model = UGVKPNet(widen(spec_for("star", stages=1), 1.3))
+    path = tmp_path / "w13.pt"
+    torch.save({"model": model.state_dict(), "spec": model.spec.to_dict()}, path)
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"))
+    assert config_for_init(path, given, {"data", "out"}).spec() == model.spec
+
+
+def test_a_file_that_is_not_a_pytorch_checkpoint_is_named(tiny_coco, tmp_path):
+    text = tmp_path / "model.onnx"
+    text.write_text("not a checkpoint")
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"))
+    with pytest.raises(ValueError, match="is not a PyTorch checkpoint.*from_onnx"):
+        config_for_init(text, given)

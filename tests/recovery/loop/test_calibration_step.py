@@ -174,3 +174,26 @@ def test_a_detection_that_fits_neither_labelling_is_not_used(scene):
     mirrored = px[[1, 0, 3, 2]]                    # port and starboard swapped: no symmetry
     assert step.offer(mirrored, ALL, scene) is None
     assert step.half_turns == 0
+
+
+def test_with_a_gate_wider_than_the_quad_the_nearer_labelling_is_taken(scene):
+    """A gate above half the docked quad's diagonal lets both labellings pass: the one whose
+    corners lie nearer the docked ones on average is taken, so an end-for-end reading is still
+    turned (and a right one kept)."""
+    px = expected_docked_corners(scene)
+    half_diagonal = np.linalg.norm(px[0] - px[2]) / 2
+    step = CalibrationStep(frames=2, gate_px=2.5 * half_diagonal, bias_px=1.0)
+    step.offer(px[[2, 3, 0, 1]] + 2.0, ALL, scene)
+    frames = step.offer(px - 2.0, ALL, scene)
+    np.testing.assert_allclose(frames[0], px + 2.0)
+    np.testing.assert_allclose(frames[1], px - 2.0)
+    assert step.half_turns == 1
+
+
+def test_a_detection_with_too_few_corners_is_never_relabelled(scene, caplog):
+    step = CalibrationStep(frames=1, gate_px=10.0, bias_px=1.0, min_corners=3)
+    px = expected_docked_corners(scene)
+    two = np.array([True, True, False, False])
+    with caplog.at_level(logging.INFO, logger="recovery.loop.calibration_step"):
+        assert step.offer(px[[2, 3, 0, 1]], two, scene) is None
+    assert step.half_turns == 0 and "read end for end" not in caplog.text
