@@ -119,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
     from recovery.json_safe import json_safe
     from recovery.keypoints.assembly import QuadAssembler
     from recovery.keypoints.detector import KeypointDetector
-    from recovery.keypoints.model import ModelError
+    from recovery.keypoints.model import MODELS_DIR, SHIPPED, ModelError
     from recovery.keypoints.zoom import ZoomSettings
     from recovery.offline.keypoint_eval.breakdown import breakdown, iou_ceiling
     from recovery.offline.keypoint_eval.evaluation import evaluate, tune_assembler
@@ -189,8 +189,11 @@ def run(args: argparse.Namespace) -> int:
     def pct(v):
         return "   n/a" if v is None or v != v else f"{100 * v:6.2f}"
 
-    print(f"model {row['model']} (architecture {row['variant']}), {m.n_images} images, "
-          f"{m.n_gt} UGVs, mode {row['mode']}, {args.threads} threads")
+    shipped = next((k for k, f in SHIPPED.items()
+                    if det.info.path.resolve() == (MODELS_DIR / f).resolve()), None)
+    print(f"model {row['model']} ({f'shipped {shipped!r}, ' if shipped else ''}architecture "
+          f"{row['variant']}), {m.n_images} images, {m.n_gt} UGVs, mode {row['mode']}, "
+          f"{args.threads} threads")
     print(f"data {args.data}: {_describe(row['data_info'])}")
     print("| params M | GFLOPs | P % | R % | IoU % | Dist px | FPS | OKS AP |")
     print("|---|---|---|---|---|---|---|---|")

@@ -122,5 +122,7 @@ def test_eval_defaults_to_the_configured_model(coco_set, capsys):
 
     root, _ = coco_set
     assert main(["eval", "--data", str(root / "val.json"), "--limit", "1", "--json"]) == 0
-    row = _last_json(capsys)
+    out = capsys.readouterr().out
+    row = json.loads(out.strip().splitlines()[-1])
     assert row["model"].endswith(SHIPPED["star-dr"])
+    assert "(shipped 'star-dr', architecture star)" in out.splitlines()[0]
