@@ -79,4 +79,3 @@ def run(args: argparse.Namespace) -> int:
         from recovery.json_safe import json_safe
         print(json.dumps(json_safe(result), default=str))
     return 0
-

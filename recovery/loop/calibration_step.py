@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from recovery.calibration import Calibration, CalibrationError, calibrate, check_against_mount
-from recovery.loop.corners import HALF_TURN
+from recovery.loop.corners import HALF_TURN, labelling_gaps
 
 log = logging.getLogger(__name__)
 
@@ -141,10 +141,7 @@ class CalibrationStep:
         corners and the given one does not, or both do and the turned one lies nearer on
         average (a gate wider than half the quad's diagonal; module doc); counted in
         :attr:`half_turns`, the first one logged. ``visible`` must have a corner."""
-        def gaps(p: np.ndarray, v: np.ndarray) -> np.ndarray:
-            return np.linalg.norm(p - expected, axis=1)[v]
-
-        given, turned = gaps(px, visible), gaps(px[HALF_TURN], visible[HALF_TURN])
+        given, turned = labelling_gaps(px, visible, expected)
         turned_fits = bool(np.all(turned <= self.gate_px))
         given_fits = bool(np.all(given <= self.gate_px))
         if not turned_fits or (given_fits and given.mean() <= turned.mean()):

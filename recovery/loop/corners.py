@@ -34,6 +34,16 @@ HALF_TURN_RATIO = 0.5
 HALF_TURN_MAX_YAW_STD = np.radians(20.0)
 
 
+def labelling_gaps(px: np.ndarray, visible: np.ndarray, reference: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Distances (px) of the found corners of ``px`` (4, 2; ``visible`` (4,)) from the
+    ``reference`` corners (4, 2; same pixels): as labelled, and labelled half a turn round
+    (:data:`HALF_TURN`)."""
+    given = np.linalg.norm(px - reference, axis=1)[visible]
+    turned = np.linalg.norm(px[HALF_TURN] - reference, axis=1)[visible[HALF_TURN]]
+    return given, turned
+
+
 def resolve_half_turn(px: np.ndarray, visible: np.ndarray, predicted: np.ndarray | None,
                       yaw_std: float) -> tuple[np.ndarray, np.ndarray, bool]:
     """The corners ``px`` (4, 2) with their ``visible`` mask (4,) relabelled half a turn round
@@ -42,9 +52,8 @@ def resolve_half_turn(px: np.ndarray, visible: np.ndarray, predicted: np.ndarray
     returns (corners, visible, relabelled). ``predicted`` None: unchanged."""
     if predicted is None or not yaw_std < HALF_TURN_MAX_YAW_STD or not visible.any():
         return px, visible, False
-    given = np.linalg.norm(px - predicted, axis=1)[visible].mean()
-    turned = np.linalg.norm(px[HALF_TURN] - predicted, axis=1)[visible[HALF_TURN]].mean()
-    if turned < HALF_TURN_RATIO * given:
+    given, turned = labelling_gaps(px, visible, predicted)
+    if turned.mean() < HALF_TURN_RATIO * given.mean():
         return px[HALF_TURN], visible[HALF_TURN], True
     return px, visible, False
 
