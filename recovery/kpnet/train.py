@@ -43,6 +43,7 @@ from torch.utils.data import DataLoader
 from recovery.kpnet.augment import AugmentSpec
 from recovery.kpnet.dataset import KeypointDataset, Sample, samples_from_coco
 from recovery.kpnet.distributed import DistEnv, Sync, init_process_group, shard_steps
+from recovery.kpnet.kernels import guard_convolutions
 from recovery.kpnet.loss import background_fraction, kpnet_loss
 from recovery.kpnet.model import PREDICTION_MODULES, KPNetSpec, UGVKPNet, spec_for, widen
 from recovery.kpnet.targets import TargetSpec
@@ -55,7 +56,8 @@ LOG_FIELDS = ("epoch", "steps", "samples_seen", "lr", "bg_fraction", "train_loss
               "precision", "device", "world_size", "skipped_steps")
 
 #: Consecutive steps with a non-finite loss or gradient (skipped, weights kept) before a run
-#: is declared diverged. bf16 autocast overflows in a rare backward pass; one skip is harmless.
+#: is declared diverged. One skip is harmless. (The rare skips of bf16 runs before session 10
+#: were a wrong kernel's overflowing weight gradient: recovery.kpnet.kernels.)
 MAX_SKIPPED_IN_A_ROW = 5
 
 PRECISIONS = ("auto", "bf16", "fp16", "fp32")
@@ -202,11 +204,15 @@ class Precision:
         """fp16 needs loss scaling; bf16 has fp32's range and does not."""
         return self.autocast == "fp16"
 
+    @property
+    def dtype(self) -> torch.dtype | None:
+        """The autocast dtype (None: fp32, no autocast)."""
+        return {"fp32": None, "bf16": torch.bfloat16, "fp16": torch.float16}[self.autocast]
+
     def context(self):
-        if self.autocast == "fp32":
+        if self.dtype is None:
             return contextlib.nullcontext()
-        dtype = torch.bfloat16 if self.autocast == "bf16" else torch.float16
-        return torch.autocast(self.device_type, dtype=dtype)
+        return torch.autocast(self.device_type, dtype=self.dtype)
 
     def label(self) -> str:
         mode = "fp32" if self.autocast == "fp32" else f"{self.autocast} autocast"
@@ -450,6 +456,10 @@ class Trainer:
         self.model = UGVKPNet(self.spec).to(self.device)
         if cfg.channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
+        #: layers whose kernels compute wrongly in this precision here (kernels.py), routed
+        #: through the contiguous format
+        self.routed_convs = guard_convolutions(self.model, cfg.crop or cfg.input_hw,
+                                               self.prec.dtype, cfg.channels_last)
         self.net: torch.nn.Module = self.model
         if self.sync.active:
             from torch.nn.parallel import DistributedDataParallel
@@ -647,6 +657,7 @@ class Trainer:
         (self.out / "log.json").write_text(json.dumps(
             {"config": asdict(self.cfg), "spec": self.spec.to_dict(),
              "precision": self.prec.to_dict(), "segments": self.segments,
+             "routed_convolutions": [r.to_dict() for r in self.routed_convs],
              "epochs": self.history}, indent=1))
 
     # ------------------------------------------------------------------ loop
