@@ -76,6 +76,16 @@ def check_assembler(params: dict | None) -> None:
         raise ValueError(f"assembler: {exc}") from None
 
 
+def check_zoom(zoom: dict) -> None:
+    """ValueError naming an unknown key or a bad value of the zoom keywords ``zoom``."""
+    from recovery.keypoints.zoom import ZoomSettings
+
+    keys = {"zoom_small_px", "zoom_factor", "zoom_max_passes"}
+    if set(zoom) != keys:
+        raise ValueError(f"zoom: expected the keys {sorted(keys)}, got {sorted(zoom)}")
+    ZoomSettings(zoom["zoom_small_px"], zoom["zoom_factor"], zoom["zoom_max_passes"])
+
+
 def model_assembler_params(model: str | Path) -> dict:
     """The assembly thresholds an ONNX model carries (its ``assembler`` metadata; a path or a
     shipped name such as "star-dr"); ValueError when it carries none."""
@@ -91,13 +101,24 @@ def model_assembler_params(model: str | Path) -> dict:
     return dict(json.loads(info.metadata["assembler"]))
 
 
+def shipped_zoom() -> dict:
+    """The two-pass zoom settings of the shipped configuration (``[detector]`` of
+    default.toml: the detector a user runs), as KeypointDetector keywords."""
+    from recovery.config import load_config
+
+    detector = load_config().detector
+    return {k: getattr(detector, k) for k in ("zoom_small_px", "zoom_factor", "zoom_max_passes")}
+
+
 def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: str | None = None,
                   threads: int = 2, seed: int = 0, assembler: dict | None = None,
-                  **overrides) -> dict:
+                  zoom: dict | None = None, **overrides) -> dict:
     """Leave-one-out over the images of ``data``: per fold, fine-tune on the others and score
     on the one left out (the paper's metrics and the 8-px corner check); also the
     sim-pretrained model's score on the same frames, both exported with ``assembler``'s
-    thresholds. Returns {"folds": [...], "summary": ...}."""
+    thresholds and run with ``zoom`` (KeypointDetector's zoom keywords; None: the shipped
+    configuration's, :func:`shipped_zoom`). Returns {"folds": [...], "summary": ...,
+    "recipe": ..., "assembler": ..., "zoom": ...}."""
     from recovery.coco import load_coco_keypoints, to_coco_dict
     from recovery.keypoints.detector import KeypointDetector
     from recovery.kpnet.export import export_checkpoint
@@ -105,6 +126,8 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     from recovery.offline.keypoint_eval.evaluation import evaluate
 
     check_assembler(assembler)
+    zoom = shipped_zoom() if zoom is None else dict(zoom)
+    check_zoom(zoom)
     dataset = load_coco_keypoints(data, images_root=images)
     coco = to_coco_dict(dataset)
     paths = {im.image_id: str(im.path.resolve()) for im in dataset.images}
@@ -129,8 +152,8 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
         test = load_coco_keypoints(test_json)
         row = {"image": str(test.images[0].path.name)}
         for name, path in (("pretrained", base_onnx), ("finetuned", model)):
-            res = evaluate(KeypointDetector(str(path), threads=threads, sha256=None), test,
-                           progress=False)
+            res = evaluate(KeypointDetector(str(path), threads=threads, sha256=None, **zoom),
+                           test, progress=False)
             cc = breakdown(res.records)["corner_check"]
             row[name] = {"tp": res.metrics.tp, "fp": res.metrics.fp, "fn": res.metrics.fn,
                          "dist_px": res.metrics.dist_px, "found_8px": cc["found"],
@@ -142,4 +165,4 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
                       "found_8px": sum(f[name]["found_8px"] for f in folds),
                       "n": len(folds)} for name in ("pretrained", "finetuned")}
     return {"folds": folds, "summary": summary, "recipe": {**FINETUNE_RECIPE, **overrides},
-            "assembler": assembler}
+            "assembler": assembler, "zoom": zoom}

@@ -8,7 +8,7 @@ import pytest
 
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
 
-from recovery.kpnet.finetune import leave_one_out  # noqa: E402
+from recovery.kpnet.finetune import leave_one_out, shipped_zoom  # noqa: E402
 from recovery.kpnet.model import UGVKPNet, build_model, spec_for, widen  # noqa: E402
 from tests.recovery.kpnet.conftest import write_tiny_coco  # noqa: E402
 
@@ -50,6 +50,16 @@ def test_leave_one_out_scores_every_frame_once(tmp_path, sim_checkpoint):
         assert len(train["images"]) == 2 and len(test["images"]) == 1
         assert test["images"][0]["id"] not in {im["id"] for im in train["images"]}
     assert result["summary"]["finetuned"]["n"] == 3
+    assert result["zoom"] == shipped_zoom() and result["zoom"]["zoom_small_px"] > 0  # as run live
+
+
+def test_leave_one_out_refuses_a_bad_zoom_before_training(tmp_path, sim_checkpoint):
+    data = write_tiny_coco(tmp_path / "real", n=2)
+    for zoom, says in (({"zoom_small_px": 30}, "expected the keys"),
+                       ({**shipped_zoom(), "zoom_factor": 0.5}, "factor")):
+        with pytest.raises(ValueError, match=says):
+            leave_one_out(data, sim_checkpoint, tmp_path / "loo", threads=1, zoom=zoom)
+        assert not (tmp_path / "loo").exists()
 
 
 def test_finetune_keeps_the_architecture_of_a_wider_checkpoint(tmp_path):
