@@ -38,7 +38,7 @@ def _wrong(errors: tuple[float, ...]) -> bool:
 class RoutedConv:
     """A convolution layer (named as in ``model.named_modules``) found wrong and routed
     through the contiguous format; relative errors of output, weight and input gradients
-    against fp32 contiguous, before and after."""
+    against fp32 with a contiguous input, before and after."""
 
     name: str
     before: tuple[float, float, float]
@@ -65,21 +65,15 @@ def route_contiguous(conv: torch.nn.Conv2d) -> None:
     made contiguous by a forward pre-hook. Its output is then contiguous too."""
     conv.weight.data = _contiguous_strides(conv.weight.data)
     conv.register_forward_pre_hook(_contiguous_input)
-    conv._routed_contiguous = True
 
 
 def _run(conv: torch.nn.Conv2d, x: torch.Tensor, autocast: torch.dtype | None,
          channels_last: bool) -> tuple[torch.Tensor, ...]:
-    """Output, weight gradient and input gradient of ``conv`` (a copy) on ``x``, in fp32."""
-    c = copy.deepcopy(conv).float()
-    x = x.clone()
-    if channels_last:
-        c = c.to(memory_format=torch.channels_last)
-        x = x.contiguous(memory_format=torch.channels_last)
-        if getattr(conv, "_routed_contiguous", False):
-            c.weight.data = _contiguous_strides(c.weight.data)
-    x.requires_grad_(True)
-    c.zero_grad(set_to_none=True)
+    """Output, weight gradient and input gradient of ``conv`` (a copy: its weight's memory
+    format and hooks as the model has them) on ``x`` (channels_last or contiguous), in fp32."""
+    c = copy.deepcopy(conv)
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    x = x.detach().contiguous(memory_format=fmt).requires_grad_(True)
     with torch.autocast(x.device.type, dtype=autocast or torch.float32,
                         enabled=autocast is not None):
         y = c(x)
@@ -89,7 +83,8 @@ def _run(conv: torch.nn.Conv2d, x: torch.Tensor, autocast: torch.dtype | None,
 
 def _relative_errors(got: tuple[torch.Tensor, ...], ref: tuple[torch.Tensor, ...]
                      ) -> tuple[float, float, float]:
-    return tuple(float((g - r).norm() / r.norm().clamp_min(1e-30)) for g, r in zip(got, ref))
+    return tuple(float((g - r).norm() / r.norm().clamp_min(1e-30))
+                 for g, r in zip(got, ref, strict=True))
 
 
 def conv_input_shapes(model: torch.nn.Module, input_hw: tuple[int, int]
@@ -121,8 +116,9 @@ def conv_input_shapes(model: torch.nn.Module, input_hw: tuple[int, int]
 def guard_convolutions(model: torch.nn.Module, input_hw: tuple[int, int],
                        autocast: torch.dtype | None, channels_last: bool,
                        batch: int = 2) -> list[RoutedConv]:
-    """Check every distinct Conv2d of ``model`` in this precision (``autocast``: None = fp32)
-    and memory format against fp32 contiguous, at the shapes an ``input_hw`` crop gives it;
+    """Check every distinct Conv2d of ``model`` (as the run has it: its weights' memory format)
+    in this precision (``autocast``: None = fp32) with ``channels_last`` or contiguous inputs
+    against fp32 with contiguous inputs, at the shapes an ``input_hw`` crop gives it;
     route the wrong ones through the contiguous format (:func:`route_contiguous`, every layer
     of that shape) and check them again. Returns the routed layers (empty when every kernel is
     right). Raises RuntimeError naming a layer still wrong."""

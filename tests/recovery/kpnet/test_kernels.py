@@ -63,7 +63,8 @@ def test_right_kernels_are_left_alone_and_a_layer_wrong_everywhere_stops_the_run
     assert guard_convolutions(net, (16, 24), None, channels_last=True) == []
     assert net[2].weight.is_contiguous(memory_format=CL) and not net[2]._forward_pre_hooks
     with pytest.raises(RuntimeError, match=r"convolution 2 .*--precision fp32"):
-        guard_convolutions(_net(WrongInBF16).to(memory_format=CL), (16, 24), torch.bfloat16, channels_last=True)
+        guard_convolutions(_net(WrongInBF16).to(memory_format=CL), (16, 24), torch.bfloat16,
+                           channels_last=True)
 
 
 @pytest.mark.parametrize("variant", ["star", "full"])
