@@ -11,8 +11,10 @@ Devices and precision (:func:`choose_precision`): ``device`` cpu, cuda or auto (
 available); ``precision`` auto picks bf16 autocast on a CPU with AMX (faster there) and fp32 on
 one without (bf16 is about 1.7x slower there), bf16 on a CUDA device that supports it, else fp16
 with a GradScaler; channels_last unless disabled. The choice and its reason are logged and kept
-in the checkpoint (``precision``, and one ``segments`` entry per start or resume). Checkpoints
-hold CPU tensors only, so a run moves between CPU and CUDA machines. With ``ddp`` the run is one
+in the checkpoint (``precision``, and one ``segments`` entry per start or resume). Every
+convolution is first checked in that precision and memory format against fp32
+(:mod:`recovery.kpnet.kernels`; a layer whose kernel is wrong here computes in the contiguous
+format, ``routed_convolutions`` in log.json). Checkpoints hold CPU tensors only, so a run moves between CPU and CUDA machines. With ``ddp`` the run is one
 process of a torchrun job (:mod:`recovery.kpnet.distributed`).
 
 Resume (``Trainer(cfg, resume=path)``): the model, optimizer, schedule state, epoch, batch within
