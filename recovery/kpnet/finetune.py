@@ -76,14 +76,23 @@ def check_assembler(params: dict | None) -> None:
         raise ValueError(f"assembler: {exc}") from None
 
 
-def check_zoom(zoom: dict) -> None:
-    """ValueError naming an unknown key or a bad value of the zoom keywords ``zoom``."""
+def zoom_settings(zoom: dict | None) -> dict:
+    """The shipped configuration's zoom keywords with ``zoom``'s on top (None: none; e.g.
+    ``{"zoom_small_px": 0}`` turns the zoom off); ValueError naming an unknown key or a bad
+    value."""
     from recovery.keypoints.zoom import ZoomSettings
 
-    keys = {"zoom_small_px", "zoom_factor", "zoom_max_passes"}
-    if set(zoom) != keys:
-        raise ValueError(f"zoom: expected the keys {sorted(keys)}, got {sorted(zoom)}")
-    ZoomSettings(zoom["zoom_small_px"], zoom["zoom_factor"], zoom["zoom_max_passes"])
+    merged = shipped_zoom()
+    if zoom is not None:
+        if not isinstance(zoom, dict) or set(zoom) - set(merged):
+            raise ValueError(f"zoom: expected a dict with keys among {sorted(merged)}, "
+                             f"got {zoom!r}")
+        merged.update(zoom)
+    try:
+        ZoomSettings(merged["zoom_small_px"], merged["zoom_factor"], merged["zoom_max_passes"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"zoom: {exc}") from None
+    return merged
 
 
 def model_assembler_params(model: str | Path) -> dict:
@@ -116,9 +125,9 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     """Leave-one-out over the images of ``data``: per fold, fine-tune on the others and score
     on the one left out (the paper's metrics and the 8-px corner check); also the
     sim-pretrained model's score on the same frames, both exported with ``assembler``'s
-    thresholds and run with ``zoom`` (KeypointDetector's zoom keywords; None: the shipped
-    configuration's, :func:`shipped_zoom`). Returns {"folds": [...], "summary": ...,
-    "recipe": ..., "assembler": ..., "zoom": ...}."""
+    thresholds and run with the shipped configuration's two-pass zoom, ``zoom``'s keywords on
+    top (:func:`zoom_settings`). Returns {"folds": [...], "summary": ..., "recipe": ...,
+    "assembler": ..., "zoom": ...}; each fold's scores carry the detector's ``zoom_stats``."""
     from recovery.coco import load_coco_keypoints, to_coco_dict
     from recovery.keypoints.detector import KeypointDetector
     from recovery.kpnet.export import export_checkpoint
@@ -126,8 +135,7 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     from recovery.offline.keypoint_eval.evaluation import evaluate
 
     check_assembler(assembler)
-    zoom = shipped_zoom() if zoom is None else dict(zoom)
-    check_zoom(zoom)
+    zoom = zoom_settings(zoom)
     dataset = load_coco_keypoints(data, images_root=images)
     coco = to_coco_dict(dataset)
     paths = {im.image_id: str(im.path.resolve()) for im in dataset.images}
@@ -152,12 +160,13 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
         test = load_coco_keypoints(test_json)
         row = {"image": str(test.images[0].path.name)}
         for name, path in (("pretrained", base_onnx), ("finetuned", model)):
-            res = evaluate(KeypointDetector(str(path), threads=threads, sha256=None, **zoom),
-                           test, progress=False)
+            detector = KeypointDetector(str(path), threads=threads, sha256=None, **zoom)
+            res = evaluate(detector, test, progress=False)
             cc = breakdown(res.records)["corner_check"]
             row[name] = {"tp": res.metrics.tp, "fp": res.metrics.fp, "fn": res.metrics.fn,
                          "dist_px": res.metrics.dist_px, "found_8px": cc["found"],
-                         "worst_corner_px": cc["worst_corner_px"][0] if cc["n_gt"] else None}
+                         "worst_corner_px": cc["worst_corner_px"][0] if cc["n_gt"] else None,
+                         "zoom_stats": dict(detector.zoom_stats)}
         folds.append(row)
         log.info("fold %d (%s): %s", k, row["image"], row)
     summary = {name: {"tp": sum(f[name]["tp"] for f in folds),

@@ -12,10 +12,11 @@ available); ``precision`` auto picks bf16 autocast on a CPU with AMX (faster the
 one without (bf16 is about 1.7x slower there), bf16 on a CUDA device that supports it, else fp16
 with a GradScaler; channels_last unless disabled. The choice and its reason are logged and kept
 in the checkpoint (``precision``, and one ``segments`` entry per start or resume). Every
-convolution is first checked in that precision and memory format against fp32
-(:mod:`recovery.kpnet.kernels`; a layer whose kernel is wrong here computes in the contiguous
-format, ``routed_convolutions`` in log.json). Checkpoints hold CPU tensors only, so a run moves between CPU and CUDA machines. With ``ddp`` the run is one
-process of a torchrun job (:mod:`recovery.kpnet.distributed`).
+convolution is first checked in that precision and memory format (:mod:`recovery.kpnet.kernels`;
+a layer whose kernel is wrong here computes in the contiguous format: ``routed_convolutions``
+in the segment and in log.json). Checkpoints hold CPU tensors only, so a run moves between CPU
+and CUDA machines. With ``ddp`` the run is one process of a torchrun job
+(:mod:`recovery.kpnet.distributed`).
 
 Resume (``Trainer(cfg, resume=path)``): the model, optimizer, schedule state, epoch, batch within
 the epoch, elapsed time, log and best score come from the checkpoint; everything else from
@@ -460,8 +461,9 @@ class Trainer:
             self.model = self.model.to(memory_format=torch.channels_last)
         #: layers whose kernels compute wrongly in this precision here (kernels.py), routed
         #: through the contiguous format
-        self.routed_convs = guard_convolutions(self.model, cfg.crop or cfg.input_hw,
-                                               self.prec.dtype, cfg.channels_last)
+        self.routed_convs = guard_convolutions(
+            self.model, cfg.crop or cfg.input_hw, self.prec.dtype, cfg.channels_last,
+            agree=lambda wrong: not self.sync.all_true(not wrong))
         self.net: torch.nn.Module = self.model
         if self.sync.active:
             from torch.nn.parallel import DistributedDataParallel
@@ -517,6 +519,7 @@ class Trainer:
                 "world_size": self.sync.world_size, "reason": self.prec.reason,
                 "data": list(files), "val": _as_list(cfg.val), "time_limit_min": cfg.time_limit_min,
                 "resumed_from": resume, "init": cfg.init,
+                "routed_convolutions": [r.name for r in self.routed_convs],
                 "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
 
     # ------------------------------------------------------------------ schedule / data

@@ -51,12 +51,34 @@ def test_leave_one_out_scores_every_frame_once(tmp_path, sim_checkpoint):
         assert test["images"][0]["id"] not in {im["id"] for im in train["images"]}
     assert result["summary"]["finetuned"]["n"] == 3
     assert result["zoom"] == shipped_zoom() and result["zoom"]["zoom_small_px"] > 0  # as run live
+    assert all(f[name]["zoom_stats"]["frames"] == 1 for f in result["folds"]
+               for name in ("pretrained", "finetuned"))   # every scored frame went through it
+
+
+def test_leave_one_out_runs_the_detector_with_the_zoom_given(tmp_path, sim_checkpoint,
+                                                            monkeypatch):
+    import recovery.keypoints.detector as detector_module
+    made = []
+    real = detector_module.KeypointDetector
+
+    def spy(*args, **kwargs):
+        made.append(kwargs)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(detector_module, "KeypointDetector", spy)
+    data = write_tiny_coco(tmp_path / "real", n=2, seed=3)
+    result = leave_one_out(data, sim_checkpoint, tmp_path / "loo", threads=1, epochs=1,
+                           epoch_size=8, zoom={"zoom_small_px": 0})
+    assert result["zoom"] == {**shipped_zoom(), "zoom_small_px": 0}
+    assert len(made) == 4 and all(k["zoom_small_px"] == 0 and
+                                  k["zoom_factor"] == shipped_zoom()["zoom_factor"]
+                                  for k in made)
 
 
 def test_leave_one_out_refuses_a_bad_zoom_before_training(tmp_path, sim_checkpoint):
     data = write_tiny_coco(tmp_path / "real", n=2)
-    for zoom, says in (({"zoom_small_px": 30}, "expected the keys"),
-                       ({**shipped_zoom(), "zoom_factor": 0.5}, "factor")):
+    for zoom, says in (({"zoom_px": 30}, "keys among"), ({"zoom_factor": 0.5}, "zoom_factor"),
+                       ({"zoom_max_passes": "three"}, "zoom: ")):
         with pytest.raises(ValueError, match=says):
             leave_one_out(data, sim_checkpoint, tmp_path / "loo", threads=1, zoom=zoom)
         assert not (tmp_path / "loo").exists()

@@ -1,31 +1,60 @@
 """The kernel self-check: a convolution computing wrongly in the run's precision and memory
-format is found and routed through the contiguous format; the training step's gradients then
-match fp32's for every layer of the shipped architectures, on whatever machine runs this."""
+format is found and routed through the contiguous format, by the trainer too, and kept so
+through a resume; on whatever machine runs this, the trainer's bf16 + channels_last layers
+then compute as fp64 does."""
 
 from __future__ import annotations
 
 import copy
 import json
 import logging
+import math
 
 import pytest
 
 torch = pytest.importorskip("torch", reason="torch (the train extra) is not installed")
 
-from recovery.kpnet.kernels import MAX_RELATIVE_ERROR, guard_convolutions  # noqa: E402
+from recovery.kpnet.kernels import (  # noqa: E402
+    MAX_RELATIVE_ERROR,
+    conv_errors,
+    guard_convolutions,
+    is_wrong,
+    route_contiguous,
+)
 from recovery.kpnet.train import TrainConfig, Trainer  # noqa: E402
 
 CL = torch.channels_last
 
 
-class WrongInChannelsLast(torch.nn.Conv2d):
-    """A convolution whose kernel is wrong (output doubled) for a channels_last input, as a
-    broken kernel of some torch build would be."""
+def _channels_last_strides(t: torch.Tensor) -> bool:
+    return t.dim() == 4 and t.stride(1) == 1 and t.shape[1] > 1
+
+
+def _spoil_weight_gradient(weight: torch.Tensor, factor: float) -> torch.Tensor:
+    """``weight`` whose gradient comes back times ``factor`` (NaN: a NaN gradient): the real
+    bug's symptom, output and input gradient untouched."""
+    if not (weight.requires_grad and torch.is_grad_enabled()):
+        return weight
+    weight = weight * 1.0
+    weight.register_hook(lambda g: g * factor)
+    return weight
+
+
+class WrongWeightGradInChannelsLast(torch.nn.Conv2d):
+    """A convolution whose weight gradient is wrong (``factor``) for a channels_last input,
+    as the broken kernel's is."""
+
+    factor = 2.0
 
     def forward(self, x):
-        y = super().forward(x)
-        channels_last = x.is_contiguous(memory_format=CL) and not x.is_contiguous()
-        return 2 * y if channels_last else y
+        if _channels_last_strides(x):
+            return self._conv_forward(x, _spoil_weight_gradient(self.weight, self.factor),
+                                      self.bias)
+        return super().forward(x)
+
+
+class NaNWeightGradInChannelsLast(WrongWeightGradInChannelsLast):
+    factor = math.nan
 
 
 class WrongInBF16(torch.nn.Conv2d):
@@ -42,58 +71,108 @@ def _net(conv_cls):
                                conv_cls(8, 8, 3, padding=2, dilation=2, groups=8, bias=False))
 
 
-def test_a_wrong_kernel_is_routed_through_the_contiguous_format(caplog):
-    net = _net(WrongInChannelsLast)
-    x = torch.randn(2, 3, 16, 24)
-    reference = net(x)
-    net = net.to(memory_format=CL)
+def test_a_nan_anywhere_counts_as_wrong():
+    assert not is_wrong((0.01, 0.01, 0.01))
+    for errors in ((math.nan, 0.0, 0.0), (0.0, math.nan, 0.0), (0.0, 0.0, math.nan),
+                   (0.0, 0.0, 0.5)):
+        assert is_wrong(errors), errors
+
+
+@pytest.mark.parametrize("conv_cls", [WrongWeightGradInChannelsLast,
+                                      NaNWeightGradInChannelsLast])
+def test_a_wrong_weight_gradient_is_routed_through_the_contiguous_format(caplog, conv_cls):
+    net = _net(conv_cls).to(memory_format=CL)
+    assert net[2].weight.stride() == (9, 1, 3, 1)             # channels_last, as trained
     with caplog.at_level(logging.WARNING, logger="recovery.kpnet.kernels"):
         routed = guard_convolutions(net, (16, 24), None, channels_last=True)
-    assert [r.name for r in routed] == ["2", "3"]          # both layers of the wrong shape
-    assert all(r.before[0] > 0.5 and max(r.after) < MAX_RELATIVE_ERROR for r in routed)
-    assert "computes in the contiguous format" in caplog.text and "2 (" in caplog.text
-    assert net[2].weight.stride() == (9, 9, 3, 1)           # true contiguous strides
-    y = net(x.contiguous(memory_format=CL))
-    assert torch.allclose(y, reference, atol=1e-5)
+    assert [r.name for r in routed] == ["2", "3"]              # both layers of that shape
+    assert all(is_wrong(r.before) and not is_wrong(r.after) for r in routed)
+    assert routed[0].before[0] < MAX_RELATIVE_ERROR            # the output was right
+    assert "computes in the contiguous format" in caplog.text and "and 1 more" in caplog.text
+    assert net[2].weight.stride() == (9, 9, 3, 1) and net[0].weight.stride() != (27, 9, 3, 1)
+    x = torch.randn(2, 3, 16, 24).contiguous(memory_format=CL).requires_grad_(True)
+    net(x).square().sum().backward()
+    reference = _net(torch.nn.Conv2d)
+    reference.load_state_dict(net.state_dict())
+    x2 = x.detach().clone().requires_grad_(True)
+    reference(x2).square().sum().backward()
+    assert torch.allclose(net[2].weight.grad, reference[2].weight.grad, rtol=1e-4, atol=1e-6)
     assert guard_convolutions(net, (16, 24), None, channels_last=True) == []
+    route_contiguous(net[2])                                   # a second call adds no hook
+    assert len(net[2]._forward_pre_hooks) == 1
 
 
 def test_right_kernels_are_left_alone_and_a_layer_wrong_everywhere_stops_the_run():
     net = _net(torch.nn.Conv2d).to(memory_format=CL)
-    assert guard_convolutions(net, (16, 24), None, channels_last=True) == []
-    assert net[2].weight.is_contiguous(memory_format=CL) and not net[2]._forward_pre_hooks
-    with pytest.raises(RuntimeError, match=r"convolution 2 .*--precision fp32"):
+    assert guard_convolutions(net, (16, 24), torch.bfloat16, channels_last=True) == []
+    assert net[2].weight.stride() == (9, 1, 3, 1) and not net[2]._forward_pre_hooks
+    with pytest.raises(RuntimeError, match=r"convolution 2 .*bfloat16 autocast.*--precision fp32"):
         guard_convolutions(_net(WrongInBF16).to(memory_format=CL), (16, 24), torch.bfloat16,
                            channels_last=True)
 
 
+def test_under_ddp_a_layer_wrong_on_any_rank_is_routed_on_every_rank():
+    """``agree`` is the ranks' vote: here another rank found the (right here) layers wrong."""
+    net = _net(torch.nn.Conv2d).to(memory_format=CL)
+    votes = []
+
+    def another_rank_says_wrong(wrong: bool) -> bool:
+        votes.append(wrong)
+        return len(votes) == 2 or wrong      # the second group's first check: wrong there
+
+    routed = guard_convolutions(net, (16, 24), None, channels_last=True,
+                                agree=another_rank_says_wrong)
+    assert [r.name for r in routed] == ["2", "3"] and not is_wrong(routed[0].before)
+    assert net[2].weight.stride() == (9, 9, 3, 1)
+
+
+def _dilated_depthwise_wrong_in_channels_last(monkeypatch):
+    """Every dilated depthwise Conv2d gets a NaN weight gradient from a channels_last input,
+    whatever this machine's kernels do (what torch 2.13 does on an AMX CPU in bf16)."""
+    real = torch.nn.Conv2d._conv_forward
+
+    def spoiled(self, x, weight, bias):
+        if (self.groups == self.in_channels > 1 and max(self.dilation) > 1
+                and _channels_last_strides(x)):
+            weight = _spoil_weight_gradient(weight, math.nan)
+        return real(self, x, weight, bias)
+
+    monkeypatch.setattr(torch.nn.Conv2d, "_conv_forward", spoiled)
+
+
+def test_the_trainer_routes_a_wrong_layer_records_it_and_keeps_it_through_a_resume(
+        tmp_path, tiny_coco, monkeypatch):
+    _dilated_depthwise_wrong_in_channels_last(monkeypatch)
+    cfg = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "run"), model="star", epochs=1,
+                      epoch_size=8, batch=4, threads=1, precision="fp32", channels_last=True,
+                      val_limit=0)
+    trainer = Trainer(cfg)
+    assert [r.name for r in trainer.routed_convs] == ["refine.0.trunk.1.spatial"]
+    trainer.run(progress=False)
+    assert trainer.skipped_steps == 0                     # no NaN gradient reached a step
+    log = json.loads((tmp_path / "run" / "log.json").read_text())
+    assert [r["name"] for r in log["routed_convolutions"]] == ["refine.0.trunk.1.spatial"]
+    assert log["segments"][-1]["routed_convolutions"] == ["refine.0.trunk.1.spatial"]
+    resumed = Trainer(cfg, resume=str(tmp_path / "run" / "last.pt"))
+    conv = resumed.model.refine[0].trunk[1].spatial
+    assert conv.weight.stride() == (9, 9, 3, 1)
+    assert len(conv._forward_pre_hooks) == 1
+    assert [s["routed_convolutions"] for s in resumed.segments] == [
+        ["refine.0.trunk.1.spatial"]] * 2
+
+
 @pytest.mark.parametrize("variant", ["star", "full"])
-def test_the_trainers_bf16_channels_last_layers_compute_as_fp32(tmp_path, tiny_coco, variant):
-    """Every convolution of the trainer's model, alone at its training shape, in bf16 autocast
-    + channels_last: output and gradients within a few per cent of fp32 contiguous; the dilated
-    depthwise refine layer's weight gradient among them (torch 2.13 on an AMX CPU: 99 % off
-    before the self-check routed it). The routed layers are kept in the run's log."""
+def test_the_trainers_bf16_channels_last_layers_compute_as_fp64(tmp_path, tiny_coco, variant):
+    """On this machine's real kernels: every convolution of the trainer's model, alone at its
+    training shape, in bf16 autocast + channels_last, within a few per cent of fp64 (torch 2.13
+    on an AMX CPU: the dilated depthwise refine layers' weight gradients were 98 % off before
+    the check routed them)."""
     cfg = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "run"), model=variant, epochs=1,
                       threads=1, precision="bf16", channels_last=True, val_limit=0)
     trainer = Trainer(cfg)
     assert guard_convolutions(trainer.model, cfg.crop, torch.bfloat16, True) == []
     conv = trainer.model.refine[0].trunk[1].spatial
     assert conv.dilation == (2, 2) and conv.groups == conv.in_channels
-    torch.manual_seed(0)
-    x = torch.randn(4, conv.in_channels, cfg.crop[0] // 8, cfg.crop[1] // 8)
-    grads = []
-    for dtype, fmt in ((torch.bfloat16, CL), (None, torch.contiguous_format)):
-        layer = copy.deepcopy(conv) if dtype else torch.nn.Conv2d(
-            conv.in_channels, conv.out_channels, 3, padding=2, dilation=2,
-            groups=conv.groups, bias=False)
-        if dtype is None:
-            layer.weight.data.copy_(conv.weight.data)
-        xi = x.contiguous(memory_format=fmt)
-        with torch.autocast("cpu", dtype=dtype or torch.float32, enabled=dtype is not None):
-            y = layer(xi)
-        (y.float() ** 2).mean().backward()
-        grads.append(layer.weight.grad)
-    assert float((grads[0] - grads[1]).norm() / grads[1].norm()) < MAX_RELATIVE_ERROR
-    trainer.run(progress=False)
-    logged = json.loads((tmp_path / "run" / "log.json").read_text())["routed_convolutions"]
-    assert [r["name"] for r in logged] == [r.name for r in trainer.routed_convs]
+    x = torch.randn(4, conv.in_channels, cfg.crop[0] // 8, cfg.crop[1] // 8,
+                    generator=torch.Generator().manual_seed(0))
+    assert not is_wrong(conv_errors(copy.deepcopy(conv), x, torch.bfloat16, True))
