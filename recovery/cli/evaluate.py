@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     from recovery.keypoints.assembly import QuadAssembler
     from recovery.keypoints.detector import KeypointDetector
     from recovery.keypoints.model import MODELS_DIR, SHIPPED, ModelError
-    from recovery.keypoints.zoom import ZoomSettings
+    from recovery.keypoints.zoom import zoom_keywords
     from recovery.offline.keypoint_eval.breakdown import breakdown, iou_ceiling
     from recovery.offline.keypoint_eval.evaluation import evaluate, tune_assembler
 
@@ -140,14 +140,9 @@ def run(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             print(f"ugv-recovery eval: {exc}", file=sys.stderr)
             return 2
-        zoom = {k: getattr(cfg, k) for k in ("zoom_small_px", "zoom_factor", "zoom_max_passes")}
         try:
-            extra = json.loads(args.zoom) if args.zoom else {}
-            if not isinstance(extra, dict) or set(extra) - set(zoom):
-                raise ValueError(f"expected a JSON object with the keys {sorted(zoom)}")
-            zoom.update(extra)
-            ZoomSettings(zoom["zoom_small_px"], zoom["zoom_factor"], zoom["zoom_max_passes"])
-        except (TypeError, ValueError) as exc:
+            zoom = zoom_keywords(cfg, json.loads(args.zoom) if args.zoom else None)
+        except ValueError as exc:   # a JSONDecodeError too
             print(f"ugv-recovery eval: --zoom: {exc}", file=sys.stderr)
             return 2
         det = KeypointDetector(args.model or (cfg.model or None), threads=args.threads,

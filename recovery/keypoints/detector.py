@@ -34,6 +34,7 @@ from recovery.keypoints.model import (
 from recovery.keypoints.preprocess import Letterbox, check_image, grid_to_input, letterbox, roi_box
 from recovery.keypoints.types import DetectionResult, UgvDetection
 from recovery.keypoints.zoom import (
+    ZOOM_KEYS,
     ZoomSettings,
     merge_duplicates,
     pick_replacement,
@@ -161,7 +162,7 @@ class KeypointDetector:
         c = detector_config
         kwargs.setdefault("providers", getattr(c, "providers", None) or None)
         kwargs.setdefault("sha256", getattr(c, "sha256", "") or None)
-        for name in ("zoom_small_px", "zoom_factor", "zoom_max_passes"):
+        for name in ZOOM_KEYS:
             if hasattr(c, name):
                 kwargs.setdefault(name, getattr(c, name))
         return cls(model_path=c.model or None, threads=c.threads,

@@ -20,6 +20,9 @@ import numpy as np
 
 from recovery.keypoints.types import UgvDetection
 
+#: The detector's (and ``[detector]``'s) keywords of the two-pass zoom.
+ZOOM_KEYS = ("zoom_small_px", "zoom_factor", "zoom_max_passes")
+
 
 @dataclass(frozen=True)
 class ZoomSettings:
@@ -43,6 +46,23 @@ class ZoomSettings:
     @property
     def enabled(self) -> bool:
         return self.small_px > 0
+
+
+def zoom_keywords(detector_config, override: dict | None = None) -> dict:
+    """The zoom keywords (:data:`ZOOM_KEYS`) of ``detector_config`` (``load_config().detector``)
+    with ``override``'s on top (e.g. ``{"zoom_small_px": 0}``: off). ValueError naming an
+    unknown key or a bad value."""
+    keywords = {k: getattr(detector_config, k) for k in ZOOM_KEYS}
+    if override is not None:
+        if not isinstance(override, dict) or set(override) - set(ZOOM_KEYS):
+            raise ValueError(f"expected a JSON object with keys among {sorted(ZOOM_KEYS)}, "
+                             f"got {override!r}")
+        keywords.update(override)
+    try:
+        ZoomSettings(*(keywords[k] for k in ZOOM_KEYS))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(str(exc)) from None
+    return keywords
 
 
 def present_points(det: UgvDetection) -> np.ndarray:

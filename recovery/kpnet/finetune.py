@@ -76,25 +76,6 @@ def check_assembler(params: dict | None) -> None:
         raise ValueError(f"assembler: {exc}") from None
 
 
-def zoom_settings(zoom: dict | None) -> dict:
-    """The shipped configuration's zoom keywords with ``zoom``'s on top (None: none; e.g.
-    ``{"zoom_small_px": 0}`` turns the zoom off); ValueError naming an unknown key or a bad
-    value."""
-    from recovery.keypoints.zoom import ZoomSettings
-
-    merged = shipped_zoom()
-    if zoom is not None:
-        if not isinstance(zoom, dict) or set(zoom) - set(merged):
-            raise ValueError(f"zoom: expected a dict with keys among {sorted(merged)}, "
-                             f"got {zoom!r}")
-        merged.update(zoom)
-    try:
-        ZoomSettings(merged["zoom_small_px"], merged["zoom_factor"], merged["zoom_max_passes"])
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"zoom: {exc}") from None
-    return merged
-
-
 def model_assembler_params(model: str | Path) -> dict:
     """The assembly thresholds an ONNX model carries (its ``assembler`` metadata; a path or a
     shipped name such as "star-dr"); ValueError when it carries none."""
@@ -110,13 +91,16 @@ def model_assembler_params(model: str | Path) -> dict:
     return dict(json.loads(info.metadata["assembler"]))
 
 
-def shipped_zoom() -> dict:
-    """The two-pass zoom settings of the shipped configuration (``[detector]`` of
-    default.toml: the detector a user runs), as KeypointDetector keywords."""
+def shipped_zoom(override: dict | None = None) -> dict:
+    """The two-pass zoom keywords of the shipped configuration (``[detector]`` of default.toml:
+    the detector a user runs), ``override``'s on top; ValueError naming a bad key or value."""
     from recovery.config import load_config
+    from recovery.keypoints.zoom import zoom_keywords
 
-    detector = load_config().detector
-    return {k: getattr(detector, k) for k in ("zoom_small_px", "zoom_factor", "zoom_max_passes")}
+    try:
+        return zoom_keywords(load_config().detector, override)
+    except ValueError as exc:
+        raise ValueError(f"zoom: {exc}") from None
 
 
 def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: str | None = None,
@@ -126,7 +110,7 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     on the one left out (the paper's metrics and the 8-px corner check); also the
     sim-pretrained model's score on the same frames, both exported with ``assembler``'s
     thresholds and run with the shipped configuration's two-pass zoom, ``zoom``'s keywords on
-    top (:func:`zoom_settings`). Returns {"folds": [...], "summary": ..., "recipe": ...,
+    top (:func:`shipped_zoom`). Returns {"folds": [...], "summary": ..., "recipe": ...,
     "assembler": ..., "zoom": ...}; each fold's scores carry the detector's ``zoom_stats``."""
     from recovery.coco import load_coco_keypoints, to_coco_dict
     from recovery.keypoints.detector import KeypointDetector
@@ -135,7 +119,7 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     from recovery.offline.keypoint_eval.evaluation import evaluate
 
     check_assembler(assembler)
-    zoom = zoom_settings(zoom)
+    zoom = shipped_zoom(zoom)
     dataset = load_coco_keypoints(data, images_root=images)
     coco = to_coco_dict(dataset)
     paths = {im.image_id: str(im.path.resolve()) for im in dataset.images}
