@@ -308,27 +308,28 @@ def _worker_init(config_path: str | None) -> None:
     _WORKER["renderer"] = Renderer(scene)
 
 
-def _renderer_for(camera: CameraModel) -> Renderer:
-    """The worker's renderer for ``camera`` (the configured one, or a domain's own lens)."""
-    base: Renderer = _WORKER["renderer"]
-    if camera is base.scene.camera:
-        return base
-    return Renderer(dataclasses.replace(base.scene, camera=camera))
+def render_with_options(base: Renderer, sample: FrameSample, seed: int, camera_jitter: bool,
+                        domains: DomainFilter | None
+                        ) -> tuple[RenderedFrame, Renderer, dict | None]:
+    """Render one sampled frame as the dataset writer does: with the configured camera
+    (``domains`` None) or a domain-randomised appearance, ground and mount within ``domains``.
+    Returns the frame, the renderer that drew it (a domain's own lens has its own) and the
+    frame's domain record (None without ``domains``)."""
+    if domains is None:
+        return render_sample(base, sample, seed, camera_jitter=camera_jitter), base, None
+    inputs = sample_domain_inputs(base.scene, sample, seed, domains)
+    renderer = base if inputs.camera is base.scene.camera else \
+        Renderer(dataclasses.replace(base.scene, camera=inputs.camera))
+    frame = renderer.render(inputs.poses, inputs.spec, velocities=inputs.velocities,
+                            T_cam_world=inputs.T_cam_world)
+    return frame, renderer, inputs.domain.record()
 
 
 def _worker_job(job: tuple) -> int:
     sample, seed, split, out, opts = job
-    renderer: Renderer = _WORKER["renderer"]
     image_id = sample.index + 1
-    domain = None
-    if opts.domains is None:
-        frame = render_sample(renderer, sample, seed, camera_jitter=opts.camera_jitter)
-    else:
-        inputs = sample_domain_inputs(renderer.scene, sample, seed, opts.domains)
-        renderer = _renderer_for(inputs.camera)
-        frame = renderer.render(inputs.poses, inputs.spec, velocities=inputs.velocities,
-                                T_cam_world=inputs.T_cam_world)
-        domain = inputs.domain.record()
+    frame, renderer, domain = render_with_options(_WORKER["renderer"], sample, seed,
+                                                  opts.camera_jitter, opts.domains)
     rel = f"images/{split}/{image_id:06d}.{opts.image_format}"
     path = Path(out) / rel
     params = [cv2.IMWRITE_JPEG_QUALITY, opts.jpeg_quality] if opts.image_format == "jpg" else \
@@ -525,20 +526,33 @@ def preview_from_dataset(out: str | Path, path: str | Path, count: int = 16, see
 
 
 def preview_rendered(path: str | Path, count: int = 16, seed: int = 0,
-                     config_path: str | None = None) -> Path:
-    """Contact sheet of ``count`` freshly rendered frames (the dataset's sampler and seed)."""
+                     config_path: str | None = None, mix: dict[str, float] | None = None,
+                     domains: DomainFilter | None = None, camera_jitter: bool = True) -> Path:
+    """Contact sheet of ``count`` freshly rendered frames, sampled and drawn as
+    :func:`write_dataset` would with the same ``seed``, ``mix``, ``domains`` and
+    ``camera_jitter``; each caption names the frame kind and scene (and, with ``domains``,
+    the frame's appearance / ground / mount)."""
     from recovery.config import load_config
+    if domains is not None and not photos_available():
+        raise DatasetError("--domains draws real photographs, which need scikit-image "
+                           "(pip install -e '.[train]')")
+    try:
+        mix = None if mix is None else check_mix(mix)
+    except ValueError as exc:
+        raise DatasetError(f"mix: {exc}") from None
     scene = Scene.from_config(load_config(config_path) if config_path else load_config())
-    renderer = Renderer(scene)
-    samples = sample_frames(max(count * 4, 64), seed, scene)
+    base = Renderer(scene)
+    samples = sample_frames(max(count * 4, 64), seed, scene, mix=mix)
     rng = np.random.default_rng(seed)
     pick = sorted(int(i) for i in rng.choice(len(samples), size=count, replace=False))
     tiles = []
     for i in pick:
-        fr = render_sample(renderer, samples[i], seed)
+        fr, _, domain = render_with_options(base, samples[i], seed, camera_jitter, domains)
         im = fr.image
         for u in fr.ugvs:
             im = draw_ground_truth(im, np.nan_to_num(u.corners_px), u.visibility)
         vis = " ".join("".join(str(int(v)) for v in u.visibility) for u in fr.ugvs) or "neg"
-        tiles.append((im, f"{samples[i].kind} {fr.spec.kind} v={vis}"))
+        where = fr.spec.kind if domain is None else \
+            f"{domain['appearance']}/{domain['ground']}/{domain['mount']}"
+        tiles.append((im, f"{samples[i].kind} {where} v={vis}"))
     return contact_sheet(tiles, path)

@@ -5,7 +5,7 @@ Writes DIR/images/<split>/<image_id:06d>.jpg and DIR/<split>.json (COCO keypoint
 docs/data.md).
 Re-running with the same arguments resumes an interrupted run. ``--preview`` saves a contact
 sheet of 16 random frames with the ground truth drawn (from the written dataset, or freshly
-rendered when no --out is given).
+rendered when no --out is given, with the same --seed, --mix, --domains, --only and --hold-out).
 """
 
 from __future__ import annotations
@@ -72,7 +72,9 @@ def run(args: argparse.Namespace) -> int:
         if args.out is None:
             if args.preview is None:
                 raise DatasetError("--out DIR is required (or --preview SHEET alone)")
-            path = preview_rendered(args.preview, seed=args.seed, config_path=args.config)
+            path = preview_rendered(args.preview, seed=args.seed, config_path=args.config,
+                                    mix=None if args.mix is None else parse_mix(args.mix),
+                                    domains=domains, camera_jitter=not args.no_camera_jitter)
             print(f"contact sheet: {path}")
             return 0
         if args.n is None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import cv2
 import numpy as np
 import pytest
 
@@ -27,6 +28,7 @@ from hil.render.domains import (
     sample_domain,
 )
 from hil.render.photos import PHOTOS
+from recovery.cli import main
 from recovery.config import load_config
 from recovery.geometry import Scene, invert_transform, transform_points
 
@@ -188,6 +190,31 @@ def test_domain_dataset_records_the_domain(tmp_path):
     # each frame records its own (random) lens
     fxs = {im["ugv_gt"]["camera"]["fx"] for im in data["images"]}
     assert len(fxs) > 6
+
+
+def test_fresh_preview_draws_the_writers_domain_frames(tmp_path, scene):
+    """``render --preview SHEET --domains --only ...`` (no --out) shows what the same render
+    would write: the same frames of the requested domain, not the configured camera's."""
+    from hil.dataset import render_with_options
+    from hil.render.renderer import Renderer
+    filt = DomainFilter(only={"appearance": ("paper",), "mount": ("handheld",)})
+    paths = write_dataset(tmp_path / "d", 3, seed=4, splits={"test": 1.0}, workers=1,
+                          progress=False, image_format="png", domains=filt)
+    data = json.loads(paths["test"].read_text())
+    base = Renderer(scene)
+    for sample, im in zip(sample_frames(3, 4, scene), data["images"], strict=True):
+        frame, renderer, domain = render_with_options(base, sample, 4, True, filt)
+        assert domain == im["ugv_gt"]["domain"]
+        assert domain["appearance"] == "paper" and domain["mount"] == "handheld"
+        assert renderer.scene.camera is not scene.camera      # the mount's own lens
+        written = cv2.imread(str(tmp_path / "d" / im["file_name"]), cv2.IMREAD_COLOR)
+        np.testing.assert_array_equal(frame.image, written)
+    sheet = tmp_path / "sheet.png"
+    assert main(["render", "--preview", str(sheet), "--seed", "4", "--domains", "--only",
+                 "appearance:paper,mount:handheld"]) == 0
+    assert cv2.imread(str(sheet)).shape == (4 * 180, 4 * 320, 3)
+    assert main(["render", "--preview", str(sheet), "--mix", "docked:0.5"]) == 2
+    assert main(["render", "--preview", str(sheet), "--domains", "--only", "mount:moon"]) == 2
 
 
 def test_photos_load_and_have_a_licence():
