@@ -57,3 +57,23 @@ def test_unreadable_and_malformed_files(tmp_path):
     bad.write_text("[ugv\nlength = 1")
     with pytest.raises(ConfigError, match="not valid TOML"):
         load_config(bad)
+
+
+def test_check_opens_the_configured_model(tmp_path, capsys):
+    """``config --check`` finds a model path that does not exist, a wrong SHA-256 or an
+    unavailable provider before the vehicle runs, naming detector.model."""
+    from recovery.cli import main
+    data = tomllib.loads(default_config_path().read_text())
+    path = tmp_path / "c.toml"
+    path.write_text(tomli_w.dumps(data))
+    assert main(["config", "--check", str(path)]) == 0
+    assert "ugv_kpnet_star_dr.onnx" in capsys.readouterr().out
+    for key, value, words in (("model", str(tmp_path / "missing.onnx"), "not found"),
+                              ("sha256", "0" * 64, "does not match"),
+                              ("providers", ["NoSuchExecutionProvider"], "not available")):
+        bad = tomllib.loads(default_config_path().read_text())
+        bad["detector"][key] = value
+        path.write_text(tomli_w.dumps(bad))
+        assert main(["config", "--check", str(path)]) == 1, key
+        err = capsys.readouterr().err
+        assert "detector.model" in err and words in err, err
