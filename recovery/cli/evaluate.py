@@ -89,7 +89,8 @@ def _print_breakdown(rows: dict, pct) -> None:
                 for name, r in rows[key].items()))
     cc = rows["corner_check"]
     print(f"UGVs with all corners within {cc['tol_px']:.0f} px: {cc['found']}/{cc['n_gt']}; "
-          f"detections matching no UGV: {cc['false_ugvs']}")
+          f"detections matching no UGV: {cc['false_ugvs']} ({cc['false_on_background']} on "
+          f"no labelled UGV, the rest a UGV mislocalised or with a corner missing)")
     pc = rows["peak_check"]
     if pc["frames"]:
         print(f"heatmap maxima within {pc['tol_px']:.0f} px of the label (single-UGV frames): "

@@ -10,7 +10,9 @@ image; this module groups them:
   corners inside the image, or the top face cut by the image border), the recall of the UGVs
   in it (a false detection belongs to no UGV, so these rows have no precision);
 - the real-frame check: the share of UGVs whose best-overlapping detection has all four
-  corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV;
+  corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV
+  (and of those, how many lie on no labelled UGV at all: the background taken for a UGV, not a
+  UGV mislocalised or found with a corner missing);
 - the peak check: on single-UGV frames, the share of labelled corners whose heatmap channel
   peaks within ``corner_tol_px`` of the label (the network's raw guess, before grouping);
 - the identity check: which labelled corner each channel's maximum lands on, overall and per
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 from recovery.coco import polygon_area
@@ -140,14 +143,33 @@ def by_domain(records: list[ImageRecord]) -> dict[str, dict[str, dict]]:
             for axis, vals in sorted(accs.items())}
 
 
+def on_a_labelled_ugv(pred: np.ndarray, gt_quads: list[np.ndarray], tol_px: float) -> bool:
+    """Whether a detection lies on one of the labelled UGVs: the centroid of its found corners
+    (pixels; a missing corner is NaN) inside a labelled quad or within ``tol_px`` of it."""
+    pts = np.asarray(pred, float).reshape(-1, 2)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        return False
+    centre = tuple(float(v) for v in pts.mean(axis=0))
+    for quad in gt_quads:
+        q = np.asarray(quad, np.float32).reshape(-1, 1, 2)
+        if np.all(np.isfinite(q)) and cv2.pointPolygonTest(q, centre, True) >= -tol_px:
+            return True
+    return False
+
+
 def corner_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> dict:
     """Per UGV, the detection that overlaps it most: are all its labelled corners within
     ``tol_px``? Returns the share found, the worst corner error per UGV (px, inf when nothing
-    overlaps) and the number of detections that match no UGV (false UGVs)."""
+    overlaps), the number of detections that match no UGV (false UGVs: IoU <= 0.8 with every
+    label) and of those the ones on no labelled UGV at all (``false_on_background``; the rest
+    are a UGV mislocalised or with a corner missing, see :func:`on_a_labelled_ugv`)."""
     worst: list[float] = []
-    false_ugvs = 0
+    false_ugvs = false_on_background = 0
     for rec in records:
         false_ugvs += len(rec.match.fp)
+        false_on_background += sum(not on_a_labelled_ugv(rec.pred_corners[i], rec.gt_quads,
+                                                         tol_px) for i in rec.match.fp)
         for quad, kp, valid in zip(rec.gt_quads, rec.gt_keypoints, rec.gt_valid, strict=True):
             best, best_iou = None, 0.0
             for p in rec.pred_corners:
@@ -162,7 +184,8 @@ def corner_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> d
     found = sum(w <= tol_px for w in worst)
     return {"n_gt": len(worst), "found": found,
             "share": found / len(worst) if worst else float("nan"),
-            "worst_corner_px": worst, "false_ugvs": false_ugvs, "tol_px": tol_px}
+            "worst_corner_px": worst, "false_ugvs": false_ugvs,
+            "false_on_background": false_on_background, "tol_px": tol_px}
 
 
 def peak_check(records: list[ImageRecord], tol_px: float = CORNER_TOL_PX) -> dict:

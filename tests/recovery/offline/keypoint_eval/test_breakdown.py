@@ -15,6 +15,7 @@ from recovery.offline.keypoint_eval.breakdown import (
     by_size,
     corner_check,
     iou_ceiling,
+    on_a_labelled_ugv,
     quad_size_px,
 )
 from recovery.offline.keypoint_eval.metrics import match_image
@@ -58,6 +59,22 @@ def test_rows_count_hits_and_misses_per_band_and_domain():
     assert bright["recall"] == 0.0 and bright["fp"] == 1
     cc = rows["corner_check"]
     assert cc["found"] == 1 and cc["false_ugvs"] == 1 and cc["n_gt"] == 3
+    assert cc["false_on_background"] == 1
+
+
+def test_a_false_ugv_on_a_labelled_one_is_told_from_one_on_the_background():
+    """A detection of a labelled UGV with a corner missing, or shifted past IoU 0.8, is a false
+    UGV of the paper's metric but lies on the UGV; one elsewhere is the background."""
+    gt = _square(100, 100, 60)
+    partial = gt + 2.0
+    partial[3] = np.nan
+    shifted = gt + np.array([25.0, 0.0])
+    elsewhere = _square(400, 200, 40)
+    rec = _record([partial, shifted, elsewhere], [gt])
+    assert len(rec.match.fp) == 3
+    cc = corner_check([rec])
+    assert cc["false_ugvs"] == 3 and cc["false_on_background"] == 1
+    assert not on_a_labelled_ugv(np.full((4, 2), np.nan), [gt], 8.0)
 
 
 def test_framing_rows_split_ugvs_cut_by_the_border_from_those_in_frame():
