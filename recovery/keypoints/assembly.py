@@ -8,6 +8,7 @@ scaling are isotropic, so they are also directions in the grid.
 The pipeline (``QuadAssembler.__call__``) reads as its steps:
 
     find_peaks -> refine_peaks -> score_edges -> assign_edges -> build_quads -> complete_quads
+    -> drop_duplicates
 
 Topology: corners k1..k4 (heatmap channels 0..3, channel 4 = background), edges k1->k2, k2->k3,
 k3->k4, k4->k1 (PAF channels 2e, 2e+1 for edge e).
@@ -122,6 +123,10 @@ class QuadAssembler:
             completed by the parallelogram rule (k_m = k_prev + k_next - k_opposite), flagged as
             inferred; None disables completion.
         min_quad_score: quads with a lower overall score are dropped.
+        duplicate_radius: a quad at least 3 of whose corners (all, if it has fewer) lie within
+            this (grid px) of corners of a better-scoring quad, whatever their channels, is the
+            same UGV read with other corner identities (front and rear swapped, a rotation) and
+            is dropped; 0 keeps every quad.
         stride: input pixels per grid pixel (for the OpenPose sample-count rule only).
     """
 
@@ -132,7 +137,7 @@ class QuadAssembler:
                  min_sample_fraction: float = 0.5, min_edge_length: float = 0.25,
                  length_prior: float = 0.5, min_corners: int = 2,
                  complete_threshold: float | None = 0.5, min_quad_score: float = 0.3,
-                 stride: int = 8) -> None:
+                 duplicate_radius: float = 1.0, stride: int = 8) -> None:
         if not 0.0 < peak_threshold < 1.0:
             raise ValueError(f"peak_threshold must be in (0, 1), got {peak_threshold}")
         if nms_radius < 0 or refine_radius < 0 or max_peaks < 1:
@@ -143,6 +148,8 @@ class QuadAssembler:
             raise ValueError(f"min_sample_fraction must be in [0, 1), got {min_sample_fraction}")
         if not 1 <= min_corners <= 4:
             raise ValueError(f"min_corners must be 1..4, got {min_corners}")
+        if not duplicate_radius >= 0:
+            raise ValueError(f"duplicate_radius must be >= 0, got {duplicate_radius}")
         self.peak_threshold = float(peak_threshold)
         self.smooth_sigma = float(smooth_sigma)
         self.nms_radius = float(nms_radius)
@@ -157,6 +164,7 @@ class QuadAssembler:
         self.min_corners = int(min_corners)
         self.complete_threshold = complete_threshold
         self.min_quad_score = float(min_quad_score)
+        self.duplicate_radius = float(duplicate_radius)
         self.stride = int(stride)
 
     def params(self) -> dict[str, float | int | None]:
@@ -173,7 +181,7 @@ class QuadAssembler:
         connections = [self.assign_edges(e, c) for e, c in enumerate(candidates)]
         groups = self.build_quads(peaks, connections)
         quads = self.complete_quads(heatmaps, peaks, groups)
-        return sorted(quads, key=lambda d: -d.score)
+        return self.drop_duplicates(sorted(quads, key=lambda d: -d.score))
 
     # ----------------------------------------------------------------------------- steps
     @staticmethod
@@ -397,3 +405,27 @@ class QuadAssembler:
             out.append(UgvDetection(corners=corners, present=present, inferred=inferred,
                                     scores=scores, score=float(score)))
         return out
+
+    def drop_duplicates(self, quads: list[UgvDetection]) -> list[UgvDetection]:
+        """Keep, best first, the quads that are not the same UGV as a better one: two quads are
+        one UGV when at least 3 corners of the worse (all of them, if it has fewer) lie within
+        ``duplicate_radius`` grid px of corners of the better, in any channel (a corner channel
+        ambiguity, e.g. front and rear, yields the same four points in another order)."""
+        if self.duplicate_radius <= 0:
+            return quads
+        kept: list[UgvDetection] = []
+        for q in quads:
+            mine = q.corners[q.present]
+            need = min(3, len(mine))
+            if not any(self._shared_corners(mine, k.corners[k.present]) >= need for k in kept):
+                kept.append(q)
+        return kept
+
+    def _shared_corners(self, mine: np.ndarray, theirs: np.ndarray) -> int:
+        """How many of the points ``mine`` (n, 2) lie within ``duplicate_radius`` of a point of
+        ``theirs`` (m, 2), grid px."""
+        if not len(mine) or not len(theirs):
+            return 0
+        d = np.hypot(*(mine[:, None, :] - theirs[None, :, :]).transpose(2, 0, 1))
+        return int(np.sum(d.min(axis=1) <= self.duplicate_radius))
+

@@ -164,3 +164,23 @@ def test_add_edge_helper_sanity():
     _, pafs = blank_maps()
     add_edge(pafs, 0, np.array([10.0, 10.0]), np.array([20.0, 10.0]))
     assert pafs[0, 10, 15] == pytest.approx(1.0) and pafs[1, 10, 15] == pytest.approx(0.0)
+
+
+def test_one_ugv_read_twice_with_other_identities_is_one_detection():
+    """Peaks of two corner channels on each corner (front and rear read both ways) group into
+    the same four points twice; the worse reading is dropped, a neighbour sharing an edge is
+    not."""
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A)
+    add_ugv(hm, pafs, np.roll(QUAD_A, 2, axis=0), peak=0.8)       # k1 on k3, k2 on k4, ...
+    assert len(QuadAssembler(duplicate_radius=0)(hm, pafs)) == 2
+    dets = QuadAssembler()(hm, pafs)
+    assert len(dets) == 1 and _match(dets[0], QUAD_A)
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A)
+    # a second UGV beside it, its k1-k2 edge on QUAD_A's k4-k3 edge: 2 shared corners
+    beside = np.array([QUAD_A[3], QUAD_A[2], QUAD_A[2] + [18.0, 0.0], QUAD_A[3] + [18.0, 0.0]])
+    add_ugv(hm, pafs, beside, peak=0.8)
+    assert len(QuadAssembler()(hm, pafs)) == 2
+    with pytest.raises(ValueError, match="duplicate_radius"):
+        QuadAssembler(duplicate_radius=-1.0)
