@@ -428,4 +428,3 @@ class QuadAssembler:
             return 0
         d = np.hypot(*(mine[:, None, :] - theirs[None, :, :]).transpose(2, 0, 1))
         return int(np.sum(d.min(axis=1) <= self.duplicate_radius))
-
