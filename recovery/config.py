@@ -100,7 +100,10 @@ class DetectorConfig:
     models, which are always checked); the two-pass zoom of small UGVs in full-frame mode
     (``zoom_small_px``: sqrt-area threshold in original px, 0 = off; ``zoom_factor``: upsampling
     of the second pass, > 1; ``zoom_max_passes``: crops per frame; recovery.keypoints.zoom;
-    on by default, 45 px x 1.25, see recovery/kpnet/MODELS.md "Two-pass zoom")."""
+    on by default, 45 px x 1.25, see recovery/kpnet/MODELS.md "Two-pass zoom"); the zoom out
+    for big, near UGVs (``zoom_out_scale``: a second full-frame pass at this share of the input
+    scale, 0 = off; ``zoom_out_min_px``: its detections of at least this size are kept; on by
+    default, x 0.5 and 60 px, MODELS.md "Zoom out")."""
 
     model: str
     threads: int
@@ -113,6 +116,8 @@ class DetectorConfig:
     zoom_small_px: float = 45.0   # on: measured gains in the <20 and 20-45 px bands, MODELS.md
     zoom_factor: float = 1.25
     zoom_max_passes: int = 3
+    zoom_out_scale: float = 0.5   # on: measured gains in the > 70 px band, MODELS.md
+    zoom_out_min_px: float = 60.0
 
 
 @dataclass(frozen=True)
@@ -373,6 +378,10 @@ def _check_physics(c: Config) -> None:
     _require(1 < d.zoom_factor <= 8, "detector.zoom_factor", "must lie in (1, 8]", d.zoom_factor)
     _require(d.zoom_max_passes >= 1, "detector.zoom_max_passes", "must be >= 1",
              d.zoom_max_passes)
+    _require(d.zoom_out_scale == 0 or 0 < d.zoom_out_scale < 1, "detector.zoom_out_scale",
+             "must lie in (0, 1) or be 0 (off)", d.zoom_out_scale)
+    _require(d.zoom_out_min_px >= 0, "detector.zoom_out_min_px", "must be >= 0",
+             d.zoom_out_min_px)
     n = c.noise
     for name in ("corner_sigma_px", "accel_sigma", "yaw_accel_sigma", "slip_sigma",
                  "max_measurement_age_s"):

@@ -13,10 +13,11 @@ params_m, gflops, precision, recall, iou, dist_px, fps (and more).
 --roi-jitter PX evaluates ROI mode with the region taken from the ground truth shifted by up to
 PX pixels (what a tracker's prediction would give). --tune searches the assembly thresholds on
 cached network outputs of this set and reports the best ones (use a validation split).
---zoom JSON sets the two-pass zoom of small UGVs (the config's ``[detector]`` zoom keys, e.g.
-'{"zoom_small_px": 30, "zoom_factor": 2}'; default: the config's, on as shipped: 45 px, x 1.25, 3
-passes; '{"zoom_small_px": 0}' turns it off); the zoom's
-passes per frame and per-stage times are printed with the timings.
+--zoom JSON sets the second looks (the config's ``[detector]`` zoom keys, e.g.
+'{"zoom_small_px": 30, "zoom_factor": 2}'; default: the config's, on as shipped): the two-pass
+zoom of small UGVs (45 px, x 1.25, 3 passes; '{"zoom_small_px": 0}' turns it off) and the zoom
+out for big ones (x 0.5, 60 px; '{"zoom_out_scale": 0}' turns it off); their passes, the UGVs
+they added and per-stage times are printed with the timings.
 --plate-swap DONOR_JSON pastes the top plate of each donor image onto each UGV of --data
 (recovery.offline.keypoint_eval.plate_swap; one-UGV images, at most --plate-swap-limit of each)
 and reports the real-frame checks with and without the swap: run it with renders as --data and
@@ -179,6 +180,8 @@ def run(args: argparse.Namespace) -> int:
         "assembler": det.assembler.params(),
         "zoom": {"small_px": det.zoom.small_px, "factor": det.zoom.factor,
                  "max_passes": det.zoom.max_passes, **det.zoom_stats},
+        "zoom_out": {"scale": det.zoom.out_scale, "min_px": det.zoom.out_min_px,
+                     **det.zoom_out_stats},
         "data_info": _data_info(args.data),
     }
 
@@ -206,6 +209,10 @@ def run(args: argparse.Namespace) -> int:
               f"{zs['passes'] / n_img:.2f} passes per frame, {zs['fused']} fused, "
               f"{zs['replaced']} replaced, "
               f"{zs['merged']} merged, {zs['capped']} left by the cap")
+    if det.zoom.out_enabled:
+        zo = det.zoom_out_stats
+        print(f"zoom out (x{det.zoom.out_scale:g}, >= {det.zoom.out_min_px:g} px): "
+              f"{zo['added']} UGVs added, {zo['replaced']} partial detections replaced")
     rows = breakdown(res.records)
     row.update(rows)
     _print_breakdown(rows, pct)

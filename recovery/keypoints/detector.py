@@ -5,10 +5,12 @@ default; or a crop around a predicted region scaled to the smaller ROI input, 19
 -> ``session.run`` -> :class:`~recovery.keypoints.assembly.QuadAssembler` on the output grid -> map
 the corners back to the ORIGINAL image's pixels. No torch at run time.
 
-Full-frame mode can take a second look at small, far UGVs (two-pass zoom,
-:mod:`recovery.keypoints.zoom`; off unless asked for, on in the shipped configuration):
-candidates under ``zoom_small_px`` are re-detected on a crop around them upsampled by
-``zoom_factor`` (at most ``zoom_max_passes`` crops per frame) and the two looks fused.
+Full-frame mode can take second looks (:mod:`recovery.keypoints.zoom`; off unless asked for,
+on in the shipped configuration): at small, far UGVs (two-pass zoom: candidates under
+``zoom_small_px`` are re-detected on a crop around them upsampled by ``zoom_factor``, at most
+``zoom_max_passes`` crops per frame, and the two looks fused), and at big, near ones (zoom out:
+the whole frame again at ``zoom_out_scale`` of the full-frame scale, its detections of at least
+``zoom_out_min_px`` added where the full frame missed their UGV).
 """
 
 from __future__ import annotations
@@ -38,6 +40,7 @@ from recovery.keypoints.zoom import (
     ZoomSettings,
     merge_duplicates,
     pick_replacement,
+    add_coarse,
     present_points,
     same_ugv,
     select_candidates,
@@ -105,6 +108,16 @@ class KeypointDetector:
             "zoom_preprocess", "zoom_network", "zoom_assembly" (present whenever zoom is on);
             counts in ``zoom_stats``. Off here unless asked for; the configuration turns it
             on (``[detector]`` zoom keys, defaults 45 px, x1.25, 3 passes; from_config).
+        zoom_out_scale: zoom out in full-frame mode (0 = off; in (0, 1)): after the full-frame
+            pass (and the zoom), the whole frame is detected again with an input of this share
+            of ``input_size`` (rounded up to the stride), which shows a near UGV at a size the
+            network reads (its view is a few cells wide); detections of that pass at least
+            ``zoom_out_min_px`` big (original px) that are no full-frame detection's UGV are
+            added, and a complete one replaces partial full-frame detections of its UGV
+            (``zoom.add_coarse``). Needs a model with dynamic H, W (a static one: a warning,
+            and the zoom out stays off). Timings "zoom_out_preprocess", "zoom_out_network",
+            "zoom_out_assembly" (present whenever it is on); counts in ``zoom_out_stats``. The
+            configuration turns it on (x0.5, 60 px; MODELS.md "Zoom out").
     """
 
     def __init__(self, model_path: str | Path | None = None, threads: int = 2,
@@ -115,7 +128,8 @@ class KeypointDetector:
                  roi_border_px: float = 4.0, roi_multiple: int = 32,
                  validate: bool = True, providers: tuple[str, ...] | list[str] | None = None,
                  sha256: str | None = None, zoom_small_px: float = 0.0,
-                 zoom_factor: float = 1.25, zoom_max_passes: int = 3) -> None:
+                 zoom_factor: float = 1.25, zoom_max_passes: int = 3,
+                 zoom_out_scale: float = 0.0, zoom_out_min_px: float = 60.0) -> None:
         self.session, self.info = open_session(model_path, threads, providers=providers,
                                                sha256=sha256)
         s = self.info.stride
@@ -144,13 +158,22 @@ class KeypointDetector:
             raise ValueError(f"roi_multiple {roi_multiple} must be a multiple of the stride {s}")
         self.roi_multiple = int(roi_multiple)
         self.threads = int(threads)
-        self.zoom = ZoomSettings(float(zoom_small_px), float(zoom_factor), zoom_max_passes)
+        self.zoom = ZoomSettings(float(zoom_small_px), float(zoom_factor), zoom_max_passes,
+                                 float(zoom_out_scale), float(zoom_out_min_px))
+        if self.zoom.out_enabled and not self.info.dynamic_hw:
+            log.warning("model %s has a static input: the zoom out (zoom_out_scale %g) needs "
+                        "dynamic H, W and stays off", self.info.path, self.zoom.out_scale)
+            self.zoom = dataclasses.replace(self.zoom, out_scale=0.0)
         #: running counts of the zoom: frames (full-frame calls with zoom on), candidates,
         #: passes (crops run), fused (two complete looks averaged), replaced (candidates replaced
         #: by the second look), capped (candidates left unlooked at by the pass cap), merged
         #: (detections dropped as duplicates)
         self.zoom_stats = dict.fromkeys(("frames", "candidates", "passes", "fused", "replaced",
                                          "capped", "merged"), 0)
+        #: running counts of the zoom out: frames (full-frame calls with it on), added
+        #: (detections of UGVs the full frame missed), replaced (partial full-frame detections
+        #: replaced by a complete coarse one)
+        self.zoom_out_stats = dict.fromkeys(("frames", "added", "replaced"), 0)
         if validate:
             h, w = self.input_size
             self.run_network(np.zeros((1, 3, h, w), dtype=np.float32))
@@ -210,6 +233,8 @@ class KeypointDetector:
         result = self._run(image, None, self.input_size, return_maps)
         if self.zoom.enabled:
             result = self._zoom(image, result, full_scale)
+        if self.zoom.out_enabled:
+            result = self._zoom_out(image, result)
         if rejected_ms is not None:
             result.timings_ms["roi_rejected"] = rejected_ms
         return result
@@ -278,6 +303,23 @@ class KeypointDetector:
         spent = 1e3 * (time.perf_counter() - t_start)
         times["zoom_assembly"] += max(spent - sum(times.values()), 0.0)  # selection and merge
         return dataclasses.replace(result, ugvs=tuple(merged),
+                                   timings_ms={**result.timings_ms, **times})
+
+    def _zoom_out(self, image: np.ndarray, result: DetectionResult) -> DetectionResult:
+        """The coarse pass on the whole frame and its merge (class doc, ``zoom_out_scale``)."""
+        size = self.zoom.out_input_size(self.input_size, self.info.stride)
+        coarse = self._run(image, None, size, False)
+        t0 = time.perf_counter()
+        ugvs, added, replaced = add_coarse(result.ugvs, coarse.ugvs, self.zoom.out_min_px)
+        stats = self.zoom_out_stats
+        stats["frames"] += 1
+        stats["added"] += added
+        stats["replaced"] += replaced
+        times = {"zoom_out_preprocess": coarse.timings_ms["preprocess"],
+                 "zoom_out_network": coarse.timings_ms["network"],
+                 "zoom_out_assembly": coarse.timings_ms["assembly"]
+                 + 1e3 * (time.perf_counter() - t0)}
+        return dataclasses.replace(result, ugvs=tuple(ugvs),
                                    timings_ms={**result.timings_ms, **times})
 
     def _cut(self, det: UgvDetection, box: tuple[int, int, int, int], w: int, h: int) -> bool:

@@ -1,7 +1,8 @@
-"""Two-pass zoom for small, far UGVs (full-frame mode): which candidates get a second look, which
-second-look detection replaces them, and how duplicates merge. Pure numpy on
-:class:`~recovery.keypoints.types.UgvDetection` in ORIGINAL-image pixels; the detector runs the
-crops (its ROI crop machinery, ``preprocess.roi_box`` + ``letterbox(crop=...)``).
+"""Second looks in full-frame mode: a zoom in on small, far UGVs and a zoom out for big, near
+ones. Which candidates get a second look, which second-look detection replaces them, and how
+duplicates merge. Pure numpy on :class:`~recovery.keypoints.types.UgvDetection` in
+ORIGINAL-image pixels; the detector runs the crops (its ROI crop machinery,
+``preprocess.roi_box`` + ``letterbox(crop=...)``) and the coarse pass.
 
 At stride 8 a UGV under ~20 px (sqrt of its quad's area) spans 2-3 output cells: its corner
 peaks merge or drop below the threshold, and IoU > 0.8 needs sub-pixel corners. Re-running the
@@ -10,10 +11,19 @@ second sampling of the grid; the two looks are averaged (see :func:`pick_replace
 
     select_candidates -> (per candidate, at most ``max_passes``: crop, network, assembly)
     -> pick_replacement (fuse two complete looks, or replace) -> merge_duplicates
+
+Zoom out: the network's view is narrow for a near UGV. A stride-8 UGV-KPNet* sees a corner
+through a few cells around it, so a UGV above ~70 px (sqrt of its quad's area) leaves its
+corners without the context that says which corner they are, and the heatmaps stay near 0 even
+on clear, whole UGVs (MODELS.md, "Zoom out"). A second pass on the whole frame at
+``out_scale`` of the full-frame input scale shows such a UGV at a size the network reads; its
+detections of at least ``out_min_px`` (original px) that are no full-frame detection's UGV are
+added, and a complete one replaces a partial full-frame look of its UGV (:func:`add_coarse`).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,7 +31,8 @@ import numpy as np
 from recovery.keypoints.types import UgvDetection
 
 #: The detector's (and ``[detector]``'s) keywords of the two-pass zoom.
-ZOOM_KEYS = ("zoom_small_px", "zoom_factor", "zoom_max_passes")
+ZOOM_KEYS = ("zoom_small_px", "zoom_factor", "zoom_max_passes", "zoom_out_scale",
+             "zoom_out_min_px")
 
 
 @dataclass(frozen=True)
@@ -29,11 +40,16 @@ class ZoomSettings:
     """small_px: candidates whose quad is smaller than this (sqrt of the area, original px), or
     partial candidates (2-3 corners) whose corners span less than this (larger side of their
     box), get a second pass; 0 = off. factor: upsampling of the second pass relative to the
-    full-frame input scale (> 1). max_passes: at most this many second passes per frame."""
+    full-frame input scale (> 1). max_passes: at most this many second passes per frame.
+    out_scale: the zoom out's input scale relative to the full-frame one, in (0, 1); 0 = off.
+    out_min_px: the zoom out keeps detections at least this big (sqrt of the quad's area for a
+    complete one, the larger side of its corners' box for a partial one; original px)."""
 
     small_px: float = 0.0
     factor: float = 1.25
     max_passes: int = 3
+    out_scale: float = 0.0
+    out_min_px: float = 60.0
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.small_px) and self.small_px >= 0):
@@ -42,10 +58,27 @@ class ZoomSettings:
             raise ValueError(f"zoom_factor must lie in (1, 8], got {self.factor}")
         if int(self.max_passes) != self.max_passes or self.max_passes < 1:
             raise ValueError(f"zoom_max_passes must be an integer >= 1, got {self.max_passes}")
+        if not (np.isfinite(self.out_scale) and (self.out_scale == 0 or 0 < self.out_scale < 1)):
+            raise ValueError(f"zoom_out_scale must lie in (0, 1) or be 0 (off), got "
+                             f"{self.out_scale}")
+        if not (np.isfinite(self.out_min_px) and self.out_min_px >= 0):
+            raise ValueError(f"zoom_out_min_px must be >= 0, got {self.out_min_px}")
 
     @property
     def enabled(self) -> bool:
+        """The zoom in on small UGVs is on."""
         return self.small_px > 0
+
+    @property
+    def out_enabled(self) -> bool:
+        """The zoom out for big UGVs is on."""
+        return self.out_scale > 0
+
+    def out_input_size(self, input_size: tuple[int, int], stride: int) -> tuple[int, int]:
+        """(h, w) input of the zoom out: ``input_size`` times ``out_scale``, rounded up to
+        multiples of ``stride`` (the letterbox then keeps the aspect ratio; at least one cell)."""
+        h, w = (max(stride, math.ceil(n * self.out_scale / stride) * stride) for n in input_size)
+        return h, w
 
 
 def zoom_keywords(detector_config, override: dict | None = None) -> dict:
@@ -90,6 +123,14 @@ def is_small(det: UgvDetection, small_px: float) -> bool:
     if det.n_present >= 4:
         return quad_size_px(det) < small_px
     return det.n_present >= 2 and span_px(det) < small_px
+
+
+def is_big(det: UgvDetection, min_px: float) -> bool:
+    """Kept by the zoom out: a complete quad of at least ``min_px`` (sqrt area), or a partial one
+    (2-3 corners) whose corners span at least ``min_px``."""
+    if det.n_present >= 4:
+        return quad_size_px(det) >= min_px
+    return det.n_present >= 2 and span_px(det) >= min_px
 
 
 def select_candidates(ugvs: tuple[UgvDetection, ...] | list[UgvDetection],
@@ -173,3 +214,29 @@ def merge_duplicates(ugvs: list[UgvDetection], zoomed: list[bool]) -> list[UgvDe
             continue
         kept.append(i)
     return sorted((ugvs[i] for i in kept), key=lambda d: -d.score)
+
+
+def add_coarse(ugvs: tuple[UgvDetection, ...] | list[UgvDetection],
+               coarse: tuple[UgvDetection, ...] | list[UgvDetection], min_px: float
+               ) -> tuple[list[UgvDetection], int, int]:
+    """Merge the zoom out's detections ``coarse`` into the full-frame ones ``ugvs``.
+
+    Only big coarse detections count (:func:`is_big`). One that is no full-frame detection's UGV
+    (:func:`same_ugv`) is added; a complete one whose UGV the full frame saw only in part
+    replaces those partial detections; a complete full-frame detection stays, being the finer
+    look. Returns (the detections best score first, how many were added, how many full-frame
+    detections were replaced).
+    """
+    out = list(ugvs)
+    added = replaced = 0
+    for z in sorted(coarse, key=lambda d: -d.score):
+        if not is_big(z, min_px):
+            continue
+        same = [i for i, u in enumerate(out) if same_ugv(u, z)]
+        if not same:
+            out.append(z)
+            added += 1
+        elif z.n_present >= 4 and all(out[i].n_present < 4 for i in same):
+            out = [u for i, u in enumerate(out) if i not in same] + [z]
+            replaced += len(same)
+    return sorted(out, key=lambda d: -d.score), added, replaced

@@ -109,9 +109,11 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
     """Leave-one-out over the images of ``data``: per fold, fine-tune on the others and score
     on the one left out (the paper's metrics and the 8-px corner check); also the
     sim-pretrained model's score on the same frames, both exported with ``assembler``'s
-    thresholds and run with the shipped configuration's two-pass zoom, ``zoom``'s keywords on
+    thresholds and run with the shipped configuration's second looks (the two-pass zoom and
+    the zoom out), ``zoom``'s keywords on
     top (:func:`shipped_zoom`). Returns {"folds": [...], "summary": ..., "recipe": ...,
-    "assembler": ..., "zoom": ...}; each fold's scores carry the detector's ``zoom_stats``."""
+    "assembler": ..., "zoom": ...}; each fold's scores carry the detector's ``zoom_stats`` and
+    ``zoom_out_stats``."""
     from recovery.coco import load_coco_keypoints, to_coco_dict
     from recovery.keypoints.detector import KeypointDetector
     from recovery.kpnet.export import export_checkpoint
@@ -150,7 +152,8 @@ def leave_one_out(data: str | Path, init: str | Path, out: str | Path, images: s
             row[name] = {"tp": res.metrics.tp, "fp": res.metrics.fp, "fn": res.metrics.fn,
                          "dist_px": res.metrics.dist_px, "found_8px": cc["found"],
                          "worst_corner_px": cc["worst_corner_px"][0] if cc["n_gt"] else None,
-                         "zoom_stats": dict(detector.zoom_stats)}
+                         "zoom_stats": dict(detector.zoom_stats),
+                         "zoom_out_stats": dict(detector.zoom_out_stats)}
         folds.append(row)
         log.info("fold %d (%s): %s", k, row["image"], row)
     summary = {name: {"tp": sum(f[name]["tp"] for f in folds),

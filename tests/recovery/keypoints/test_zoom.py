@@ -23,6 +23,7 @@ from recovery.keypoints.model import HEATMAPS, INPUT_NAME, PAFS
 from recovery.keypoints.preprocess import MEAN_RGB, STD_RGB
 from recovery.keypoints.types import UgvDetection
 from recovery.keypoints.zoom import (
+    ZOOM_KEYS,
     ZoomSettings,
     is_small,
     merge_duplicates,
@@ -51,12 +52,12 @@ def quad(cx: float, cy: float, size: float, angle_deg: float = 10.0) -> np.ndarr
     return unit @ rot.T + np.array([cx, cy])
 
 
-def scene(quads, w: int = 640, h: int = 360) -> np.ndarray:
-    """BGR uint8 image: grey ground, a 3 x 3 px marker of each corner's colour."""
+def scene(quads, w: int = 640, h: int = 360, half: int = 1) -> np.ndarray:
+    """BGR uint8 image: grey ground, a (2 half + 1) px square marker of each corner's colour."""
     img = np.full((h, w, 3), round(255 * GROUND), np.uint8)
     for q in quads:
         for c, (x, y) in enumerate(np.round(q).astype(int)):
-            img[y - 1:y + 2, x - 1:x + 2] = np.round(255 * COLOURS[c][::-1])
+            img[y - half:y + half + 1, x - half:x + half + 1] = np.round(255 * COLOURS[c][::-1])
     return img
 
 
@@ -67,11 +68,17 @@ def size_px(q: np.ndarray) -> float:
 
 class MarkerNet:
     """An onnxruntime session stand-in (``run``) that decodes the corner markers (see the module
-    doc). ``split``: a small UGV gives two partial pieces (k1-k2 and k3-k4) instead of one."""
+    doc). ``split``: a small UGV gives two partial pieces (k1-k2 and k3-k4) instead of one.
+    ``blind_px``: a UGV at least this big (input px) is not seen at all, as a real stride-8
+    network's narrow view misses a near UGV (the zoom out's case); with ``blind_partial`` only
+    its k1-k2 are."""
 
-    def __init__(self, split: bool = False, see_px: float = SEE_PX) -> None:
+    def __init__(self, split: bool = False, see_px: float = SEE_PX,
+                 blind_px: float = float("inf"), blind_partial: bool = False) -> None:
         self.split = split
         self.see_px = see_px
+        self.blind_px = blind_px
+        self.blind_partial = blind_partial
         self.inputs: list[tuple[int, int]] = []
 
     def markers(self, rgb: np.ndarray) -> list[np.ndarray]:
@@ -97,7 +104,10 @@ class MarkerNet:
                 continue
             q = np.array(corners)
             grid = (q + 0.5) / 8 - 0.5
-            if size_px(q) >= self.see_px:
+            if size_px(q) >= self.blind_px:
+                if self.blind_partial:
+                    add_ugv(hm, pafs, grid, visible=(1, 1, 0, 0), peak=0.9)
+            elif size_px(q) >= self.see_px:
                 add_ugv(hm, pafs, grid)
             elif self.split:
                 add_ugv(hm, pafs, grid, visible=(1, 1, 0, 0), peak=0.9)
@@ -113,11 +123,12 @@ def encoder_path(tmp_path_factory):
     return encoder_model(tmp_path_factory.mktemp("models") / "encoder.onnx")
 
 
-def make(encoder_path, split: bool = False, **kwargs) -> tuple[KeypointDetector, MarkerNet]:
+def make(encoder_path, split: bool = False, blind_px: float = float("inf"),
+         blind_partial: bool = False, **kwargs) -> tuple[KeypointDetector, MarkerNet]:
     """A detector on MarkerNet; zoom x2 unless said (x1.25 would not make 24 px complete)."""
     kwargs.setdefault("zoom_factor", 2.0)
     det = KeypointDetector(encoder_path, threads=1, **kwargs)
-    net = MarkerNet(split)
+    net = MarkerNet(split, blind_px=blind_px, blind_partial=blind_partial)
     det.session = net
     return det, net
 
@@ -291,7 +302,7 @@ def _config(**detector):
              "guidance", "supervisor", "can")}
     data["camera"]["distortion"] = list(data["camera"]["distortion"])
     data["detector"]["providers"] = list(data["detector"]["providers"])
-    for name in ("zoom_small_px", "zoom_factor", "zoom_max_passes"):
+    for name in ZOOM_KEYS:
         data["detector"].pop(name)
     data["detector"].update(detector)
     return config_from_dict(data)

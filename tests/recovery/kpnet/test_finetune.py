@@ -51,7 +51,8 @@ def test_leave_one_out_scores_every_frame_once(tmp_path, sim_checkpoint):
         assert test["images"][0]["id"] not in {im["id"] for im in train["images"]}
     assert result["summary"]["finetuned"]["n"] == 3
     assert result["zoom"] == shipped_zoom() and result["zoom"]["zoom_small_px"] > 0  # as run live
-    assert all(f[name]["zoom_stats"]["frames"] == 1 for f in result["folds"]
+    assert all(f[name]["zoom_stats"]["frames"] == f[name]["zoom_out_stats"]["frames"] == 1
+               for f in result["folds"]
                for name in ("pretrained", "finetuned"))   # every scored frame went through it
 
 
