@@ -38,9 +38,9 @@ from recovery.keypoints.types import DetectionResult, UgvDetection
 from recovery.keypoints.zoom import (
     ZOOM_KEYS,
     ZoomSettings,
+    add_coarse,
     merge_duplicates,
     pick_replacement,
-    add_coarse,
     present_points,
     same_ugv,
     select_candidates,
