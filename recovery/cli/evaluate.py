@@ -88,6 +88,11 @@ def _print_breakdown(rows: dict, pct) -> None:
             print(f"recall by {title}: " + ", ".join(
                 f"{name} {pct(r['recall']).strip()} % ({r['tp']}/{r['n_gt']})"
                 for name, r in rows[key].items()))
+    if rows.get("by_size"):
+        print("corner error of the found UGVs by quad size (px; % of the quad's size): "
+              + ", ".join(f"{name} {r['dist_px']:.2f} px ({100 * r['dist_rel']:.1f} %)"
+                          if r["dist_px"] is not None else f"{name} n/a"
+                          for name, r in rows["by_size"].items()))
     cc = rows["corner_check"]
     print(f"UGVs with all corners within {cc['tol_px']:.0f} px: {cc['found']}/{cc['n_gt']}; "
           f"detections matching no UGV: {cc['false_ugvs']} ({cc['false_on_background']} on "

@@ -8,7 +8,8 @@ image; this module groups them:
 - per quad size band (sqrt of the true quad's area in pixels: <20, 20-45, 45-70, >70), per
   camera distance band (m, from ``ugv_gt``'s ``T_cam_ugv``) and per framing (all four true
   corners inside the image, or the top face cut by the image border), the recall of the UGVs
-  in it (a false detection belongs to no UGV, so these rows have no precision);
+  in it (a false detection belongs to no UGV, so these rows have no precision) and the corner
+  error of the found ones, in pixels and as a share of the quad's size;
 - the real-frame check: the share of UGVs whose best-overlapping detection has all four
   corners within ``corner_tol_px`` of the label, and the count of detections that match no UGV
   (and of those, how many lie on no labelled UGV at all: the background taken for a UGV, not a
@@ -83,19 +84,42 @@ def band_of(value: float, bands) -> str | None:
     return None
 
 
+def _corner_errors(rec: ImageRecord, i: int, j: int) -> np.ndarray:
+    """Pixel distances of detection ``i``'s corners to UGV ``j``'s labelled ones (labelled and
+    found corners only), original px."""
+    p = np.asarray(rec.pred_corners[i], dtype=np.float64)
+    g = np.asarray(rec.gt_keypoints[j], dtype=np.float64)
+    ok = np.asarray(rec.gt_valid[j], dtype=bool) & np.all(np.isfinite(p), axis=1)
+    return np.hypot(*(p[ok] - g[ok]).T)
+
+
 def _recall_rows(records: list[ImageRecord], key) -> dict[str, dict]:
+    """Per row: UGVs, found ones (TP), recall, and the found ones' corner error: ``dist_px``
+    (mean over their corners, px; None when none was found) and ``dist_rel`` (the same, each
+    corner's error over its UGV's quad size, a share: scale-free, so bands compare)."""
     rows: dict[str, dict] = {}
+    errors: dict[str, list[np.ndarray]] = {}
+    relative: dict[str, list[np.ndarray]] = {}
     for rec in records:
-        matched = {j for _, j, _ in rec.match.tp}
+        matched = {j: i for i, j, _ in rec.match.tp}
         for j, quad in enumerate(rec.gt_quads):
             name = key(rec, j, quad)
             if name is None:
                 continue
             r = rows.setdefault(name, {"n_gt": 0, "tp": 0})
             r["n_gt"] += 1
-            r["tp"] += j in matched
-    for r in rows.values():
+            if j in matched:
+                r["tp"] += 1
+                err = _corner_errors(rec, matched[j], j)
+                errors.setdefault(name, []).append(err)
+                relative.setdefault(name, []).append(err / quad_size_px(quad))
+    for name, r in rows.items():
         r["recall"] = r["tp"] / r["n_gt"] if r["n_gt"] else float("nan")
+        err = np.concatenate(errors.get(name, [np.zeros(0)]))
+        rel = np.concatenate(relative.get(name, [np.zeros(0)]))
+        rel = rel[np.isfinite(rel)]
+        r["dist_px"] = float(err.mean()) if len(err) else None
+        r["dist_rel"] = float(rel.mean()) if len(rel) else None
     return rows
 
 

@@ -49,8 +49,12 @@ def test_rows_count_hits_and_misses_per_band_and_domain():
         _record([_square(400, 50, 30)], [], {"appearance": "bright"}),            # false UGV
     ]
     rows = breakdown(recs)
-    assert rows["by_size"]["<20"] == {"n_gt": 1, "tp": 0, "recall": 0.0}
+    assert rows["by_size"]["<20"] == {"n_gt": 1, "tp": 0, "recall": 0.0, "dist_px": None,
+                                      "dist_rel": None}
     assert rows["by_size"][">70"]["recall"] == 1.0
+    # the big UGV found 0.5 px off in x and y: sqrt(0.5) px per corner, over its 80 px size
+    assert rows["by_size"][">70"]["dist_px"] == pytest.approx(np.sqrt(0.5))
+    assert rows["by_size"][">70"]["dist_rel"] == pytest.approx(np.sqrt(0.5) / 80)
     assert rows["by_size"]["45-70"]["recall"] == 0.0
     assert rows["by_distance"]["<2 m"]["tp"] == 1 and rows["by_distance"][">6 m"]["tp"] == 0
     paper, bright = rows["by_domain"]["appearance"]["paper"], \
@@ -81,7 +85,9 @@ def test_framing_rows_split_ugvs_cut_by_the_border_from_those_in_frame():
     inside, cut = _square(100, 100, 60), _square(600, 300, 80)   # 640 x 360: corners outside
     rows = by_framing([_record([inside + 1.0, cut + 1.0], [inside, cut]),
                        _record([], [_square(-30, 10, 50)])])
-    assert rows["in frame"] == {"n_gt": 1, "tp": 1, "recall": 1.0}
+    assert rows["in frame"] == {"n_gt": 1, "tp": 1, "recall": 1.0,
+                                "dist_px": pytest.approx(np.sqrt(2)),
+                                "dist_rel": pytest.approx(np.sqrt(2) / 60)}
     assert rows["cut by border"]["n_gt"] == 2 and rows["cut by border"]["tp"] == 1
     unknown = np.array([[0, 0], [1, 0], [np.nan, 1], [0, 1]], float)
     assert by_framing([_record([], [unknown])]) == {}
