@@ -1,9 +1,10 @@
 """``ugv-recovery detect IMAGE... | --video FILE | --camera DEV | --bag BAG [--topic T]``.
 
 Detects the UGV's corners in each frame with the ONNX detector (the configuration's
-``detector.model`` unless --model), prints corners, scores and the pose (ground-plane 3-DoF solve
-from the seen corners, and 6-DoF LM when all 4 are present), and optionally writes overlays in the
-style of the paper's figures.
+``detector.model`` unless --model, with the configuration's second looks: the two-pass zoom of
+small UGVs and the zoom out for near ones, as the system runs them), prints corners, scores
+and the pose (ground-plane 3-DoF solve from the seen corners, and 6-DoF LM when all 4 are
+present), and optionally writes overlays in the style of the paper's figures.
 
 --json: stdout carries only JSON (the human-readable lines go to stderr). For image files the last
 line is one JSON object {"model": {...}, "images": [...]}; for a video, a camera or a bag there is
@@ -118,6 +119,7 @@ def run(args: argparse.Namespace) -> int:
     from recovery.geometry import Scene
     from recovery.keypoints.detector import KeypointDetector
     from recovery.keypoints.model import ModelError
+    from recovery.keypoints.zoom import zoom_keywords
     from recovery.sources import SourceError, open_source
 
     out = sys.stderr if args.json else sys.stdout
@@ -138,7 +140,8 @@ def run(args: argparse.Namespace) -> int:
                                threads=cfg.threads if args.threads is None else args.threads,
                                roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
                                providers=cfg.providers or None,
-                               sha256=None if args.model else (cfg.sha256 or None))
+                               sha256=None if args.model else (cfg.sha256 or None),
+                               **zoom_keywords(cfg))
     except ModelError as exc:
         print(f"ugv-recovery detect: {exc}", file=sys.stderr)
         return 2

@@ -60,6 +60,8 @@ def test_detect_prints_corners_pose_and_writes_overlay(coco_set, tmp_path, capsy
     errors = [np.abs(np.array(u["corners"]) - grid_to_input(QUAD_A, 8)).max() for u in out["ugvs"]]
     assert min(errors) < 1.5
     assert set(out["ugvs"][0]["pose"]) == {"ground", "lm"}
+    # the configuration's detector: its second looks (zoom in, zoom out) ran, as in the system
+    assert {"zoom_network", "zoom_out_network"} <= set(out["timings_ms"])
     overlay = cv2.imread(out["overlay"])
     assert overlay is not None and overlay.shape == (360, 640, 3)
 
