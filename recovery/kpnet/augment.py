@@ -3,7 +3,7 @@
 One affine map ``A`` (2 x 3) takes original-image pixels to network-input pixels (pixel centres
 at integers): the letterbox to the input size (what the detector does at run time), then a
 random scale (0.8-1.1) and rotation (+-10 deg) about the UGV (and, for a share of the crops, a
-vertical squash that flattens the view), then a crop of ``crop`` = (h, w)
+vertical squash that flattens the view, or a shrink of a near UGV), then a crop of ``crop`` = (h, w)
 placed so that the UGV is inside it where it fits. No flips: a mirror image would swap the
 corner order (k1..k4 go round the top face in one sense).
 
@@ -39,6 +39,12 @@ class AugmentSpec:
     #: flatter top faces and lower-looking views than the renderer's cameras give
     squash_prob: float = 0.0
     squash: tuple[float, float] = (0.6, 0.95)
+    #: share of crops whose UGV, when above ``shrink_above_px`` (sqrt of its quad's area, input
+    #: px, after the random scale), is shrunk by a factor in ``shrink``: near UGVs seen at the
+    #: size the detector's zoom out shows them (MODELS.md, "Zoom out")
+    shrink_prob: float = 0.0
+    shrink_above_px: float = 70.0
+    shrink: tuple[float, float] = (0.4, 0.7)
     brightness: float = 0.25
     contrast: float = 0.3
     random_crop_prob: float = 0.1
@@ -75,7 +81,7 @@ class AugmentSpec:
             raise ValueError(f"photometric augmentation must be one of {PHOTOMETRIC_MODES}, "
                              f"got {self.photometric!r}")
         for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob", "plate_mix",
-                     "hue_spin", "squash_prob"):
+                     "hue_spin", "squash_prob", "shrink_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -127,6 +133,11 @@ def sample_affine(rng: np.random.Generator, src_wh: tuple[int, int], spec: Augme
         t = np.array([[1, 0, ow / 2 - c[0]], [0, 1, oh / 2 - c[1]]], np.float64)
         return (_h(t) @ _h(base))[:2], out_hw
     s = rng.uniform(*spec.scale)
+    if spec.shrink_prob > 0 and extent is not None and len(extent) == 4 \
+            and rng.random() < spec.shrink_prob \
+            and np.sqrt(cv2.contourArea(np.asarray(extent, np.float32))) * base[0, 0] * s \
+            > spec.shrink_above_px:
+        s *= rng.uniform(*spec.shrink)
     th = np.deg2rad(rng.uniform(-spec.rotation_deg, spec.rotation_deg))
     q = rng.uniform(*spec.squash) if spec.squash_prob > 0 and rng.random() < spec.squash_prob \
         else 1.0

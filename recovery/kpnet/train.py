@@ -115,6 +115,7 @@ class TrainConfig:
     plate_mix: float = 0.25      # share of frames whose UGV wears another frame's top plate
     hue_spin: float = 0.0        # share of crops whose hue turns by any angle ("camera" mode)
     squash: float = 0.0          # share of crops squashed vertically (x 0.6-0.95)
+    shrink: float = 0.0          # share of crops whose UGV above 70 px is shrunk x 0.4-0.7
     init: str | None = None
     fresh_heads: bool = False    # with init: new prediction stages (e.g. for another target kind)
     images: str | None = None   # folder searched first for the COCO files' images
@@ -183,7 +184,8 @@ class TrainConfig:
         if train:
             return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment,
                                photometric=self.photometric, plate_mix=self.plate_mix,
-                               hue_spin=self.hue_spin, squash_prob=self.squash)
+                               hue_spin=self.hue_spin, squash_prob=self.squash,
+                               shrink_prob=self.shrink)
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 

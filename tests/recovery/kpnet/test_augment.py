@@ -76,7 +76,7 @@ def test_camera_changes_noise_and_jpeg_keep_the_image_close():
 
 @pytest.mark.parametrize("bad", [dict(photometric="strong"), dict(blur_prob=1.5),
                                  dict(jpeg_prob=-0.1), dict(hue_spin=1.2),
-                                 dict(squash_prob=2.0)])
+                                 dict(squash_prob=2.0), dict(shrink_prob=-0.5)])
 def test_bad_spec_is_refused_with_its_name(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         AugmentSpec(**bad)
@@ -126,3 +126,30 @@ def test_squash_flattens_the_quad_about_the_ugv_and_keeps_the_affine_exact():
         ratios.append(np.ptp(p1[:, 1]) / np.ptp(p0[:, 1]))
     assert all(squashed.squash[0] - 1e-9 <= r <= squashed.squash[1] + 1e-9 for r in ratios)
     assert np.ptp(ratios) > 0.05                      # a random factor, not a fixed one
+
+
+def test_shrink_brings_a_near_ugv_down_to_the_zoom_out_size_and_leaves_small_ones():
+    """shrink_prob 1, no scale or rotation: a 155 px UGV comes out 0.4-0.7 times its size (a
+    random factor), a 50 px one (under shrink_above_px) exactly as without the shrink."""
+    plain = AugmentSpec(scale=(1.0, 1.0), rotation_deg=0.0, random_crop_prob=0.0,
+                        input_hw=(360, 640), crop=(192, 320))
+    shrunk = AugmentSpec(**{**plain.__dict__, "shrink_prob": 1.0})
+
+    def size(q: np.ndarray) -> float:
+        return float(np.sqrt(cv2.contourArea(q.astype(np.float32))))
+
+    near = np.array([[200.0, 100.0], [440.0, 100.0], [440.0, 200.0], [200.0, 200.0]])
+    small = np.array([[300.0, 150.0], [350.0, 150.0], [350.0, 200.0], [300.0, 200.0]])
+    ratios = []
+    for seed in range(10):
+        for quad in (near, small):
+            c = quad.mean(axis=0)
+            a0, _ = sample_affine(np.random.default_rng(seed), (640, 360), plain, c, quad)
+            a1, _ = sample_affine(np.random.default_rng(seed), (640, 360), shrunk, c, quad)
+            r = size(apply_affine(a1, quad)) / size(apply_affine(a0, quad))
+            if quad is small:
+                assert r == pytest.approx(1.0, rel=1e-6)   # (float32 areas)
+            else:
+                ratios.append(r)
+    assert all(shrunk.shrink[0] - 1e-9 <= r <= shrunk.shrink[1] + 1e-9 for r in ratios)
+    assert np.ptp(ratios) > 0.05
