@@ -5,8 +5,10 @@ Runs the ONNX detector on every image of a COCO keypoint file and prints params 
 Dist (px) and FPS on this machine (detector calls: preprocess + network + assembly), plus the
 COCO OKS keypoint AP as a second opinion. Then the transfer protocol's rows
 (recovery.offline.keypoint_eval.breakdown): the metrics per domain of a domain-randomised render
-(appearance, ground, mount), recall per quad size band and per camera distance, and how many
-UGVs have all four corners within 8 px of their label (the real-frame bar). The last line is
+(appearance, ground, mount), recall per quad size band and per camera distance, the found
+UGVs' corner error per size band (px, and as a share of the quad's size, so that near and far
+UGVs compare), and how many UGVs have all four corners within 8 px of their label (the
+real-frame bar). The last line is
 one JSON object with the keys
 params_m, gflops, precision, recall, iou, dist_px, fps (and more).
 
