@@ -378,8 +378,8 @@ def _check_physics(c: Config) -> None:
     _require(1 < d.zoom_factor <= 8, "detector.zoom_factor", "must lie in (1, 8]", d.zoom_factor)
     _require(d.zoom_max_passes >= 1, "detector.zoom_max_passes", "must be >= 1",
              d.zoom_max_passes)
-    _require(d.zoom_out_scale == 0 or 0 < d.zoom_out_scale < 1, "detector.zoom_out_scale",
-             "must lie in (0, 1) or be 0 (off)", d.zoom_out_scale)
+    _require(d.zoom_out_scale == 0 or 0.1 <= d.zoom_out_scale < 1, "detector.zoom_out_scale",
+             "must lie in [0.1, 1) or be 0 (off)", d.zoom_out_scale)
     _require(d.zoom_out_min_px >= 0, "detector.zoom_out_min_px", "must be >= 0",
              d.zoom_out_min_px)
     n = c.noise

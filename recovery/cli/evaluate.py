@@ -62,8 +62,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help='assembly thresholds as JSON over the model\'s own (its metadata), '
                         'e.g. \'{"peak_threshold": 0.2}\'')
     p.add_argument("--zoom", type=str, default=None, metavar="JSON",
-                   help='two-pass zoom, the [detector] zoom keys as JSON, e.g. '
-                        '\'{"zoom_small_px": 30}\' (default: the config\'s)')
+                   help='second looks (two-pass zoom, zoom out), the [detector] zoom keys as '
+                        'JSON, e.g. \'{"zoom_small_px": 30}\' or \'{"zoom_out_scale": 0}\' '
+                        '(default: the config\'s)')
     p.add_argument("--tune", action="store_true", help="tune the assembly thresholds on this set")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
     p.add_argument("--plate-swap", type=Path, default=None, metavar="DONOR_JSON",

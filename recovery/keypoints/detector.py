@@ -108,14 +108,15 @@ class KeypointDetector:
             "zoom_preprocess", "zoom_network", "zoom_assembly" (present whenever zoom is on);
             counts in ``zoom_stats``. Off here unless asked for; the configuration turns it
             on (``[detector]`` zoom keys, defaults 45 px, x1.25, 3 passes; from_config).
-        zoom_out_scale: zoom out in full-frame mode (0 = off; in (0, 1)): after the full-frame
+        zoom_out_scale: zoom out in full-frame mode (0 = off): after the full-frame
             pass (and the zoom), the whole frame is detected again with an input of this share
             of ``input_size`` (rounded up to the stride), which shows a near UGV at a size the
             network reads (its view is a few cells wide); detections of that pass at least
             ``zoom_out_min_px`` big (original px) that are no full-frame detection's UGV are
             added, and a complete one replaces partial full-frame detections of its UGV
-            (``zoom.add_coarse``). Needs a model with dynamic H, W (a static one: a warning,
-            and the zoom out stays off). Timings "zoom_out_preprocess", "zoom_out_network",
+            (``zoom.add_coarse``). In [0.1, 1), and the zoom out's input at least 2 output
+            cells a side (else ValueError). Needs a model with dynamic H, W (a static one: a
+            warning, and the zoom out stays off). Timings "zoom_out_preprocess", "zoom_out_network",
             "zoom_out_assembly" (present whenever it is on); counts in ``zoom_out_stats``. The
             configuration turns it on (x0.5, 60 px; MODELS.md "Zoom out").
     """
@@ -164,6 +165,12 @@ class KeypointDetector:
             log.warning("model %s has a static input: the zoom out (zoom_out_scale %g) needs "
                         "dynamic H, W and stays off", self.info.path, self.zoom.out_scale)
             self.zoom = dataclasses.replace(self.zoom, out_scale=0.0)
+        if self.zoom.out_enabled:
+            oh, ow = self.zoom.out_input_size(self.input_size, s)
+            if oh < 2 * s or ow < 2 * s:
+                raise ValueError(f"zoom_out_scale {self.zoom.out_scale:g} makes the zoom out's "
+                                 f"input {oh}x{ow} for a {self.input_size[0]}x"
+                                 f"{self.input_size[1]} input: under 2 output cells a side")
         #: running counts of the zoom: frames (full-frame calls with zoom on), candidates,
         #: passes (crops run), fused (two complete looks averaged), replaced (candidates replaced
         #: by the second look), capped (candidates left unlooked at by the pass cap), merged

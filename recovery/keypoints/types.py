@@ -89,7 +89,10 @@ class DetectionResult:
     pafs: (8, h, w) network output if requested, else None.
     roi: (x0, y0, x1, y1) crop of the original image used (exclusive x1, y1), None for full frame.
     timings_ms: "preprocess", "network", "assembly" (ms); ROI calls that fell back to the full
-        frame also carry "roi_rejected" (time spent on the rejected ROI attempt).
+        frame also carry "roi_rejected" (time spent on the rejected ROI attempt); full-frame
+        calls with the second looks on carry "zoom_preprocess", "zoom_network",
+        "zoom_assembly" (two-pass zoom) and "zoom_out_preprocess", "zoom_out_network",
+        "zoom_out_assembly" (zoom out).
     """
 
     ugvs: tuple[UgvDetection, ...]

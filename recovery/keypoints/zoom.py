@@ -33,6 +33,12 @@ from recovery.keypoints.types import UgvDetection
 #: The detector's (and ``[detector]``'s) keywords of the two-pass zoom.
 ZOOM_KEYS = ("zoom_small_px", "zoom_factor", "zoom_max_passes", "zoom_out_scale",
              "zoom_out_min_px")
+#: ZOOM_KEYS -> the ZoomSettings field each one sets.
+SETTING_OF = {"zoom_small_px": "small_px", "zoom_factor": "factor",
+              "zoom_max_passes": "max_passes", "zoom_out_scale": "out_scale",
+              "zoom_out_min_px": "out_min_px"}
+#: The smallest zoom out scale (0 aside): at 0.1 a 360 x 640 input becomes 40 x 64 (5 x 8 cells).
+MIN_OUT_SCALE = 0.1
 
 
 @dataclass(frozen=True)
@@ -41,7 +47,7 @@ class ZoomSettings:
     partial candidates (2-3 corners) whose corners span less than this (larger side of their
     box), get a second pass; 0 = off. factor: upsampling of the second pass relative to the
     full-frame input scale (> 1). max_passes: at most this many second passes per frame.
-    out_scale: the zoom out's input scale relative to the full-frame one, in (0, 1); 0 = off.
+    out_scale: the zoom out's input scale relative to the full-frame one, in [0.1, 1); 0 = off.
     out_min_px: the zoom out keeps detections at least this big (sqrt of the quad's area for a
     complete one, the larger side of its corners' box for a partial one; original px)."""
 
@@ -58,9 +64,10 @@ class ZoomSettings:
             raise ValueError(f"zoom_factor must lie in (1, 8], got {self.factor}")
         if int(self.max_passes) != self.max_passes or self.max_passes < 1:
             raise ValueError(f"zoom_max_passes must be an integer >= 1, got {self.max_passes}")
-        if not (np.isfinite(self.out_scale) and (self.out_scale == 0 or 0 < self.out_scale < 1)):
-            raise ValueError(f"zoom_out_scale must lie in (0, 1) or be 0 (off), got "
-                             f"{self.out_scale}")
+        if not (np.isfinite(self.out_scale)
+                and (self.out_scale == 0 or MIN_OUT_SCALE <= self.out_scale < 1)):
+            raise ValueError(f"zoom_out_scale must lie in [{MIN_OUT_SCALE:g}, 1) or be 0 (off), "
+                             f"got {self.out_scale}")
         if not (np.isfinite(self.out_min_px) and self.out_min_px >= 0):
             raise ValueError(f"zoom_out_min_px must be >= 0, got {self.out_min_px}")
 
@@ -76,8 +83,10 @@ class ZoomSettings:
 
     def out_input_size(self, input_size: tuple[int, int], stride: int) -> tuple[int, int]:
         """(h, w) input of the zoom out: ``input_size`` times ``out_scale``, rounded up to
-        multiples of ``stride`` (the letterbox then keeps the aspect ratio; at least one cell)."""
-        h, w = (max(stride, math.ceil(n * self.out_scale / stride) * stride) for n in input_size)
+        multiples of ``stride`` (the letterbox then keeps the aspect ratio; at least one cell; a
+        product a hair above a multiple, from float rounding, does not round up)."""
+        h, w = (max(stride, math.ceil(n * self.out_scale / stride - 1e-9) * stride)
+                for n in input_size)
         return h, w
 
 
@@ -92,7 +101,7 @@ def zoom_keywords(detector_config, override: dict | None = None) -> dict:
                              f"got {override!r}")
         keywords.update(override)
     try:
-        ZoomSettings(*(keywords[k] for k in ZOOM_KEYS))
+        ZoomSettings(**{field: keywords[k] for k, field in SETTING_OF.items()})
     except (TypeError, ValueError) as exc:
         raise ValueError(str(exc)) from None
     return keywords
@@ -221,15 +230,16 @@ def add_coarse(ugvs: tuple[UgvDetection, ...] | list[UgvDetection],
                ) -> tuple[list[UgvDetection], int, int]:
     """Merge the zoom out's detections ``coarse`` into the full-frame ones ``ugvs``.
 
-    Only big coarse detections count (:func:`is_big`). One that is no full-frame detection's UGV
-    (:func:`same_ugv`) is added; a complete one whose UGV the full frame saw only in part
-    replaces those partial detections; a complete full-frame detection stays, being the finer
-    look. Returns (the detections best score first, how many were added, how many full-frame
-    detections were replaced).
+    Only big coarse detections count (:func:`is_big`), complete ones first (:func:`priority`),
+    so that a partial coarse piece never stands in for its UGV's complete coarse look. One that
+    is no detection's UGV so far (:func:`same_ugv`) is added; a complete one whose UGV the full
+    frame saw only in part replaces those partial detections; a complete full-frame detection
+    stays, being the finer look. Returns (the detections best score first, how many were
+    added, how many full-frame detections were replaced).
     """
     out = list(ugvs)
     added = replaced = 0
-    for z in sorted(coarse, key=lambda d: -d.score):
+    for z in sorted(coarse, key=priority, reverse=True):
         if not is_big(z, min_px):
             continue
         same = [i for i, u in enumerate(out) if same_ugv(u, z)]

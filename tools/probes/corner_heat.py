@@ -37,10 +37,17 @@ def main(model: str, data: str, names: list[str]) -> None:
         lb = letterbox_geometry(frame.shape[1], frame.shape[0], *det.input_size)
         print(f"{image.path.name}: {len(res.ugvs)} detections")
         for ugv in image.ugvs:
-            cells = (lb.to_input(ugv.true_corners) + 0.5) / stride - 0.5
-            print(f"  UGV of {quad_size_px(ugv.true_corners):.0f} px, corners (cells) "
+            # a render's true corners (also those outside the image); else the labelled ones
+            quad = ugv.true_corners if ugv.true_corners is not None else np.where(
+                (ugv.visibility > 0)[:, None], ugv.keypoints, np.nan)
+            cells = (lb.to_input(quad) + 0.5) / stride - 0.5
+            print(f"  UGV of {quad_size_px(quad):.0f} px, corners (cells) "
                   f"{np.round(cells, 1).tolist()}")
-            for c, (x, y) in enumerate(np.round(cells).astype(int)):
+            for c, (x, y) in enumerate(cells):
+                if not (np.isfinite(x) and np.isfinite(y)):
+                    print(f"    k{c + 1}: not labelled")
+                    continue
+                x, y = int(round(x)), int(round(y))
                 if not (0 <= x < hm.shape[2] and 0 <= y < hm.shape[1]):
                     print(f"    k{c + 1}: outside the grid")
                     continue

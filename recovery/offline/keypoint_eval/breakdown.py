@@ -34,6 +34,7 @@ from recovery.offline.keypoint_eval.metrics import (
     IOU_THRESHOLD,
     ImageMatch,
     MetricsAccumulator,
+    corner_errors,
     quad_iou,
 )
 
@@ -84,19 +85,12 @@ def band_of(value: float, bands) -> str | None:
     return None
 
 
-def _corner_errors(rec: ImageRecord, i: int, j: int) -> np.ndarray:
-    """Pixel distances of detection ``i``'s corners to UGV ``j``'s labelled ones (labelled and
-    found corners only), original px."""
-    p = np.asarray(rec.pred_corners[i], dtype=np.float64)
-    g = np.asarray(rec.gt_keypoints[j], dtype=np.float64)
-    ok = np.asarray(rec.gt_valid[j], dtype=bool) & np.all(np.isfinite(p), axis=1)
-    return np.hypot(*(p[ok] - g[ok]).T)
-
-
 def _recall_rows(records: list[ImageRecord], key) -> dict[str, dict]:
     """Per row: UGVs, found ones (TP), recall, and the found ones' corner error: ``dist_px``
-    (mean over their corners, px; None when none was found) and ``dist_rel`` (the same, each
-    corner's error over its UGV's quad size, a share: scale-free, so bands compare)."""
+    (the mean over all their labelled, found corners, px; None when none was found; pooled,
+    whereas the paper's Dist averages the four corner types' means) and ``dist_rel`` (the same
+    over the found UGVs of known quad size, each corner's error over its UGV's size, a share:
+    scale-free, so bands compare)."""
     rows: dict[str, dict] = {}
     errors: dict[str, list[np.ndarray]] = {}
     relative: dict[str, list[np.ndarray]] = {}
@@ -110,7 +104,9 @@ def _recall_rows(records: list[ImageRecord], key) -> dict[str, dict]:
             r["n_gt"] += 1
             if j in matched:
                 r["tp"] += 1
-                err = _corner_errors(rec, matched[j], j)
+                err = corner_errors(rec.pred_corners[matched[j]], rec.gt_keypoints[j],
+                                    rec.gt_valid[j])
+                err = err[np.isfinite(err)]
                 errors.setdefault(name, []).append(err)
                 relative.setdefault(name, []).append(err / quad_size_px(quad))
     for name, r in rows.items():

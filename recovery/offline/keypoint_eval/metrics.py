@@ -79,6 +79,15 @@ class ImageMatch:
     fn: tuple[int, ...]
 
 
+def corner_errors(pred: np.ndarray, gt: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(4,) pixel distance of each predicted corner to its labelled one; NaN where the corner is
+    not labelled (``valid`` false) or not predicted (NaN row). Original px."""
+    p = np.asarray(pred, dtype=np.float64).reshape(-1, 2)
+    g = np.asarray(gt, dtype=np.float64).reshape(-1, 2)
+    ok = np.asarray(valid, dtype=bool) & np.all(np.isfinite(p), axis=1)
+    return np.where(ok, np.hypot(*(p - g).T), np.nan)
+
+
 def match_image(pred_quads: list[np.ndarray], gt_quads: list[np.ndarray],
                 image_size: tuple[int, int], iou_threshold: float = IOU_THRESHOLD) -> ImageMatch:
     """Greedy one-to-one matching by IoU, highest first; TP when IoU > ``iou_threshold``."""
@@ -155,11 +164,9 @@ class MetricsAccumulator:
         self.fn += len(m.fn)
         for i, j, iou in m.tp:
             self.ious.append(iou)
-            p = np.asarray(pred_corners[i], dtype=np.float64)
-            g = np.asarray(gt_keypoints[j], dtype=np.float64)
-            ok = np.asarray(gt_valid[j], dtype=bool) & np.all(np.isfinite(p), axis=1)
-            for k in np.nonzero(ok)[0]:
-                self.dists[k].append(float(np.hypot(*(p[k] - g[k]))))
+            err = corner_errors(pred_corners[i], gt_keypoints[j], gt_valid[j])
+            for k in np.nonzero(np.isfinite(err))[0]:
+                self.dists[k].append(float(err[k]))
         return m
 
     def result(self) -> PaperMetrics:

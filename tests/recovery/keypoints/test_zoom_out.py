@@ -120,12 +120,17 @@ def test_add_coarse_rules():
     assert add_coarse([near], [_det(NEAR + 3.0, score=0.99)], 60) == ([near], 0, 0)
     out, added, replaced = add_coarse([piece, small], [near], 60)
     assert out == [small, near] and (added, replaced) == (0, 1)
+    # complete coarse looks go first: a better-scoring coarse piece of a UGV the full frame
+    # missed does not get in ahead of the UGV's complete coarse look (nor count as replaced)
+    out, added, replaced = add_coarse([small], [_det(NEAR, present=(1, 1, 0, 0), score=0.95),
+                                                near], 60)
+    assert out == [small, near] and (added, replaced) == (1, 0)
     # a partial coarse look never replaces anything, nor duplicates a piece already there
     assert add_coarse([piece], [_det(NEAR + 2.0, present=(1, 1, 0, 0))], 60) == ([piece], 0, 0)
 
 
 def test_zoom_out_settings_are_checked():
-    for value in (1.0, -0.1, float("nan"), 2.0):
+    for value in (1.0, -0.1, float("nan"), 2.0, 0.05):
         with pytest.raises(ValueError, match="zoom_out_scale"):
             ZoomSettings(out_scale=value)
     with pytest.raises(ValueError, match="zoom_out_min_px"):
@@ -133,7 +138,16 @@ def test_zoom_out_settings_are_checked():
     z = ZoomSettings(out_scale=0.5)
     assert z.out_enabled and not ZoomSettings().out_enabled
     assert z.out_input_size((360, 640), 8) == (184, 320)   # rounded up to the stride
-    assert ZoomSettings(out_scale=0.01).out_input_size((360, 640), 8) == (8, 8)
+    assert ZoomSettings(out_scale=0.1).out_input_size((360, 640), 8) == (40, 64)
+    # a product a hair above a multiple of the stride (float rounding: 0.68 x 1400 / 8 =
+    # 119.00000000000001) does not round up
+    assert ZoomSettings(out_scale=0.68).out_input_size((1400, 640), 8) == (952, 440)
+
+
+def test_a_zoom_out_input_under_two_cells_is_refused_at_load(tmp_path):
+    with pytest.raises(ValueError, match="zoom_out_scale 0.1 .* 8x16"):
+        KeypointDetector(encoder_model(tmp_path / "m.onnx"), threads=1, input_size=(64, 128),
+                         zoom_out_scale=0.1)
 
 
 def test_config_keys_validated_and_passed(encoder_path):
@@ -141,7 +155,7 @@ def test_config_keys_validated_and_passed(encoder_path):
     assert (d.zoom_out_scale, d.zoom_out_min_px) == (0.5, 60.0)   # shipped: on
     assert _config(zoom_out_scale=0).detector.zoom_out_scale == 0.0   # 0 = off
     for key, bad in (("zoom_out_scale", 1.0), ("zoom_out_scale", -0.5),
-                     ("zoom_out_min_px", -1.0)):
+                     ("zoom_out_scale", 0.05), ("zoom_out_min_px", -1.0)):
         with pytest.raises(ConfigError, match=f"detector.{key}"):
             _config(**{key: bad})
     cfg = _config(zoom_out_scale=0.25, zoom_out_min_px=90).detector
