@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from recovery.coco import polygon_area
+
 
 @dataclass(frozen=True)
 class AugmentSpec:
@@ -135,7 +137,7 @@ def sample_affine(rng: np.random.Generator, src_wh: tuple[int, int], spec: Augme
     s = rng.uniform(*spec.scale)
     if spec.shrink_prob > 0 and extent is not None and len(extent) == 4 \
             and rng.random() < spec.shrink_prob \
-            and np.sqrt(cv2.contourArea(np.asarray(extent, np.float32))) * base[0, 0] * s \
+            and np.sqrt(polygon_area(extent)) * base[0, 0] * s \
             > spec.shrink_above_px:
         s *= rng.uniform(*spec.shrink)
     th = np.deg2rad(rng.uniform(-spec.rotation_deg, spec.rotation_deg))
