@@ -138,11 +138,12 @@ def run(args: argparse.Namespace) -> int:
     try:
         det = KeypointDetector(model_path=args.model or (cfg.model or None),
                                threads=cfg.threads if args.threads is None else args.threads,
+                               input_size=(cfg.input_height, cfg.input_width),
                                roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
                                providers=cfg.providers or None,
                                sha256=None if args.model else (cfg.sha256 or None),
                                **zoom_keywords(cfg))
-    except ModelError as exc:
+    except (ModelError, ValueError) as exc:   # a model that cannot run those sizes, too
         print(f"ugv-recovery detect: {exc}", file=sys.stderr)
         return 2
     model = {"path": str(det.info.path), "variant": det.info.variant,

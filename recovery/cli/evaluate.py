@@ -1,8 +1,9 @@
 """``ugv-recovery eval --data COCO_JSON [--model M] [--json]``: the paper's table row of a model.
 
-Runs the ONNX detector on every image of a COCO keypoint file and prints params (M), GFLOPs
-(multiply-adds counted from the ONNX graph at the model's input size), Precision, Recall, IoU,
-Dist (px) and FPS on this machine (detector calls: preprocess + network + assembly), plus the
+Runs the configuration's ONNX detector (its input sizes, providers and second looks; --model
+and --threads over it) on every image of a COCO keypoint file and prints params (M), GFLOPs
+(multiply-adds counted from the ONNX graph at that input size), Precision, Recall, IoU,
+Dist (px) and FPS on this machine (detector calls: all their stages), plus the
 COCO OKS keypoint AP as a second opinion. Then the transfer protocol's rows
 (recovery.offline.keypoint_eval.breakdown): the metrics per domain of a domain-randomised render
 (appearance, ground, mount), recall per quad size band and per camera distance, the found
@@ -155,10 +156,14 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:   # a JSONDecodeError too
             print(f"ugv-recovery eval: --zoom: {exc}", file=sys.stderr)
             return 2
+        # the configuration's detector (input sizes, providers, second looks), as the system
+        # runs it; --model and --threads over it
         det = KeypointDetector(args.model or (cfg.model or None), threads=args.threads,
+                               input_size=(cfg.input_height, cfg.input_width),
+                               roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
                                providers=cfg.providers or None,
                                sha256=None if args.model else (cfg.sha256 or None), **zoom)
-    except ModelError as exc:
+    except (ModelError, ValueError) as exc:   # a model that cannot run those sizes, too
         print(f"ugv-recovery eval: {exc}", file=sys.stderr)
         return 2
     # the model's own thresholds (its 'assembler' metadata), then the ones given here
@@ -177,6 +182,7 @@ def run(args: argparse.Namespace) -> int:
     m = res.metrics
     row = {
         "model": str(det.info.path), "variant": det.info.variant, "data": str(args.data),
+        "input_size": list(det.input_size),
         "mode": "full" if args.roi_jitter is None else f"roi (jitter {args.roi_jitter} px)",
         **stats, "precision": m.precision, "recall": m.recall, "iou": m.iou,
         "dist_px": m.dist_px, "fps": res.fps, "threads": args.threads,

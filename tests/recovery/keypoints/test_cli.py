@@ -128,3 +128,22 @@ def test_eval_defaults_to_the_configured_model(coco_set, capsys):
     row = json.loads(out.strip().splitlines()[-1])
     assert row["model"].endswith(SHIPPED["star-dr"])
     assert "(shipped 'star-dr', architecture star)" in out.splitlines()[0]
+
+
+def test_eval_runs_the_configurations_input_size(coco_set, tmp_path, capsys):
+    """eval measures the detector the configuration makes: its full-frame input size too (a
+    smaller one, here 192 x 320, is what a user's config would ask for)."""
+    from recovery.config import default_config_path
+
+    root, model = coco_set
+    text = default_config_path().read_text(encoding="utf-8")
+    small = text.replace("input_width = 640", "input_width = 320").replace(
+        "input_height = 360", "input_height = 192")
+    assert small != text
+    cfg = tmp_path / "small.toml"
+    cfg.write_text(small, encoding="utf-8")
+    args = ["eval", "--data", str(root / "val.json"), "--model", str(model), "--json"]
+    assert main([*args, "--config", str(cfg)]) == 0
+    assert _last_json(capsys)["input_size"] == [192, 320]
+    assert main(args) == 0
+    assert _last_json(capsys)["input_size"] == [360, 640]
