@@ -30,13 +30,13 @@ import numpy as np
 
 from recovery.keypoints.types import UgvDetection
 
-#: The detector's (and ``[detector]``'s) keywords of the two-pass zoom.
-ZOOM_KEYS = ("zoom_small_px", "zoom_factor", "zoom_max_passes", "zoom_out_scale",
-             "zoom_out_min_px")
-#: ZOOM_KEYS -> the ZoomSettings field each one sets.
+#: The detector's (and ``[detector]``'s) keywords of the second looks -> the ZoomSettings
+#: field each one sets.
 SETTING_OF = {"zoom_small_px": "small_px", "zoom_factor": "factor",
               "zoom_max_passes": "max_passes", "zoom_out_scale": "out_scale",
               "zoom_out_min_px": "out_min_px"}
+#: The keywords, in that order.
+ZOOM_KEYS = tuple(SETTING_OF)
 #: The smallest zoom out scale (0 aside): at 0.1 a 360 x 640 input becomes 40 x 64 (5 x 8 cells).
 MIN_OUT_SCALE = 0.1
 
