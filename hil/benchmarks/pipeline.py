@@ -10,7 +10,6 @@ median of each stage: ``detect`` (with ``detect_preprocess``, ``detect_network``
 from __future__ import annotations
 
 import argparse
-import dataclasses
 
 import numpy as np
 
@@ -31,8 +30,7 @@ def run(args: argparse.Namespace) -> dict:
     from recovery.keypoints.detector import KeypointDetector
 
     config = load_config(args.config)
-    detector = KeypointDetector.from_config(
-        dataclasses.replace(config.detector, threads=args.threads))
+    detector = KeypointDetector.from_config(config.detector, threads=args.threads)
     stages: dict[str, list[float]] = {}
     for seed in args.seeds:
         params = ScenarioParams(seed=seed, tracker=args.tracker, max_time_s=args.max_time,

@@ -119,7 +119,6 @@ def run(args: argparse.Namespace) -> int:
     from recovery.geometry import Scene
     from recovery.keypoints.detector import KeypointDetector
     from recovery.keypoints.model import ModelError
-    from recovery.keypoints.zoom import zoom_keywords
     from recovery.sources import SourceError, open_source
 
     out = sys.stderr if args.json else sys.stdout
@@ -136,13 +135,7 @@ def run(args: argparse.Namespace) -> int:
     scene = Scene.from_config(config)
     cfg = config.detector
     try:
-        det = KeypointDetector(model_path=args.model or (cfg.model or None),
-                               threads=cfg.threads if args.threads is None else args.threads,
-                               input_size=(cfg.input_height, cfg.input_width),
-                               roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
-                               providers=cfg.providers or None,
-                               sha256=None if args.model else (cfg.sha256 or None),
-                               **zoom_keywords(cfg))
+        det = KeypointDetector.from_config(cfg, model_path=args.model, threads=args.threads)
     except (ModelError, ValueError) as exc:   # a model that cannot run those sizes, too
         print(f"ugv-recovery detect: {exc}", file=sys.stderr)
         return 2

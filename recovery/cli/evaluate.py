@@ -158,11 +158,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
         # the configuration's detector (input sizes, providers, second looks), as the system
         # runs it; --model and --threads over it
-        det = KeypointDetector(args.model or (cfg.model or None), threads=args.threads,
-                               input_size=(cfg.input_height, cfg.input_width),
-                               roi_input_size=(cfg.roi_input_height, cfg.roi_input_width),
-                               providers=cfg.providers or None,
-                               sha256=None if args.model else (cfg.sha256 or None), **zoom)
+        det = KeypointDetector.from_config(cfg, model_path=args.model, threads=args.threads,
+                                           **zoom)
     except (ModelError, ValueError) as exc:   # a model that cannot run those sizes, too
         print(f"ugv-recovery eval: {exc}", file=sys.stderr)
         return 2

@@ -186,18 +186,26 @@ class KeypointDetector:
             self.run_network(np.zeros((1, 3, h, w), dtype=np.float32))
 
     @classmethod
-    def from_config(cls, detector_config, **kwargs) -> KeypointDetector:
-        """From ``load_config().detector``: model "full" / "star" (shipped) / "" (the shipped
-        full model) / a path; threads, input sizes."""
+    def from_config(cls, detector_config, **overrides) -> KeypointDetector:
+        """The detector that ``load_config().detector`` describes, as the system runs it: the
+        model ("full" / "star" / "star-dr" / ... shipped, "" the shipped full model, or a
+        path), its SHA-256, threads, providers, input sizes and second looks (:data:`ZOOM_KEYS`).
+
+        overrides: keywords of the constructor that replace the configuration's, e.g.
+        ``model_path="m.onnx", threads=1, zoom_small_px=0``. A ``model_path`` given without a
+        ``sha256`` drops the configuration's checksum (it is the configured model's)."""
         c = detector_config
-        kwargs.setdefault("providers", getattr(c, "providers", None) or None)
-        kwargs.setdefault("sha256", getattr(c, "sha256", "") or None)
-        for name in ZOOM_KEYS:
-            if hasattr(c, name):
-                kwargs.setdefault(name, getattr(c, name))
-        return cls(model_path=c.model or None, threads=c.threads,
-                   input_size=(c.input_height, c.input_width),
-                   roi_input_size=(c.roi_input_height, c.roi_input_width), **kwargs)
+        kwargs = {"model_path": c.model or None, "threads": c.threads,
+                  "input_size": (c.input_height, c.input_width),
+                  "roi_input_size": (c.roi_input_height, c.roi_input_width),
+                  "providers": getattr(c, "providers", None) or None,
+                  "sha256": getattr(c, "sha256", "") or None}
+        kwargs.update({name: getattr(c, name) for name in ZOOM_KEYS if hasattr(c, name)})
+        if overrides.get("model_path") is not None and "sha256" not in overrides:
+            kwargs["sha256"] = None
+        kwargs.update({k: v for k, v in overrides.items()
+                       if not (k in ("model_path", "threads") and v is None)})
+        return cls(**kwargs)
 
     # ----------------------------------------------------------------------------- network
     def run_network(self, blob: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

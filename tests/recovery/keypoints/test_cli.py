@@ -114,8 +114,24 @@ def test_bench_detector_json(coco_set, capsys):
     figs = _last_json(capsys)
     e = figs["models"]["enc.onnx"]
     assert e["input"] == "360x640" and e["roi_input"] == "192x320"
-    for mode in ("full", "roi"):
+    for mode in ("full", "looks", "roi"):
         assert e[mode]["network_ms"]["median"] > 0 and e[mode]["fps"] > 0
+    # the bare full frame runs no second look; the configured one runs the zoom out (always,
+    # a second whole-frame pass) and counts it in its total
+    assert not any(k.startswith("zoom") for k in e["full"])
+    assert e["second_looks"]["zoom_out_scale"] == 0.5
+    looks = e["looks"]
+    assert looks["zoom_out_network_ms"]["median"] > 0
+    assert looks["total_ms"]["median"] >= looks["network_ms"]["median"] \
+        + looks["zoom_out_network_ms"]["median"]
+
+
+def test_bench_detector_defaults_to_the_configured_model(capsys):
+    from recovery.keypoints.model import SHIPPED
+
+    assert main(["bench", "detector", "--frames", "1", "--warmup", "0", "--json"]) == 0
+    figs = _last_json(capsys)
+    assert list(figs["models"]) == [SHIPPED["star-dr"]]
 
 
 def test_eval_defaults_to_the_configured_model(coco_set, capsys):

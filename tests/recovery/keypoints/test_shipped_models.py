@@ -168,3 +168,25 @@ def test_from_config_passes_providers_and_sha256():
         KeypointDetector.from_config(dataclasses.replace(cfg, providers=("NoSuchProvider",)))
     with pytest.raises(ModelError, match="detector.sha256"):
         KeypointDetector.from_config(dataclasses.replace(cfg, sha256="0" * 64))
+
+
+def test_from_config_overrides():
+    """Keywords replace the configuration's: another model drops the configured model's
+    checksum, threads and second looks change, None leaves the configuration's."""
+    import dataclasses
+
+    from recovery.config import load_config
+
+    cfg = dataclasses.replace(load_config().detector, sha256="0" * 64)
+    det = KeypointDetector.from_config(cfg, model_path="star", threads=1, zoom_out_scale=0.0,
+                                       validate=False)
+    assert det.info.path == default_model_path("star") and det.threads == 1
+    assert not det.zoom.out_enabled and det.zoom.small_px == cfg.zoom_small_px
+    det = KeypointDetector.from_config(dataclasses.replace(cfg, sha256=""), model_path=None,
+                                       threads=None, validate=False)
+    assert det.info.path == default_model_path("star-dr") and det.threads == cfg.threads
+    assert det.zoom.out_scale == cfg.zoom_out_scale
+    with pytest.raises(ModelError, match="detector.sha256"):   # the given checksum is kept
+        KeypointDetector.from_config(cfg, model_path="star", sha256="0" * 64)
+    with pytest.raises(ValueError, match="zoom_out_scale"):
+        KeypointDetector.from_config(cfg, model_path="star", zoom_out_scale=2.0)
