@@ -1,5 +1,6 @@
 """Probe: recall per (size band, framing) and what each missed UGV got (no detection, or the
-best detection's IoU and corner count); not part of the library::
+best detection's IoU and corner count), with the shipped configuration's detector (its second
+looks: the zoom and the zoom out) running MODEL; not part of the library::
 
     python tools/probes/misses.py MODEL COCO_JSON
 """
@@ -12,8 +13,8 @@ from collections import Counter
 import numpy as np
 
 from recovery.coco import load_coco_keypoints
+from recovery.config import load_config
 from recovery.keypoints.detector import KeypointDetector
-from recovery.keypoints.model import resolve_model
 from recovery.offline.keypoint_eval.breakdown import SIZE_BANDS, band_of, framing, quad_size_px
 from recovery.offline.keypoint_eval.evaluation import evaluate
 from recovery.offline.keypoint_eval.metrics import quad_iou
@@ -24,7 +25,7 @@ def iou_band(iou: float) -> str:
 
 
 def main(model: str, data: str) -> None:
-    det = KeypointDetector(resolve_model(model), threads=1)
+    det = KeypointDetector.from_config(load_config().detector, model_path=model, threads=1)
     res = evaluate(det, load_coco_keypoints(data), progress=False)
     cells: Counter = Counter()
     hits: Counter = Counter()
