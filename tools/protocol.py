@@ -121,27 +121,18 @@ def sweep(model: str, name: str, seeds: list[int]) -> None:
     EVAL.mkdir(parents=True, exist_ok=True)
     path = Path(model)
     model_ref = str(path.resolve()) if path.is_file() else model
-    text = (ROOT / "recovery" / "data" / "default.toml").read_text(encoding="utf-8")
-    lines = []
-    section = ""
-    for line in text.splitlines():
-        if line.startswith("["):
-            section = line.strip()
-        if section == "[detector]" and line.startswith("model ="):
-            line = f'model = "{model_ref}"'
-        elif section == "[detector]" and line.startswith("threads ="):
-            line = "threads = 1"
-        lines.append(line)
+    try:
+        import tomli_w
+    except ImportError:
+        raise SystemExit("sweep needs tomli-w (pip install -e '.[test]')") from None
+    import tomllib
+
+    data = tomllib.loads((ROOT / "recovery" / "data" / "default.toml").read_text(encoding="utf-8"))
+    data["detector"].update(model=model_ref, threads=1)
     cfg = cfg_dir / f"{name}.toml"
-    cfg.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    cfg.write_text(tomli_w.dumps(data), encoding="utf-8")
     if recovery("config", "--check", str(cfg)):
         raise SystemExit(f"{cfg}: the configuration does not load")
-    from recovery.config import load_config
-
-    det = load_config(cfg).detector
-    if det.model != model_ref or det.threads != 1:   # the edit above missed a key
-        raise SystemExit(f"{cfg}: detector.model {det.model!r}, threads {det.threads}; "
-                         f"expected {model_ref!r}, 1")
 
     def one(seed: int) -> tuple[int, int]:
         stem = EVAL / f"sweep_{name}_s{seed}"

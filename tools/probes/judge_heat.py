@@ -26,13 +26,6 @@ from recovery.offline.keypoint_eval.breakdown import quad_size_px
 WINDOW = 1  # output cells either side of a corner
 
 
-def corner_cell(xy: np.ndarray, lb, stride: int) -> tuple[int, int]:
-    """Output cell (column, row) of an original-pixel point under letterbox ``lb``."""
-    x_in = lb.sx * (xy[0] + 0.5) - 0.5 + lb.pad_x
-    y_in = lb.sy * (xy[1] + 0.5) - 0.5 + lb.pad_y
-    return int(round((x_in + 0.5) / stride - 0.5)), int(round((y_in + 0.5) / stride - 0.5))
-
-
 def main(model: str, data: str, min_px: float = 30.0) -> None:
     det = KeypointDetector(resolve_model(model), threads=1)
     stride = det.info.stride
@@ -47,10 +40,9 @@ def main(model: str, data: str, min_px: float = 30.0) -> None:
         maps = det.detect(image, return_maps=True).heatmaps
         lb = letterbox_geometry(w, h, *det.input_size)
         for u in ugvs:
-            k = np.asarray(u.keypoints, float)
+            cells = np.rint((lb.to_input(np.asarray(u.keypoints, float)) + 0.5) / stride - 0.5)
             row = []
-            for c in range(4):
-                cx, cy = corner_cell(k[c], lb, stride)
+            for c, (cx, cy) in enumerate(cells.astype(int)):
                 win = maps[c, max(cy - WINDOW, 0):cy + WINDOW + 1,
                            max(cx - WINDOW, 0):cx + WINDOW + 1]
                 row.append(float(win.max()) if win.size else 0.0)
