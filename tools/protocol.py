@@ -113,12 +113,12 @@ def score(model: str, name: str, sets: list[str], jobs: int) -> None:
             print(f"{name} {s}: {'done' if rc == 0 else f'failed (exit {rc})'}", flush=True)
 
 
-def sweep(model: str, name: str, seeds: list[int]) -> None:
-    """Rendered closed-loop sweeps (40 runs a seed, 1 worker and 1 thread each, the seeds in
-    parallel) with the default configuration running ``model``."""
-    cfg_dir = ROOT / "runs" / "cfg"
+def sweep_config(model: str, name: str, cfg_dir: Path | None = None) -> Path:
+    """Write ``<cfg_dir>/<name>.toml``: the shipped default configuration with its detector
+    running ``model`` (an existing file by its absolute path, else a shipped name) on 1 thread.
+    Exits when the written file does not load (``ugv-recovery config --check``)."""
+    cfg_dir = ROOT / "runs" / "cfg" if cfg_dir is None else cfg_dir
     cfg_dir.mkdir(parents=True, exist_ok=True)
-    EVAL.mkdir(parents=True, exist_ok=True)
     path = Path(model)
     model_ref = str(path.resolve()) if path.is_file() else model
     try:
@@ -133,6 +133,14 @@ def sweep(model: str, name: str, seeds: list[int]) -> None:
     cfg.write_text(tomli_w.dumps(data), encoding="utf-8")
     if recovery("config", "--check", str(cfg)):
         raise SystemExit(f"{cfg}: the configuration does not load")
+    return cfg
+
+
+def sweep(model: str, name: str, seeds: list[int]) -> None:
+    """Rendered closed-loop sweeps (40 runs a seed, 1 worker and 1 thread each, the seeds in
+    parallel) with the default configuration running ``model``."""
+    EVAL.mkdir(parents=True, exist_ok=True)
+    cfg = sweep_config(model, name)
 
     def one(seed: int) -> tuple[int, int]:
         stem = EVAL / f"sweep_{name}_s{seed}"
@@ -172,7 +180,7 @@ def _cell(row: dict | None) -> str:
     if row is None:
         return "-"
     cc = row["corner_check"]
-    bands = " / ".join(f"{100 * v['recall']:.1f}" for v in row["by_size"].values())
+    bands = ", ".join(f"{band} {100 * v['recall']:.1f}" for band, v in row["by_size"].items())
     return (f"{100 * row['precision']:.1f} / {100 * row['recall']:.1f}, {row['dist_px']:.2f} px; "
             f"{cc['found']}/{cc['n_gt']} within 8 px ({cc['false_ugvs']} false); "
             f"bands {bands}")
@@ -180,7 +188,7 @@ def _cell(row: dict | None) -> str:
 
 def table(names: list[str]) -> None:
     """A markdown table: per set, each model's P / R %, Dist, the 8-px corner check and the
-    recall per size band (<20 / 20-45 / 45-70 / >70 px); then the sweeps."""
+    recall per size band present (<20, 20-45, 45-70, >70 px); then the sweeps."""
     print("| set | " + " | ".join(names) + " |")
     print("|---|" + "---|" * len(names))
     for s in ["real", *EVAL_SETS]:

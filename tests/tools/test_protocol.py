@@ -1,0 +1,75 @@
+"""tools/protocol.py, the transfer protocol's developer tool: its result parsing, table and
+sweep configuration (the render, score and sweep runs themselves are the CLI's, tested there)."""
+
+import importlib.util
+import json
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture()
+def protocol(tmp_path, monkeypatch):
+    spec = importlib.util.spec_from_file_location("protocol", ROOT / "tools" / "protocol.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    monkeypatch.setattr(module, "EVAL", tmp_path / "eval")
+    monkeypatch.setattr(module, "DATA", tmp_path / "data")
+    (tmp_path / "eval").mkdir()
+    return module
+
+
+def _row(precision: float, recall: float) -> dict:
+    return {"precision": precision, "recall": recall, "dist_px": 1.234,
+            "corner_check": {"found": 2, "n_gt": 4, "false_ugvs": 1},
+            "by_size": {"<20": {"recall": 0.5}, ">70": {"recall": 0.25}}}
+
+
+def test_last_json_takes_the_last_object_line(protocol, tmp_path):
+    f = tmp_path / "eval" / "a.txt"
+    f.write_text("progress\n" + json.dumps({"n": 1}) + "\nlog line\n" + json.dumps({"n": 2})
+                 + "\n", encoding="utf-8")
+    assert protocol._last_json(f) == {"n": 2}
+    f.write_text("{not json\n", encoding="utf-8")
+    assert protocol._last_json(f) is None
+    assert protocol._last_json(tmp_path / "missing.txt") is None
+
+
+def test_table_names_each_band_and_marks_what_is_missing(protocol, tmp_path, capsys):
+    (tmp_path / "eval" / "m_real.txt").write_text(json.dumps(_row(1.0, 0.75)) + "\n",
+                                                 encoding="utf-8")
+    (tmp_path / "eval" / "sweep_m_s0.txt").write_text(json.dumps(
+        {"docked": 39, "n": 40, "failed_runs": {"35": "calibration failed"}}) + "\n",
+        encoding="utf-8")
+    protocol.table(["m", "other"])
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "| set | m | other |"
+    real = next(line for line in lines if line.startswith("| real |"))
+    assert "100.0 / 75.0, 1.23 px; 2/4 within 8 px (1 false); bands <20 50.0, >70 25.0" in real
+    assert real.endswith("| - |")
+    assert "| ho_mount | - | - |" in lines
+    assert "| sweep seed 0 | 39 / 40 docked (run 35: calibration failed) | - |" in lines
+
+
+def test_score_refuses_sets_not_rendered(protocol):
+    with pytest.raises(SystemExit, match="ho_mount"):
+        protocol.score("star-dr", "x", ["ho_mount"], jobs=1)
+
+
+def test_sweep_config_runs_the_model_under_test(protocol, tmp_path):
+    model = tmp_path / "cand.onnx"
+    model.write_bytes((ROOT / "recovery/data/models/ugv_kpnet_star_dr.onnx").read_bytes())
+    cfg = protocol.sweep_config(str(model), "cand", cfg_dir=tmp_path / "cfg")
+    detector = tomllib.loads(cfg.read_text(encoding="utf-8"))["detector"]
+    assert detector["model"] == str(model.resolve()) and detector["threads"] == 1
+    named = tomllib.loads(protocol.sweep_config("star-dr-wide", "wide", cfg_dir=tmp_path / "cfg")
+                          .read_text(encoding="utf-8"))["detector"]
+    assert named["model"] == "star-dr-wide"
+
+
+def test_sweep_config_that_does_not_load_is_refused(protocol, tmp_path):
+    with pytest.raises(SystemExit, match="does not load"):
+        protocol.sweep_config("no-such-model", "bad", cfg_dir=tmp_path / "cfg")
