@@ -27,6 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from estimators.angles import wrap_angle
 from estimators.camera import CornerCamera
 from estimators.ground import NoGroundIntersection, solve_ground_pose
+from estimators.measurement import MAX_MISFIT_RMS_SIGMAS
 from estimators.motion import IAV, IAW, IV, IW, IYAW, STATE_DIM, MotionModel
 from estimators.types import Estimate, TrackerStats, UpdateOutcome
 
@@ -199,7 +200,7 @@ class Tracker(ABC):
             solve = solve_ground_pose(self.camera, px, vis, float(sigma[vis].max()))
         except NoGroundIntersection:
             return None
-        if solve is None or solve.rms_px > 4.0 * float(sigma[vis].max()):
+        if solve is None or solve.rms_px > MAX_MISFIT_RMS_SIGMAS * float(sigma[vis].max()):
             return None
         return solve.pose, solve.cov
 

@@ -215,7 +215,7 @@ class EkfTracker(Tracker):
                 kf.update(z, HJacobian=lambda _x, H=g.H: H, Hx=lambda _x: np.zeros(len(z)),
                           R=g.R)
                 out = UpdateOutcome(True, "ok", int(g.used.sum()), g.rejected, g.nis, g.dof,
-                                    corners_used=used)
+                                    corners_used=used, noise_scale=g.noise_scale)
         else:
             z, R = ev.data
             nis = pose_nis(kf.x, kf.P, z, R)

@@ -31,6 +31,19 @@ STEP_TOL = 1e-9
 MAX_CONDITION = 1e12
 
 
+def variance_factor(rms_px: float, n_corners: int, n_params: int, sigma_px: float) -> float:
+    """``max(1, s^2 / sigma_px^2)``, ``s^2`` the a-posteriori residual variance of a fit of
+    ``n_params`` parameters to ``n_corners`` corner pixels with RMS error ``rms_px`` per corner
+    (px): the sum of squared pixel residuals over the ``2 n_corners - n_params`` residual degrees
+    of freedom. 1 where the fit has no redundancy. How much noisier than ``sigma_px`` the fit
+    shows the corners to be (or the model to be wrong for them)."""
+    dof = 2 * n_corners - n_params
+    if dof <= 0 or not math.isfinite(rms_px) or sigma_px <= 0:
+        return 1.0
+    s2 = n_corners * rms_px ** 2 / dof
+    return max(1.0, s2 / sigma_px ** 2)
+
+
 class NoGroundIntersection(ValueError):
     """The corner rays never meet the plane of the UGV's top surface (above the horizon)."""
 

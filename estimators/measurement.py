@@ -7,12 +7,24 @@
 
 Gating is chi-square: each corner alone (2 degrees of freedom) against its own innovation
 covariance, then the surviving corners together (2 per corner); a pose measurement as a whole (3).
+
+A corner set that no ground-plane pose fits to its nominal noise (a far sliver whose short side
+is a few pixels off, a camera calibrated a degree off) fails the whole-measurement gate at every
+frame, however well it agrees with the track: the part of its NIS that no state can explain, its
+own fit's squared residual over sigma^2, stays above the gate. A track started from such a set
+would then reject every later frame of the same UGV (the start takes fits up to 4 sigma RMS).
+So a set whose corners each pass alone but which fails together is gated once more with its
+noise scaled by its own fit's variance factor (:func:`misfit_factor`): then its misfit part is
+its residual degrees of freedom, and the gate tests what it is for, whether the track agrees
+with the pose the corners show. A set that passes at the nominal noise is never rescaled (and
+pays no extra solve), and single corners are always judged at the nominal noise (an outlier
+corner is still dropped, not diluted).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,10 +32,15 @@ from scipy.stats import chi2
 
 from estimators.angles import wrap_angle
 from estimators.camera import CornerCamera
+from estimators.ground import NoGroundIntersection, solve_ground_pose, variance_factor
 from estimators.motion import IYAW, STATE_DIM
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+#: The misfit rescale takes corner sets whose ground-plane fit is within this many sigmas (RMS
+#: px over the largest sigma): the sets a track may start from (:class:`estimators.base.Tracker`).
+MAX_MISFIT_RMS_SIGMAS = 4.0
 
 
 def chi2_gates(probability: float, max_dof: int = 8) -> FloatArray:
@@ -136,6 +153,8 @@ class CornerGate:
         dof: 2 * number of used corners.
         accepted: the whole measurement passed its gate (and at least one corner was used).
         innovation, H, R: stacked residual (2m,), Jacobian (2m, 7), noise (2m, 2m) of the used.
+        noise_scale: the factor on the given per-axis sigma that R and the gates used (1, or
+            the square root of :func:`misfit_factor` where the set passed only so).
     """
 
     used: BoolArray
@@ -147,15 +166,49 @@ class CornerGate:
     innovation: FloatArray
     H: FloatArray
     R: FloatArray
+    noise_scale: float = 1.0
 
 
 def gate_corners(camera: CornerCamera, x: FloatArray, P: FloatArray, pixels: FloatArray,
-                 visible: BoolArray, sigma: FloatArray, gates: FloatArray) -> CornerGate:
+                 visible: BoolArray, sigma: FloatArray, gates: FloatArray,
+                 rescale_misfit: bool = True) -> CornerGate:
     """Chi-square gate each visible corner, then the survivors together (see module docstring).
+
+    With ``rescale_misfit``, a set of at least 3 corners that each pass alone but fail together
+    is gated again with its sigma scaled by the square root of its own ground-plane fit's
+    variance factor (:func:`estimators.ground.variance_factor`, the fit within
+    :data:`MAX_MISFIT_RMS_SIGMAS` of the largest sigma), and that result kept if it passes.
 
     The per-corner part is scalar Python (4 corners of 2x2 algebra are cheaper so than numpy's
     per-call overhead); only x, y, yaw enter the corner model.
     """
+    g = _gate_corners(camera, x, P, pixels, visible, sigma, gates)
+    if g.accepted or g.dof == 0 or g.rejected or not rescale_misfit or visible.sum() < 3:
+        return g   # single corners are judged at the nominal noise: only a set is rescaled
+    k = misfit_factor(camera, pixels, visible, float(sigma[visible].max()))
+    if not k > 1.0:
+        return g
+    scale = math.sqrt(k)
+    wide = _gate_corners(camera, x, P, pixels, visible, sigma * scale, gates)
+    return replace(wide, noise_scale=scale) if wide.accepted else g
+
+
+def misfit_factor(camera: CornerCamera, pixels: FloatArray, visible: BoolArray,
+                  sigma_px: float) -> float:
+    """The variance factor (>= 1) of the corners' best ground-plane fit at ``sigma_px``; 1 when
+    there is no fit or it is worse than :data:`MAX_MISFIT_RMS_SIGMAS` (a set no track could
+    start from, left to the nominal gate)."""
+    try:
+        fit = solve_ground_pose(camera, pixels, visible, sigma_px)
+    except NoGroundIntersection:
+        return 1.0
+    if fit is None or fit.rms_px > MAX_MISFIT_RMS_SIGMAS * sigma_px:
+        return 1.0
+    return variance_factor(fit.rms_px, fit.n_corners, 3, sigma_px)
+
+
+def _gate_corners(camera: CornerCamera, x: FloatArray, P: FloatArray, pixels: FloatArray,
+                  visible: BoolArray, sigma: FloatArray, gates: FloatArray) -> CornerGate:
     xs, ys, yaw = float(x[0]), float(x[1]), float(x[IYAW])
     p = P[:3, :3].tolist()
     gate2 = float(gates[2])

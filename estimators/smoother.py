@@ -285,8 +285,9 @@ class FixedLagSmootherTracker(Tracker):
                 self._count(out)
                 return out
             out = UpdateOutcome(True, "ok", int(g.used.sum()), g.rejected, g.nis, g.dof, late,
-                                used)
-            meas = [(int(j), px[j].copy(), float(sigma[j])) for j in np.flatnonzero(g.used)]
+                                used, noise_scale=g.noise_scale)
+            meas = [(int(j), px[j].copy(), float(sigma[j]) * g.noise_scale)
+                    for j in np.flatnonzero(g.used)]
         else:
             z, R = data
             nis = pose_nis(x_pred, P_pred, z, R)

@@ -94,6 +94,10 @@ class UpdateOutcome:
         dof: its degrees of freedom.
         late: the measurement was older than the newest one and re-filtered into place.
         corners_used: for corner updates, which of k1..k4 passed the single-corner gate.
+        noise_scale: for corner updates, the factor on the given pixel sigma that the gate and
+            the update used: 1, or more for a corner set that no ground pose fits to its sigma
+            and that passed only at the noise its own fit shows
+            (:func:`estimators.measurement.gate_corners`).
     """
 
     accepted: bool
@@ -104,3 +108,4 @@ class UpdateOutcome:
     dof: int = 0
     late: bool = False
     corners_used: tuple[bool, ...] | None = None
+    noise_scale: float = 1.0

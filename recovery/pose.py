@@ -38,7 +38,12 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from estimators.ground import MIN_CORNERS, NoGroundIntersection, solve_ground_pose
+from estimators.ground import (
+    MIN_CORNERS,
+    NoGroundIntersection,
+    solve_ground_pose,
+    variance_factor,
+)
 from recovery.geometry import (
     FloatArray,
     Scene,
@@ -150,15 +155,6 @@ def _covariance_6dof(scene: Scene, T_world_ugv: FloatArray, sigma_px: float,
     return sigma_px**2 * np.linalg.pinv(J.T @ J)
 
 
-def _variance_factor(rms_px: float, n_corners: int, n_params: int, sigma_px: float) -> float:
-    """max(1, s^2 / sigma^2): s^2 the a-posteriori residual variance (see the module docstring)."""
-    dof = 2 * n_corners - n_params
-    if dof <= 0 or not math.isfinite(rms_px) or sigma_px <= 0:
-        return 1.0
-    s2 = n_corners * rms_px ** 2 / dof
-    return max(1.0, s2 / sigma_px ** 2)
-
-
 def _result_6dof(method: str, scene: Scene, T_cam_ugv: FloatArray, px: FloatArray,
                  sigma_px: float, ambiguity: float | None,
                  visible: NDArray[np.bool_] | None = None) -> PnpResult:
@@ -169,7 +165,7 @@ def _result_6dof(method: str, scene: Scene, T_cam_ugv: FloatArray, px: FloatArra
     if not math.isfinite(err):
         return _failed(method, n, 6)
     cov = _covariance_6dof(scene, T_world_ugv, sigma_px, vis) \
-        * _variance_factor(err, n, 6, sigma_px)
+        * variance_factor(err, n, 6, sigma_px)
     idx = [0, 1, 5]
     return PnpResult(True, method, T_cam_ugv, T_world_ugv, _pose_xy_yaw(T_world_ugv), cov,
                      cov[np.ix_(idx, idx)], err, ambiguity, n)
@@ -336,7 +332,7 @@ def solve_ground(pixels: ArrayLike, visible: ArrayLike | None, scene: Scene,
         return _failed("ground", int(vis.sum()), 3)
     x, y, yaw = (float(v) for v in solve.pose)
     T_world_ugv = scene.ugv_pose(x, y, yaw)
-    cov = solve.cov * _variance_factor(solve.rms_px, solve.n_corners, 3, sigma_px)
+    cov = solve.cov * variance_factor(solve.rms_px, solve.n_corners, 3, sigma_px)
     return PnpResult(True, "ground", scene.T_cam_world @ T_world_ugv, T_world_ugv,
                      np.array([x, y, yaw]), cov, cov.copy(), solve.rms_px, None,
                      solve.n_corners)
