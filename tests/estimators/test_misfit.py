@@ -38,12 +38,17 @@ def test_the_set_misfits_beyond_the_nominal_gate_but_can_start_a_track():
         == pytest.approx(variance_factor(fit.rms_px, 4, 3, SIGMA))
 
 
+def prior_at_pose(position_std: float, yaw_std: float) -> tuple[np.ndarray, np.ndarray]:
+    """A 7-state at :data:`POSE` and its covariance (m, rad; speeds and slips loosely known)."""
+    x = np.zeros(7)
+    x[:3] = POSE
+    return x, np.diag([position_std, position_std, yaw_std, 0.1, 0.1, 0.01, 0.01]) ** 2
+
+
 def test_a_set_that_fits_is_never_rescaled():
     cam = default_camera()
     px, _, _ = cam.project(*POSE)
-    x = np.zeros(7)
-    x[:3] = POSE
-    P = np.diag([0.1, 0.1, 0.05, 0.1, 0.1, 0.01, 0.01]) ** 2
+    x, P = prior_at_pose(0.1, 0.05)
     g = gate_corners(cam, x, P, px, np.ones(4, dtype=bool), np.full(4, SIGMA), chi2_gates(0.997))
     assert g.accepted and g.noise_scale == 1.0
     assert np.allclose(np.diag(g.R), SIGMA ** 2)
@@ -111,9 +116,7 @@ def test_a_misfitting_set_elsewhere_is_still_gated(kind):
 def test_a_set_with_a_corner_out_alone_is_not_rescaled():
     cam = default_camera()
     px, _, _ = cam.project(*POSE)
-    x = np.zeros(7)
-    x[:3] = POSE
-    P = np.diag([0.02, 0.02, 0.01, 0.1, 0.1, 0.01, 0.01]) ** 2
+    x, P = prior_at_pose(0.02, 0.01)
     bad = px.copy()
     bad[1] += (12.0, 0.0)                      # an outlier corner: dropped, not diluted
     vis = np.ones(4, dtype=bool)
