@@ -46,7 +46,8 @@ EVAL_SETS: dict[str, list[str]] = {
     "paper80_r15_961": ["--n", "80", "--seed", "961", *PAPER],
     "paper80_r16_971": ["--n", "80", "--seed", "971", *PAPER],
 }
-#: Training sets of the shipped star-dr lineage: name -> (render arguments, split).
+#: Training sets of the shipped star-dr lineage (and of session 14's wide run): name -> (render
+#: arguments, split).
 TRAIN_SETS: dict[str, tuple[list[str], str]] = {
     "dr5k": (["--n", "5000", "--seed", "11", "--domains", *HOLD_OUT, *DR_MIX],
              "train:0.94,val:0.06"),
@@ -61,6 +62,9 @@ TRAIN_SETS: dict[str, tuple[list[str], str]] = {
     "paper1500_r16": (["--n", "1500", "--seed", "17", *PAPER], "train:0.94,val:0.06"),
     "carrier2k_s31": (["--n", "2000", "--seed", "31", "--mix",
                        "dock:0.35,random:0.15,edge:0.08,negative:0.07,multi:0.03"], "train:1.0"),
+    # session 14's border-cut views (the wide star's continuation, not shipped)
+    "edge2k_s41": (["--n", "2000", "--seed", "41", "--domains", *HOLD_OUT, "--mix",
+                    "edge:0.35,random:0.25,negative:0.05,multi:0.03,dock:0.05"], "train:1.0"),
 }
 #: The validation file the lineage trains with: these sets' val splits, interleaved.
 MIXVAL = ("dr3k_r16", "dr5k", "paper1500_r16")
