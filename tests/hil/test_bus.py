@@ -7,10 +7,12 @@ import signal
 import subprocess
 import sys
 import time
+import tomllib
 import uuid
 
 import can
 import pytest
+import tomli_w
 
 from hil.bus import (
     BusUnavailable,
@@ -21,7 +23,7 @@ from hil.bus import (
 )
 from hil.ecu import UgvEcu
 from recovery.can import CommandLink, Fault, LinkState, Protocol, TrackMode
-from recovery.config import load_config
+from recovery.config import default_config_path, load_config
 
 P = Protocol()
 SOCKETCAN_OK, SOCKETCAN_WHY = socketcan_available("vcan0")
@@ -131,11 +133,19 @@ def test_remote_bridge_in_process() -> None:
         bridge.close()
 
 
-def test_carrier_and_ecu_in_two_processes_over_the_remote_bridge() -> None:
-    """`ugv-recovery hil ugv --serve` in its own process; the carrier joins over 127.0.0.1."""
+def test_carrier_and_ecu_in_two_processes_over_the_remote_bridge(tmp_path) -> None:
+    """`ugv-recovery hil ugv --serve` in its own process; the carrier joins over 127.0.0.1.
+    The UGV's watchdog is set to the configuration's longest (0.5 s): a loaded 2-core machine
+    can hold either process off the CPU for more than the default 100 ms, which latches the
+    watchdog before the first command (the 100 ms timing is tested on simulated clocks)."""
+    config = tomllib.loads(default_config_path().read_text())
+    config["can"]["watchdog_s"] = 0.5
+    config_path = tmp_path / "ugv.toml"
+    config_path.write_text(tomli_w.dumps(config))
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "recovery", "hil", "ugv", "--interface", "virtual",
+        [sys.executable, "-m", "recovery", "hil", "ugv", "--config", str(config_path),
+         "--interface", "virtual",
          "--channel", f"test-xproc-{uuid.uuid4().hex[:6]}", "--serve", "0", "--duration", "60"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     link = cuttable = None

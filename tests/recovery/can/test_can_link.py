@@ -8,7 +8,7 @@ import uuid
 import can
 import pytest
 
-from hil.ecu import UgvEcu
+from hil.ecu import EcuParams, UgvEcu
 from recovery.can import (
     CARRIER_HEARTBEAT,
     TRACK_CMD,
@@ -274,7 +274,10 @@ def test_reopen_gives_up_after_bounded_attempts(chan) -> None:
 
 
 def test_thread_mode_drives_the_ecu_and_stops_on_close(chan) -> None:
-    ecu = UgvEcu(chan()).start()
+    """Real threads on both ends: the ECU's watchdog and heartbeat timeouts are widened (1 and 2
+    s) so that a starved thread on a loaded machine does not latch a fault; their timing is
+    tested on simulated clocks elsewhere, and close() stops the UGV with STOP frames."""
+    ecu = UgvEcu(chan(), params=EcuParams(watchdog_s=1.0, heartbeat_timeout_s=2.0)).start()
     link = CommandLink(chan()).start()
     try:
         with pytest.raises(RuntimeError, match="own thread"):

@@ -85,8 +85,9 @@ def _cmd(counter: int, left: float = 0.3, right: float = 0.3,
 
 
 @SETTINGS
-@given(st.lists(st.sampled_from(["ok", "drop", "dup"]), min_size=20, max_size=150)
-       .filter(lambda ev: "drop,drop" not in ",".join(ev)),
+@given(st.lists(st.sampled_from([("ok",), ("dup",), ("drop", "ok"), ("drop", "dup")]),
+                min_size=20, max_size=100)
+       .map(lambda runs: [ev for run in runs for ev in run]),   # never two losses in a row
        st.lists(st.floats(-0.6, 0.6), min_size=1, max_size=10))
 def test_a_clean_stream_with_single_losses_and_duplicates_never_faults(events, speeds):
     g = CommandGuard(GuardParams())
