@@ -8,7 +8,7 @@ scaling are isotropic, so they are also directions in the grid.
 The pipeline (``QuadAssembler.__call__``) reads as its steps:
 
     find_peaks -> refine_peaks -> score_edges -> assign_edges -> build_quads -> complete_quads
-    -> drop_duplicates
+    (infer_corner) -> drop_duplicates
 
 Topology: corners k1..k4 (heatmap channels 0..3, channel 4 = background), edges k1->k2, k2->k3,
 k3->k4, k4->k1 (PAF channels 2e, 2e+1 for edge e).
@@ -119,9 +119,18 @@ class QuadAssembler:
         min_edge_length: shorter candidate edges (grid px) are rejected.
         length_prior: OpenPose's prior, score += min(length_prior * map_height / length - 1, 0).
         min_corners: quads with fewer corners are dropped (2 keeps partial UGVs).
-        complete_threshold: a 3-corner quad whose 3 corner scores are all at least this is
-            completed by the parallelogram rule (k_m = k_prev + k_next - k_opposite), flagged as
-            inferred; None disables completion.
+        complete_threshold: a 3-corner quad whose 3 corner scores are all at least this gets
+            its fourth corner inferred (flagged as such): the parallelogram rule (k_m = k_prev +
+            k_next - k_opposite), then the PAF search below; None disables completion.
+        complete_search: radius of the search around the parallelogram's corner, as a fraction
+            of the shorter of the two missing edges (0 = the parallelogram alone). The point
+            whose two missing edges the PAFs support best (their mean <PAF, unit edge>, plus
+            ``complete_heat_weight`` times the missing channel's heatmap there) replaces the
+            parallelogram's when both edges are supported (mean above ``paf_threshold``). Under
+            perspective the far edge of the top face is shorter, so the parallelogram misses by
+            a share of the UGV's size (median 12.6 px on rendered UGVs >= 20 px, 15.8 px on the
+            4 real frames; the search 2.7 and 4.1 px, recovery/kpnet/MODELS.md "Session 15").
+        complete_heat_weight: weight of the missing corner's own (weak) heatmap in the search.
         min_quad_score: quads with a lower overall score are dropped.
         duplicate_radius: a quad at least 3 of whose corners (all, if it has fewer) lie within
             this (grid px) of corners of a better-scoring quad, whatever their channels, is the
@@ -136,7 +145,8 @@ class QuadAssembler:
                  paf_threshold: float = 0.05, samples_per_edge: int | None = 10,
                  min_sample_fraction: float = 0.5, min_edge_length: float = 0.25,
                  length_prior: float = 0.5, min_corners: int = 2,
-                 complete_threshold: float | None = 0.5, min_quad_score: float = 0.3,
+                 complete_threshold: float | None = 0.5, complete_search: float = 0.6,
+                 complete_heat_weight: float = 2.0, min_quad_score: float = 0.3,
                  duplicate_radius: float = 1.0, stride: int = 8) -> None:
         if not 0.0 < peak_threshold < 1.0:
             raise ValueError(f"peak_threshold must be in (0, 1), got {peak_threshold}")
@@ -150,6 +160,9 @@ class QuadAssembler:
             raise ValueError(f"min_corners must be 1..4, got {min_corners}")
         if not duplicate_radius >= 0:
             raise ValueError(f"duplicate_radius must be >= 0, got {duplicate_radius}")
+        if not (0.0 <= complete_search <= 1.0 and complete_heat_weight >= 0.0):
+            raise ValueError(f"complete_search must be in [0, 1] and complete_heat_weight >= 0, "
+                             f"got {complete_search}, {complete_heat_weight}")
         self.peak_threshold = float(peak_threshold)
         self.smooth_sigma = float(smooth_sigma)
         self.nms_radius = float(nms_radius)
@@ -163,6 +176,8 @@ class QuadAssembler:
         self.length_prior = float(length_prior)
         self.min_corners = int(min_corners)
         self.complete_threshold = complete_threshold
+        self.complete_search = float(complete_search)
+        self.complete_heat_weight = float(complete_heat_weight)
         self.min_quad_score = float(min_quad_score)
         self.duplicate_radius = float(duplicate_radius)
         self.stride = int(stride)
@@ -180,7 +195,7 @@ class QuadAssembler:
         candidates = [self.score_edges(pafs, peaks, e) for e in range(len(EDGES))]
         connections = [self.assign_edges(e, c) for e, c in enumerate(candidates)]
         groups = self.build_quads(peaks, connections)
-        quads = self.complete_quads(heatmaps, peaks, groups)
+        quads = self.complete_quads(heatmaps, pafs, peaks, groups)
         return self.drop_duplicates(sorted(quads, key=lambda d: -d.score))
 
     # ----------------------------------------------------------------------------- steps
@@ -368,9 +383,10 @@ class QuadAssembler:
                     groups[:] = [g for g in groups if g is not gb]
         return groups
 
-    def complete_quads(self, heatmaps: np.ndarray, peaks: list[np.ndarray],
+    def complete_quads(self, heatmaps: np.ndarray, pafs: np.ndarray, peaks: list[np.ndarray],
                        groups: list[_Group]) -> list[UgvDetection]:
-        """Groups -> UgvDetection (grid coordinates), parallelogram completion of 3-corner quads.
+        """Groups -> UgvDetection (grid coordinates), 3-corner quads completed
+        (:meth:`infer_corner`).
 
         Overall score = (sum of corner scores + sum of valid edge scores) / 8: about 1 for a
         clean 4-corner UGV, at most 3/8 for a 2-corner one. An inferred corner's score is the
@@ -392,8 +408,7 @@ class QuadAssembler:
             if (self.complete_threshold is not None and present.sum() == 3
                     and scores[present].min() >= self.complete_threshold):
                 m = int(np.nonzero(~present)[0][0])
-                prev, nxt, opp = (m - 1) % 4, (m + 1) % 4, (m + 2) % 4
-                corners[m] = corners[prev] + corners[nxt] - corners[opp]
+                corners[m] = self.infer_corner(heatmaps, pafs, corners, m)
                 x, y = corners[m]
                 inside = 0 <= x <= w - 1 and 0 <= y <= h - 1
                 scores[m] = float(np.clip(bilinear(heatmaps[m], x, y), 0, 1)) if inside else 0.0
@@ -405,6 +420,59 @@ class QuadAssembler:
             out.append(UgvDetection(corners=corners, present=present, inferred=inferred,
                                     scores=scores, score=float(score)))
         return out
+
+    def infer_corner(self, heatmaps: np.ndarray, pafs: np.ndarray, corners: np.ndarray,
+                     m: int) -> np.ndarray:
+        """Corner ``m`` (grid px) of a quad whose other three ``corners`` are known: the
+        parallelogram's point, moved to where the PAFs of the two missing edges (k_prev -> k_m,
+        k_m -> k_next) run (``complete_search``).
+
+        A candidate's score is the two edges' PAF line integrals (mean <PAF, unit edge> times
+        the length, grid px: a mean alone would favour short edges ending where the field is
+        strongest, near the known corners) plus ``complete_heat_weight`` times channel m's
+        heatmap at it. Candidates lie on a grid of 17 x 17 points over the search disc, then on
+        finer grids around the best, down to 0.25 grid px; ties go to the point nearest the
+        parallelogram's.
+        """
+        prev, nxt, opp = (m - 1) % 4, (m + 1) % 4, (m + 2) % 4
+        guess = corners[prev] + corners[nxt] - corners[opp]
+        radius = self.complete_search * min(np.hypot(*(guess - corners[prev])),
+                                            np.hypot(*(guess - corners[nxt])))
+        if radius <= 0.25:
+            return guess
+        best, support = guess, 0.0
+        half, pitch = radius, max(0.25, radius / 8.0)
+        while True:
+            offsets = np.arange(-half, half + 1e-9, pitch)
+            gx, gy = np.meshgrid(offsets, offsets)
+            inside = gx ** 2 + gy ** 2 <= half * half
+            cand = best + np.column_stack([gx[inside], gy[inside]])
+            mean_in, len_in = self._line_support(pafs, prev,
+                                                 np.broadcast_to(corners[prev], cand.shape), cand)
+            mean_out, len_out = self._line_support(pafs, m, cand,
+                                                   np.broadcast_to(corners[nxt], cand.shape))
+            score = (mean_in * len_in + mean_out * len_out
+                     + self.complete_heat_weight * bilinear(heatmaps[m], cand[:, 0], cand[:, 1])
+                     - 1e-3 * np.hypot(*(cand - guess).T) / radius)
+            i = int(np.argmax(score))
+            best, support = cand[i], min(mean_in[i], mean_out[i])
+            if pitch <= 0.25:
+                break
+            half, pitch = pitch, max(0.25, pitch / 3.0)
+        return best if support > self.paf_threshold else guess
+
+    def _line_support(self, pafs: np.ndarray, edge: int, a: np.ndarray, b: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """For segments a (P, 2) -> b (P, 2), grid px: the mean <PAF of ``edge``, unit(b - a)>
+        over ``samples_per_edge`` points (10 when None), and the lengths (both (P,))."""
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        unit = d / np.maximum(length, 1e-9)[:, None]
+        t = np.linspace(0.0, 1.0, self.samples_per_edge or 10)[None, :]
+        px, py = a[:, 0:1] + t * d[:, 0:1], a[:, 1:2] + t * d[:, 1:2]
+        mean = (bilinear(pafs[2 * edge], px, py) * unit[:, 0:1]
+                + bilinear(pafs[2 * edge + 1], px, py) * unit[:, 1:2]).mean(axis=1)
+        return mean, length
 
     def drop_duplicates(self, quads: list[UgvDetection]) -> list[UgvDetection]:
         """Keep, best first, the quads that are not the same UGV as a better one: two quads are

@@ -222,6 +222,7 @@ TUNE_GRID: dict[str, list] = {
     "paf_threshold": [0.05, 0.1, 0.2, 0.3],
     "min_sample_fraction": [0.5, 0.6, 0.7, 0.8, 0.9],
     "complete_threshold": [None, 0.2, 0.3, 0.5, 0.7],
+    "complete_search": [0.0, 0.4, 0.6, 0.8],
     "min_quad_score": [0.0, 0.1, 0.2, 0.3, 0.4],
     "nms_radius": [1.5, 2.0, 3.0],
     "refine_floor": [0.0, 0.1, 0.25, 0.5],

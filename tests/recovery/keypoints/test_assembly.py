@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from recovery.geometry import EDGES
 from recovery.keypoints.assembly import AssemblyError, QuadAssembler, bilinear
 
 from .synth import QUAD_A, QUAD_B, add_corner, add_edge, add_ugv, blank_maps
@@ -184,3 +185,55 @@ def test_one_ugv_read_twice_with_other_identities_is_one_detection():
     assert len(QuadAssembler()(hm, pafs)) == 2
     with pytest.raises(ValueError, match="duplicate_radius"):
         QuadAssembler(duplicate_radius=-1.0)
+
+
+#: A top face under perspective (grid px): the far edge k2 -> k3 shorter than the near k4 -> k1.
+TRAPEZOID = np.array([[28.0, 32.0], [31.0, 14.0], [53.0, 14.0], [54.0, 32.0]])
+
+
+def _trapezoid_without(missing: int):
+    """Maps of TRAPEZOID whose corner ``missing`` has no heatmap peak, all 4 PAF edges drawn
+    (the network sees the edges run into a corner it does not peak)."""
+    hm, pafs = blank_maps()
+    vis = [1, 1, 1, 1]
+    vis[missing] = 0
+    add_ugv(hm, pafs, TRAPEZOID, visible=vis)
+    for e, (i, j) in enumerate(EDGES):
+        if missing in (i, j):
+            add_edge(pafs, e, TRAPEZOID[i], TRAPEZOID[j])
+    return hm, pafs
+
+
+@pytest.mark.parametrize("missing", [0, 1, 2, 3])
+def test_three_corner_ugv_under_perspective_completed_where_its_pafs_run(missing):
+    """The parallelogram puts the missing corner of a foreshortened top face 4 grid px off; the
+    PAF search finds it where the two missing edges' fields meet."""
+    hm, pafs = _trapezoid_without(missing)
+    prev, nxt, opp = (missing - 1) % 4, (missing + 1) % 4, (missing + 2) % 4
+    parallelogram = TRAPEZOID[prev] + TRAPEZOID[nxt] - TRAPEZOID[opp]
+    assert np.hypot(*(parallelogram - TRAPEZOID[missing])) > 3.5
+    d = QuadAssembler(complete_threshold=0.5)(hm, pafs)
+    assert len(d) == 1 and d[0].inferred.tolist() == [c == missing for c in range(4)]
+    assert np.hypot(*(d[0].corners[missing] - TRAPEZOID[missing])) < 0.6
+
+
+def test_completion_search_off_keeps_the_parallelogram():
+    hm, pafs = _trapezoid_without(2)
+    d = QuadAssembler(complete_threshold=0.5, complete_search=0.0)(hm, pafs)
+    assert np.allclose(d[0].corners[2], TRAPEZOID[1] + TRAPEZOID[3] - TRAPEZOID[0])
+
+
+def test_completion_search_without_paf_support_keeps_the_parallelogram():
+    """Nothing to follow (no PAF on the missing edges): the parallelogram's point, not the
+    search disc's first candidate."""
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, TRAPEZOID, visible=(1, 1, 0, 1))
+    d = QuadAssembler(complete_threshold=0.5)(hm, pafs)
+    assert np.allclose(d[0].corners[2], TRAPEZOID[1] + TRAPEZOID[3] - TRAPEZOID[0])
+
+
+@pytest.mark.parametrize("kwargs", [{"complete_search": -0.1}, {"complete_search": 1.5},
+                                    {"complete_heat_weight": -1.0}])
+def test_completion_search_arguments_checked(kwargs):
+    with pytest.raises(ValueError, match="complete_search"):
+        QuadAssembler(**kwargs)
