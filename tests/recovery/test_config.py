@@ -67,7 +67,7 @@ def test_check_opens_the_configured_model(tmp_path, capsys):
     path = tmp_path / "c.toml"
     path.write_text(tomli_w.dumps(data))
     assert main(["config", "--check", str(path)]) == 0
-    assert "ugv_kpnet_star_dr.onnx" in capsys.readouterr().out
+    assert "ugv_kpnet_star_dr_wide.onnx" in capsys.readouterr().out
     for key, value, words in (("model", str(tmp_path / "missing.onnx"), "not found"),
                               ("sha256", "0" * 64, "does not match"),
                               ("providers", ["NoSuchExecutionProvider"], "not available")):

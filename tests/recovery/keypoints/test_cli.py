@@ -131,19 +131,19 @@ def test_bench_detector_defaults_to_the_configured_model(capsys):
 
     assert main(["bench", "detector", "--frames", "1", "--warmup", "0", "--json"]) == 0
     figs = _last_json(capsys)
-    assert list(figs["models"]) == [SHIPPED["star-dr"]]
+    assert list(figs["models"]) == [SHIPPED["star-dr-wide"]]
 
 
 def test_eval_defaults_to_the_configured_model(coco_set, capsys):
-    """`eval` without --model runs the config's detector.model (star-dr), as detect does."""
+    """`eval` without --model runs the config's detector.model (star-dr-wide), as detect does."""
     from recovery.keypoints.model import SHIPPED
 
     root, _ = coco_set
     assert main(["eval", "--data", str(root / "val.json"), "--limit", "1", "--json"]) == 0
     out = capsys.readouterr().out
     row = json.loads(out.strip().splitlines()[-1])
-    assert row["model"].endswith(SHIPPED["star-dr"])
-    assert "(shipped 'star-dr', architecture star)" in out.splitlines()[0]
+    assert row["model"].endswith(SHIPPED["star-dr-wide"])
+    assert "(shipped 'star-dr-wide', architecture star)" in out.splitlines()[0]
 
 
 def test_eval_runs_the_configurations_input_size(coco_set, tmp_path, capsys):

@@ -57,7 +57,7 @@ def test_detect_image_with_the_default_config(rendered_image, capsys):
     assert main(["detect", str(rendered_image), "--json"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert len(out["images"]) == 1 and "error" not in out["images"][0]
-    assert out["model"]["path"].endswith(SHIPPED["star-dr"])  # the config's detector.model
+    assert out["model"]["path"].endswith(SHIPPED["star-dr-wide"])  # the config's detector.model
 
 
 def _corrupt(path, n=64):
@@ -161,9 +161,9 @@ def test_from_config_passes_providers_and_sha256():
     from recovery.config import load_config
 
     cfg = load_config().detector
-    assert cfg.model == "star-dr" and cfg.providers == ("CPUExecutionProvider",)
+    assert cfg.model == "star-dr-wide" and cfg.providers == ("CPUExecutionProvider",)
     det = KeypointDetector.from_config(cfg, validate=False)
-    assert det.info.path == default_model_path("star-dr")
+    assert det.info.path == default_model_path("star-dr-wide")
     with pytest.raises(ModelError, match="not available"):
         KeypointDetector.from_config(dataclasses.replace(cfg, providers=("NoSuchProvider",)))
     with pytest.raises(ModelError, match="detector.sha256"):
@@ -184,7 +184,7 @@ def test_from_config_overrides():
     assert not det.zoom.out_enabled and det.zoom.small_px == cfg.zoom_small_px
     det = KeypointDetector.from_config(dataclasses.replace(cfg, sha256=""), model_path=None,
                                        threads=None, validate=False)
-    assert det.info.path == default_model_path("star-dr") and det.threads == cfg.threads
+    assert det.info.path == default_model_path("star-dr-wide") and det.threads == cfg.threads
     assert det.zoom.out_scale == cfg.zoom_out_scale
     with pytest.raises(ModelError, match="detector.sha256"):   # the given checksum is kept
         KeypointDetector.from_config(cfg, model_path="star", sha256="0" * 64)

@@ -128,6 +128,30 @@ def test_eval_of_the_shipped_star_dr_finds_every_real_ugv(capsys):
     assert row["assembler"]["peak_threshold"] == 0.2     # the model's own tuned thresholds
 
 
+def test_eval_of_the_default_config_reads_every_real_frame_within_8_px(capsys):
+    """The default configuration (star-dr-wide since 2026-12-24, never trained on a real frame;
+    the fourth corner of a 3-corner quad searched along its edges' PAFs) finds the real UGV in
+    all 4 frames with every corner within 8 px of the hand label and no false UGV: issue 13's
+    real-frame bar. A model or an assembly made the default in their place must keep it
+    (MODELS.md, "Session 15"); with the parallelogram alone the same network reads 2 of 4."""
+    from recovery.cli import main
+    assert main(["eval", "--data", str(REAL), "--json"]) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["model"].endswith("ugv_kpnet_star_dr_wide.onnx")
+    assert row["tp"] == 4 and row["fp"] == 0
+    assert row["corner_check"]["false_ugvs"] == 0 and row["corner_check"]["found"] == 4
+
+
+def test_the_parallelogram_alone_misses_the_real_frames_unpeaked_corners(capsys):
+    """The same network with the PAF search off (``complete_search`` 0): real-010's k1 lands
+    13 px off and that UGV turns false. What the search is for, shown on the real frames."""
+    from recovery.cli import main
+    assert main(["eval", "--data", str(REAL), "--json", "--assembler",
+                 '{"complete_search": 0.0}']) == 0
+    row = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert row["corner_check"]["found"] <= 3 and row["corner_check"]["false_ugvs"] >= 1
+
+
 def test_peak_check_counts_corners_whose_heatmap_maximum_is_near_the_label():
     gt = _square(100, 100, 60)
     rec = _record([], [gt])
