@@ -124,12 +124,13 @@ class QuadAssembler:
             k_next - k_opposite), then the PAF search below; None disables completion.
         complete_search: radius of the search around the parallelogram's corner, as a fraction
             of the shorter of the two missing edges (0 = the parallelogram alone). The point
-            whose two missing edges the PAFs support best (their mean <PAF, unit edge>, plus
+            whose two missing edges the PAFs support best (their line integrals, plus
             ``complete_heat_weight`` times the missing channel's heatmap there) replaces the
-            parallelogram's when both edges are supported (mean above ``paf_threshold``). Under
-            perspective the far edge of the top face is shorter, so the parallelogram misses by
-            a share of the UGV's size (median 12.6 px on rendered UGVs >= 20 px, 15.8 px on the
-            4 real frames; the search 2.7 and 4.1 px, recovery/kpnet/MODELS.md "Session 15").
+            parallelogram's when both edges are supported (mean <PAF, unit edge> above
+            ``paf_threshold``). Under perspective the far edge of the top face is shorter, so
+            the parallelogram misses by a share of the UGV's size (median 10.7 px on validation
+            renders, 15.8 px on the 4 real frames; the search 2.0 and 3.4 px:
+            recovery/kpnet/MODELS.md, "Session 15").
         complete_heat_weight: weight of the missing corner's own (weak) heatmap in the search.
         min_quad_score: quads with a lower overall score are dropped.
         duplicate_radius: a quad at least 3 of whose corners (all, if it has fewer) lie within
