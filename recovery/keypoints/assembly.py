@@ -310,12 +310,7 @@ class QuadAssembler:
         t = k / np.maximum(n[:, None] - 1, 1)
         valid_sample = k < n[:, None]
         t = np.where(valid_sample, t, 0.0)
-        px = a[:, 0:1] + t * d[:, 0:1]
-        py = a[:, 1:2] + t * d[:, 1:2]
-        vx = bilinear(pafs[2 * edge], px, py)
-        vy = bilinear(pafs[2 * edge + 1], px, py)
-        dots = vx * unit[:, 0:1] + vy * unit[:, 1:2]
-        dots = np.where(valid_sample, dots, 0.0)
+        dots = np.where(valid_sample, self._paf_dots(pafs, edge, a, d, unit, t), 0.0)
         mean = dots.sum(axis=1) / n
         frac = ((dots > self.paf_threshold) & valid_sample).sum(axis=1) / n
         map_h = pafs.shape[1]
@@ -470,10 +465,16 @@ class QuadAssembler:
         length = np.hypot(d[:, 0], d[:, 1])
         unit = d / np.maximum(length, 1e-9)[:, None]
         t = np.linspace(0.0, 1.0, self.samples_per_edge or 10)[None, :]
+        return self._paf_dots(pafs, edge, a, d, unit, t).mean(axis=1), length
+
+    @staticmethod
+    def _paf_dots(pafs: np.ndarray, edge: int, a: np.ndarray, d: np.ndarray, unit: np.ndarray,
+                  t: np.ndarray) -> np.ndarray:
+        """(P, n) <PAF of ``edge``, unit> at the points a + t d of P segments (a, d, unit
+        (P, 2) grid px; t (P or 1, n) fractions along each segment)."""
         px, py = a[:, 0:1] + t * d[:, 0:1], a[:, 1:2] + t * d[:, 1:2]
-        mean = (bilinear(pafs[2 * edge], px, py) * unit[:, 0:1]
-                + bilinear(pafs[2 * edge + 1], px, py) * unit[:, 1:2]).mean(axis=1)
-        return mean, length
+        return (bilinear(pafs[2 * edge], px, py) * unit[:, 0:1]
+                + bilinear(pafs[2 * edge + 1], px, py) * unit[:, 1:2])
 
     def drop_duplicates(self, quads: list[UgvDetection]) -> list[UgvDetection]:
         """Keep, best first, the quads that are not the same UGV as a better one: two quads are
