@@ -459,13 +459,42 @@ class QuadAssembler:
 
     def _line_support(self, pafs: np.ndarray, edge: int, a: np.ndarray, b: np.ndarray
                       ) -> tuple[np.ndarray, np.ndarray]:
-        """For segments a (P, 2) -> b (P, 2), grid px: the mean <PAF of ``edge``, unit(b - a)>
-        over ``samples_per_edge`` points (10 when None), and the lengths (both (P,))."""
+        """For segments a (P, 2) -> b (P, 2), grid px, clipped to the map: the mean <PAF of
+        ``edge``, unit(b - a)> over ``samples_per_edge`` points (10 when None) of the part on
+        the map, and that part's length (both (P,); 0 for a segment wholly off the map).
+
+        A segment running off the map (a UGV cut by the image border) is judged by its part on
+        the map alone: the field beyond is unknown, and the map's border values repeated there
+        would reward a point the more the further out it lies."""
         d = b - a
         length = np.hypot(d[:, 0], d[:, 1])
         unit = d / np.maximum(length, 1e-9)[:, None]
-        t = np.linspace(0.0, 1.0, self.samples_per_edge or 10)[None, :]
-        return self._paf_dots(pafs, edge, a, d, unit, t).mean(axis=1), length
+        t0, t1 = self._clip_to_map(a, d, pafs.shape[1:])
+        on = t1 > t0
+        frac = np.linspace(0.0, 1.0, self.samples_per_edge or 10)[None, :]
+        t = t0[:, None] + frac * np.where(on, t1 - t0, 0.0)[:, None]
+        mean = np.where(on, self._paf_dots(pafs, edge, a, d, unit, t).mean(axis=1), 0.0)
+        return mean, np.where(on, (t1 - t0) * length, 0.0)
+
+    @staticmethod
+    def _clip_to_map(a: np.ndarray, d: np.ndarray, hw: tuple[int, int]
+                     ) -> tuple[np.ndarray, np.ndarray]:
+        """The parameter range [t0, t1] of the segments a + t d, t in [0, 1] (a, d (P, 2) grid
+        px), that lies on a map of ``hw`` = (h, w) grid px (Liang-Barsky); t1 <= t0 where none
+        does."""
+        t0, t1 = np.zeros(len(a)), np.ones(len(a))
+        for k, size in ((0, hw[1]), (1, hw[0])):
+            dk = d[:, k]
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lo = (0.0 - a[:, k]) / dk
+                hi = (size - 1.0 - a[:, k]) / dk
+            moving = np.abs(dk) > 1e-12
+            enter = np.where(moving, np.minimum(lo, hi), -np.inf)
+            leave = np.where(moving, np.maximum(lo, hi), np.inf)
+            still_off = ~moving & ((a[:, k] < 0) | (a[:, k] > size - 1))
+            t0 = np.maximum(t0, enter)
+            t1 = np.where(still_off, -1.0, np.minimum(t1, leave))
+        return t0, t1
 
     @staticmethod
     def _paf_dots(pafs: np.ndarray, edge: int, a: np.ndarray, d: np.ndarray, unit: np.ndarray,

@@ -17,7 +17,8 @@ class UgvDetection:
 
     corners: (4, 2) float64 pixels in the original image, k1..k4; NaN rows where missing.
     present: (4,) bool, corner found (detected or inferred).
-    inferred: (4,) bool, filled by the parallelogram rule (not seen by the network's peaks).
+    inferred: (4,) bool, filled in from the other three by the assembly
+        (``QuadAssembler.infer_corner``), not seen by the network's peaks.
     scores: (4,) float heatmap confidences in [0, 1] (0 where missing).
     score: overall quad score (higher is better; ~1 for a clean 4-corner UGV).
     """

@@ -9,7 +9,7 @@ never enters the calibration. A detection read end for end (k1..k4 as k3, k4, k1
 front taken for the rear, the corner identity being the network's weakest point on real
 frames) is relabelled when only that labelling lies within the gate: the top face is a
 rectangle, so the docked UGV read half a turn round shows the same four corner pixels, and
-the mount says which is which. Corners the network inferred (the parallelogram completion) are
+the mount says which is which. Corners the network inferred (the assembly's completion) are
 not measurements and never count. While it is not complete, every
 :data:`REPORT_EVERY_FRAMES` frames a warning says how it stands (usable detections so far, the
 most corners any detection found, and, for the frames of :meth:`CalibrationStep.note_image`,

@@ -232,6 +232,38 @@ def test_completion_search_without_paf_support_keeps_the_parallelogram():
     assert np.allclose(d[0].corners[2], TRAPEZOID[1] + TRAPEZOID[3] - TRAPEZOID[0])
 
 
+#: A top face whose k1 pokes out of the map's left border (grid px; the far corner k3 nearer its
+#: neighbours than a parallelogram puts it), shifted left by the parametrised amount.
+DIAMOND = np.array([[-4.0, 22.0], [12.0, 9.0], [26.0, 22.0], [12.0, 37.0]])
+
+
+@pytest.mark.parametrize("out_by", [0.0, 2.0, 6.0])
+def test_corner_cut_by_the_border_completed_where_its_pafs_leave_the_map(out_by):
+    """The two missing edges run off the map; judged by their parts on the map, the search
+    puts k1 near where they meet outside it (the border's values repeated beyond the map
+    would pull it further out the further out it lies: 6.6 grid px off at 10 px out)."""
+    quad = DIAMOND - [out_by, 0.0]
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, quad, visible=(0, 1, 1, 1))
+    add_edge(pafs, 3, quad[3], quad[0])
+    add_edge(pafs, 0, quad[0], quad[1])
+    d = QuadAssembler(complete_threshold=0.2)(hm, pafs)
+    assert len(d) == 1 and d[0].inferred.tolist() == [True, False, False, False]
+    assert np.hypot(*(d[0].corners[0] - quad[0])) < 1.5
+    parallelogram = quad[1] + quad[3] - quad[2]
+    assert np.hypot(*(parallelogram - quad[0])) > 2.5
+
+
+def test_line_support_counts_only_the_part_on_the_map():
+    _, pafs = blank_maps(h=10, w=20)
+    pafs[0] = 1.0                                     # edge 0's field: +x everywhere on the map
+    a = np.array([[-10.0, 5.0], [5.0, 5.0], [-5.0, -5.0]])
+    b = np.array([[9.0, 5.0], [25.0, 5.0], [-1.0, -1.0]])
+    mean, length = QuadAssembler(samples_per_edge=5)._line_support(pafs, 0, a, b)
+    assert np.allclose(mean, [1.0, 1.0, 0.0])
+    assert np.allclose(length, [9.0, 14.0, 0.0])      # x 0..9, x 5..19, wholly off the map
+
+
 @pytest.mark.parametrize("kwargs", [{"complete_search": -0.1}, {"complete_search": 1.5},
                                     {"complete_heat_weight": -1.0}])
 def test_completion_search_arguments_checked(kwargs):
