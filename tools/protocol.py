@@ -4,11 +4,13 @@ transfer protocol"). A developer's tool, not part of the library::
 
     python tools/protocol.py render [--part eval|train] [--workers 2]
     python tools/protocol.py score MODEL --name NAME [--jobs 2] [--sets real ho_mount ...]
+        [--assembler JSON]
     python tools/protocol.py sweep MODEL --name NAME [--seeds 0 1]
     python tools/protocol.py table NAME [NAME ...]
 
 MODEL is an ONNX path or a shipped name (``star-dr``); every score runs the default
-configuration's detector (its second looks) on it, 1 onnxruntime thread. Sets are rendered
+configuration's detector (its second looks) on it, 1 onnxruntime thread (``--assembler``: the
+assembly thresholds over the model's own, as ``eval --assembler``). Sets are rendered
 into ``runs/data/<set>`` (git-ignored) by the current renderer, whose version each COCO file
 records; a set already there is kept. The paper-family sets keep the names they were first
 drawn under (``paper80_r12_941``: renderer 12, seed 941); today's renderer draws them again
@@ -65,6 +67,9 @@ TRAIN_SETS: dict[str, tuple[list[str], str]] = {
     # session 14's border-cut views (the wide star's continuation, not shipped)
     "edge2k_s41": (["--n", "2000", "--seed", "41", "--domains", *HOLD_OUT, "--mix",
                     "edge:0.35,random:0.25,negative:0.05,multi:0.03,dock:0.05"], "train:1.0"),
+    # session 16's fresh domain-randomised frames (a new seed of dr3k_r16's recipe)
+    "dr4k_s51": (["--n", "4000", "--seed", "51", "--domains", *HOLD_OUT, *DR_MIX],
+                 "train:0.95,val:0.05"),
 }
 #: The validation file the lineage trains with: these sets' val splits, interleaved.
 MIXVAL = ("dr3k_r16", "dr5k", "paper1500_r16")
@@ -102,15 +107,17 @@ def render(part: str, workers: int) -> None:
                  "--out", str(DATA / "mixval" / "val.json"))
 
 
-def score(model: str, name: str, sets: list[str], jobs: int) -> None:
+def score(model: str, name: str, sets: list[str], jobs: int, assembler: str | None = None
+          ) -> None:
     missing = [s for s in sets if not set_path(s).is_file()]
     if missing:
         raise SystemExit(f"not rendered: {missing} (python tools/protocol.py render)")
     EVAL.mkdir(parents=True, exist_ok=True)
 
     def one(s: str) -> tuple[str, int]:
+        extra = ("--assembler", assembler) if assembler else ()
         return s, recovery("eval", "--data", str(set_path(s)), "--model", model,
-                           "--threads", "1", "--json", out=EVAL / f"{name}_{s}.txt")
+                           "--threads", "1", "--json", *extra, out=EVAL / f"{name}_{s}.txt")
 
     with ThreadPoolExecutor(jobs) as pool:
         for s, rc in pool.map(one, sets):
@@ -214,6 +221,7 @@ def main(argv: list[str] | None = None) -> None:
     s.add_argument("--jobs", type=int, default=2)
     s.add_argument("--sets", nargs="+", default=["real", *EVAL_SETS],
                    choices=["real", *EVAL_SETS])
+    s.add_argument("--assembler", help="assembly thresholds as JSON (eval --assembler)")
     w = sub.add_parser("sweep")
     w.add_argument("model")
     w.add_argument("--name", required=True)
@@ -224,7 +232,7 @@ def main(argv: list[str] | None = None) -> None:
     if a.cmd == "render":
         render(a.part, a.workers)
     elif a.cmd == "score":
-        score(a.model, a.name, a.sets, a.jobs)
+        score(a.model, a.name, a.sets, a.jobs, a.assembler)
     elif a.cmd == "sweep":
         sweep(a.model, a.name, a.seeds)
     else:
