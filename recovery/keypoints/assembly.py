@@ -423,12 +423,12 @@ class QuadAssembler:
         parallelogram's point, moved to where the PAFs of the two missing edges (k_prev -> k_m,
         k_m -> k_next) run (``complete_search``).
 
-        A candidate's score is the two edges' PAF line integrals (mean <PAF, unit edge> times
-        the length, grid px: a mean alone would favour short edges ending where the field is
-        strongest, near the known corners) plus ``complete_heat_weight`` times channel m's
-        heatmap at it. Candidates lie on a grid of 17 x 17 points over the search disc, then on
-        finer grids around the best, down to 0.25 grid px; ties go to the point nearest the
-        parallelogram's.
+        A candidate's score is the two edges' PAF line integrals over their parts on the map
+        (mean <PAF, unit edge> times the length, grid px: a mean alone would favour short
+        edges ending where the field is strongest, near the known corners) plus
+        ``complete_heat_weight`` times channel m's heatmap at it. Candidates lie on a grid of
+        17 x 17 points over the search disc, then on finer grids around the best, down to 0.25
+        grid px; ties go to the point nearest the parallelogram's.
         """
         prev, nxt, opp = (m - 1) % 4, (m + 1) % 4, (m + 2) % 4
         guess = corners[prev] + corners[nxt] - corners[opp]
