@@ -59,7 +59,6 @@ def test_score_refuses_sets_not_rendered(protocol):
         protocol.score("star-dr", "x", ["ho_mount"], jobs=1)
 
 
-
 @pytest.mark.parametrize("assembler", [None, '{"complete_threshold": 0.2}'])
 def test_score_runs_eval_per_set_with_the_thresholds_given(protocol, monkeypatch, assembler):
     calls = []
@@ -70,6 +69,7 @@ def test_score_runs_eval_per_set_with_the_thresholds_given(protocol, monkeypatch
     for args, _ in calls:
         assert args[:2] == ("eval", "--data") and "--json" in args
         assert (args[-2:] == ("--assembler", assembler)) if assembler else "--assembler" not in args
+
 
 def test_sweep_config_runs_the_model_under_test(protocol, tmp_path):
     model = tmp_path / "cand.onnx"
