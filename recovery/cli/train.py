@@ -124,6 +124,11 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                    help="share of training crops whose UGV, when above 70 px (sqrt of its "
                         "quad's area), is shrunk x 0.4-0.7: near UGVs at the size the detector's "
                         "zoom out shows them (default 0 = off; MODELS.md \"Zoom out\")")
+    p.add_argument("--enlarge", type=float, default=0.0, metavar="SHARE",
+                   help="share of training crops whose UGV, when below 45 px (sqrt of its "
+                        "quad's area), is enlarged x 1.5-2.5 (bilinear): small UGVs as the "
+                        "detector's two-pass zoom shows them (default 0 = off; MODELS.md "
+                        "\"Session 17\")")
     p.add_argument("--resume", help="checkpoint to resume (e.g. OUT/last.pt)")
     p.add_argument("--init", metavar="CKPT",
                    help="fine-tune: start from this checkpoint's weights and recipe "
@@ -201,7 +206,8 @@ def run(args: argparse.Namespace) -> int:
             bg_step=args.bg_step, seed=args.seed, threads=args.threads, workers=args.workers,
             val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
             augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
-            hue_spin=args.hue_spin, squash=args.squash, shrink=args.shrink, init=args.init,
+            hue_spin=args.hue_spin, squash=args.squash, shrink=args.shrink, enlarge=args.enlarge,
+            init=args.init,
             fresh_heads=args.fresh_heads, images=args.images, precision=args.precision,
             device=args.device, ddp=args.ddp)
     except ValueError as exc:   # a bad recipe value: name it, no traceback

@@ -3,7 +3,8 @@
 One affine map ``A`` (2 x 3) takes original-image pixels to network-input pixels (pixel centres
 at integers): the letterbox to the input size (what the detector does at run time), then a
 random scale (0.8-1.1) and rotation (+-10 deg) about the UGV (and, for a share of the crops, a
-vertical squash that flattens the view, or a shrink of a near UGV), then a crop of ``crop`` = (h, w)
+vertical squash that flattens the view, a shrink of a near UGV or an enlargement of a small
+one), then a crop of ``crop`` = (h, w)
 placed so that the UGV is inside it where it fits. No flips: a mirror image would swap the
 corner order (k1..k4 go round the top face in one sense).
 
@@ -47,6 +48,12 @@ class AugmentSpec:
     shrink_prob: float = 0.0
     shrink_above_px: float = 70.0
     shrink: tuple[float, float] = (0.4, 0.7)
+    #: share of crops whose UGV, when below ``enlarge_below_px`` (sqrt of its quad's area, input
+    #: px, after the random scale), is enlarged by a factor in ``enlarge``: small UGVs upsampled
+    #: (bilinear) as the detector's two-pass zoom shows them (MODELS.md, "Session 17")
+    enlarge_prob: float = 0.0
+    enlarge_below_px: float = 45.0
+    enlarge: tuple[float, float] = (1.5, 2.5)
     brightness: float = 0.25
     contrast: float = 0.3
     random_crop_prob: float = 0.1
@@ -83,7 +90,7 @@ class AugmentSpec:
             raise ValueError(f"photometric augmentation must be one of {PHOTOMETRIC_MODES}, "
                              f"got {self.photometric!r}")
         for name in ("blur_prob", "sharpen_prob", "noise_prob", "jpeg_prob", "plate_mix",
-                     "hue_spin", "squash_prob", "shrink_prob"):
+                     "hue_spin", "squash_prob", "shrink_prob", "enlarge_prob"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
 
@@ -140,6 +147,10 @@ def sample_affine(rng: np.random.Generator, src_wh: tuple[int, int], spec: Augme
             and np.sqrt(polygon_area(extent)) * base[0, 0] * s \
             > spec.shrink_above_px:
         s *= rng.uniform(*spec.shrink)
+    elif spec.enlarge_prob > 0 and extent is not None and len(extent) == 4 \
+            and rng.random() < spec.enlarge_prob \
+            and np.sqrt(polygon_area(extent)) * base[0, 0] * s < spec.enlarge_below_px:
+        s *= rng.uniform(*spec.enlarge)
     th = np.deg2rad(rng.uniform(-spec.rotation_deg, spec.rotation_deg))
     q = rng.uniform(*spec.squash) if spec.squash_prob > 0 and rng.random() < spec.squash_prob \
         else 1.0

@@ -116,6 +116,7 @@ class TrainConfig:
     hue_spin: float = 0.0        # share of crops whose hue turns by any angle ("camera" mode)
     squash: float = 0.0          # share of crops squashed vertically (x 0.6-0.95)
     shrink: float = 0.0          # share of crops whose UGV above 70 px is shrunk x 0.4-0.7
+    enlarge: float = 0.0         # share of crops whose UGV below 45 px is enlarged x 1.5-2.5
     init: str | None = None
     fresh_heads: bool = False    # with init: new prediction stages (e.g. for another target kind)
     images: str | None = None   # folder searched first for the COCO files' images
@@ -185,7 +186,7 @@ class TrainConfig:
             return AugmentSpec(input_hw=self.input_hw, crop=self.crop, enabled=self.augment,
                                photometric=self.photometric, plate_mix=self.plate_mix,
                                hue_spin=self.hue_spin, squash_prob=self.squash,
-                               shrink_prob=self.shrink)
+                               shrink_prob=self.shrink, enlarge_prob=self.enlarge)
         return AugmentSpec(input_hw=self.input_hw, crop=None, enabled=False)
 
 

@@ -76,7 +76,8 @@ def test_camera_changes_noise_and_jpeg_keep_the_image_close():
 
 @pytest.mark.parametrize("bad", [dict(photometric="strong"), dict(blur_prob=1.5),
                                  dict(jpeg_prob=-0.1), dict(hue_spin=1.2),
-                                 dict(squash_prob=2.0), dict(shrink_prob=-0.5)])
+                                 dict(squash_prob=2.0), dict(shrink_prob=-0.5),
+                                 dict(enlarge_prob=1.5)])
 def test_bad_spec_is_refused_with_its_name(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         AugmentSpec(**bad)
@@ -152,4 +153,34 @@ def test_shrink_brings_a_near_ugv_down_to_the_zoom_out_size_and_leaves_small_one
             else:
                 ratios.append(r)
     assert all(shrunk.shrink[0] - 1e-9 <= r <= shrunk.shrink[1] + 1e-9 for r in ratios)
+    assert np.ptp(ratios) > 0.05
+
+
+def test_enlarge_brings_a_small_ugv_up_to_the_zoom_size_and_leaves_big_ones():
+    """enlarge_prob 1, no scale or rotation: a 30 px UGV comes out 1.5-2.5 times its size (a
+    random factor) and stays inside the crop, a 100 px one (above enlarge_below_px) exactly as
+    without the enlargement."""
+    plain = AugmentSpec(scale=(1.0, 1.0), rotation_deg=0.0, random_crop_prob=0.0,
+                        input_hw=(360, 640), crop=(160, 256))
+    enlarged = AugmentSpec(**{**plain.__dict__, "enlarge_prob": 1.0})
+
+    def size(q: np.ndarray) -> float:
+        return float(np.sqrt(cv2.contourArea(q.astype(np.float32))))
+
+    small = np.array([[300.0, 150.0], [330.0, 150.0], [330.0, 180.0], [300.0, 180.0]])
+    big = np.array([[200.0, 100.0], [300.0, 100.0], [300.0, 200.0], [200.0, 200.0]])
+    ratios = []
+    for seed in range(10):
+        for quad in (small, big):
+            c = quad.mean(axis=0)
+            a0, _ = sample_affine(np.random.default_rng(seed), (640, 360), plain, c, quad)
+            a1, hw = sample_affine(np.random.default_rng(seed), (640, 360), enlarged, c, quad)
+            p1 = apply_affine(a1, quad)
+            r = size(p1) / size(apply_affine(a0, quad))
+            if quad is big:
+                assert r == pytest.approx(1.0, rel=1e-6)
+            else:
+                ratios.append(r)
+                assert (p1 >= 0).all() and (p1[:, 0] < hw[1]).all() and (p1[:, 1] < hw[0]).all()
+    assert all(enlarged.enlarge[0] - 1e-9 <= r <= enlarged.enlarge[1] + 1e-9 for r in ratios)
     assert np.ptp(ratios) > 0.05

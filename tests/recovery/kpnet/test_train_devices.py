@@ -262,15 +262,17 @@ def test_cli_resume_keeps_the_recipe_and_takes_the_options_given(tiny_coco, tmp_
     assert main(["train", "--data", str(tiny_coco), "--out", str(run), "--epochs", "1",
                  *common]) == 0
     other = _second_set(tmp_path)
-    # no --model/--stages/--lr/--out: the checkpoint's; --data, --epochs, the limit: given
+    # no --model/--stages/--lr/--out: the checkpoint's; --data, --epochs, the limit and a new
+    # augmentation (--enlarge): given
     assert main(["train", "--resume", str(run / "last.pt"), "--data", str(other),
                  "--epochs", "2", "--time-limit-min", "60", "--threads", "1",
-                 "--no-progress"]) == 0
+                 "--enlarge", "0.3", "--no-progress"]) == 0
     ck = torch.load(run / "last.pt", map_location="cpu", weights_only=False)
     assert ck["epoch"] == 2 and ck["step"] == 4
     c = ck["config"]
     assert (c["model"], c["stages"], c["lr"], c["crop"]) == ("star", 1, 1e-3, (64, 96))
     assert c["data"] == (str(other),) and c["time_limit_min"] == 60.0
+    assert (c["enlarge"], c["shrink"]) == (0.3, 0.0)
     assert [s["data"] for s in ck["segments"]] == [[str(tiny_coco)], [str(other)]]
     assert main(["train", "--out", str(run)]) == 2  # --data is needed without --resume
     assert main(["train", "--resume", str(run / "last.pt"), "--init", str(run / "last.pt")]) == 2
@@ -285,4 +287,7 @@ def test_cli_bad_recipe_value_is_a_clear_error(tiny_coco, tmp_path, capsys):
     assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "r"),
                  "--hue-spin", "-0.2"]) == 2
     assert "hue_spin must be in [0, 1], got -0.2" in capsys.readouterr().err
+    assert main(["train", "--data", str(tiny_coco), "--out", str(tmp_path / "r"),
+                 "--enlarge", "2"]) == 2
+    assert "enlarge_prob must be in [0, 1], got 2.0" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()

@@ -14,7 +14,7 @@ from recovery.kpnet.train import TrainConfig, Trainer, config_for_init  # noqa: 
 #: a recipe unlike TrainConfig's defaults in every field a fine-tune keeps
 RECIPE = dict(model="star", stages=1, width=1.5, crop=(64, 96), input_hw=(96, 160),
               target_kind="gaussian", sigma=3.0, paf_width=4.0, bg_start=1.0, bg_step=0.0,
-              plate_mix=0.1, photometric="basic", squash=0.2, shrink=0.3)
+              plate_mix=0.1, photometric="basic", squash=0.2, shrink=0.3, enlarge=0.4)
 
 
 @pytest.fixture(scope="module")
