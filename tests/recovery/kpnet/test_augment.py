@@ -129,58 +129,40 @@ def test_squash_flattens_the_quad_about_the_ugv_and_keeps_the_affine_exact():
     assert np.ptp(ratios) > 0.05                      # a random factor, not a fixed one
 
 
-def test_shrink_brings_a_near_ugv_down_to_the_zoom_out_size_and_leaves_small_ones():
-    """shrink_prob 1, no scale or rotation: a 155 px UGV comes out 0.4-0.7 times its size (a
-    random factor), a 50 px one (under shrink_above_px) exactly as without the shrink."""
+def _square(x0: float, y0: float, side: float) -> np.ndarray:
+    return np.array([[x0, y0], [x0 + side, y0], [x0 + side, y0 + side], [x0, y0 + side]])
+
+
+@pytest.mark.parametrize("option, changed, kept", [
+    # near UGVs shrunk to the zoom out's size, small ones left
+    ("shrink", _square(200, 50, 155), _square(300, 150, 50)),
+    # small UGVs enlarged to the two-pass zoom's size, big ones left
+    ("enlarge", _square(300, 150, 30), _square(200, 100, 100)),
+])
+def test_size_options_scale_only_the_ugvs_of_their_band(option, changed, kept):
+    """<option>_prob 1, no scale or rotation: a UGV in the option's size band comes out a random
+    factor in its range times its size, inside the crop; one outside the band exactly as
+    without the option."""
     plain = AugmentSpec(scale=(1.0, 1.0), rotation_deg=0.0, random_crop_prob=0.0,
                         input_hw=(360, 640), crop=(192, 320))
-    shrunk = AugmentSpec(**{**plain.__dict__, "shrink_prob": 1.0})
+    spec = AugmentSpec(**{**plain.__dict__, f"{option}_prob": 1.0})
 
     def size(q: np.ndarray) -> float:
         return float(np.sqrt(cv2.contourArea(q.astype(np.float32))))
 
-    near = np.array([[200.0, 100.0], [440.0, 100.0], [440.0, 200.0], [200.0, 200.0]])
-    small = np.array([[300.0, 150.0], [350.0, 150.0], [350.0, 200.0], [300.0, 200.0]])
     ratios = []
     for seed in range(10):
-        for quad in (near, small):
+        for quad in (changed, kept):
             c = quad.mean(axis=0)
             a0, _ = sample_affine(np.random.default_rng(seed), (640, 360), plain, c, quad)
-            a1, _ = sample_affine(np.random.default_rng(seed), (640, 360), shrunk, c, quad)
-            r = size(apply_affine(a1, quad)) / size(apply_affine(a0, quad))
-            if quad is small:
+            a1, hw = sample_affine(np.random.default_rng(seed), (640, 360), spec, c, quad)
+            p1 = apply_affine(a1, quad)
+            r = size(p1) / size(apply_affine(a0, quad))
+            if quad is kept:
                 assert r == pytest.approx(1.0, rel=1e-6)   # (float32 areas)
             else:
                 ratios.append(r)
-    assert all(shrunk.shrink[0] - 1e-9 <= r <= shrunk.shrink[1] + 1e-9 for r in ratios)
-    assert np.ptp(ratios) > 0.05
-
-
-def test_enlarge_brings_a_small_ugv_up_to_the_zoom_size_and_leaves_big_ones():
-    """enlarge_prob 1, no scale or rotation: a 30 px UGV comes out 1.5-2.5 times its size (a
-    random factor) and stays inside the crop, a 100 px one (above enlarge_below_px) exactly as
-    without the enlargement."""
-    plain = AugmentSpec(scale=(1.0, 1.0), rotation_deg=0.0, random_crop_prob=0.0,
-                        input_hw=(360, 640), crop=(160, 256))
-    enlarged = AugmentSpec(**{**plain.__dict__, "enlarge_prob": 1.0})
-
-    def size(q: np.ndarray) -> float:
-        return float(np.sqrt(cv2.contourArea(q.astype(np.float32))))
-
-    small = np.array([[300.0, 150.0], [330.0, 150.0], [330.0, 180.0], [300.0, 180.0]])
-    big = np.array([[200.0, 100.0], [300.0, 100.0], [300.0, 200.0], [200.0, 200.0]])
-    ratios = []
-    for seed in range(10):
-        for quad in (small, big):
-            c = quad.mean(axis=0)
-            a0, _ = sample_affine(np.random.default_rng(seed), (640, 360), plain, c, quad)
-            a1, hw = sample_affine(np.random.default_rng(seed), (640, 360), enlarged, c, quad)
-            p1 = apply_affine(a1, quad)
-            r = size(p1) / size(apply_affine(a0, quad))
-            if quad is big:
-                assert r == pytest.approx(1.0, rel=1e-6)
-            else:
-                ratios.append(r)
                 assert (p1 >= 0).all() and (p1[:, 0] < hw[1]).all() and (p1[:, 1] < hw[0]).all()
-    assert all(enlarged.enlarge[0] - 1e-9 <= r <= enlarged.enlarge[1] + 1e-9 for r in ratios)
-    assert np.ptp(ratios) > 0.05
+    lo, hi = getattr(spec, option)            # the factor range
+    assert all(lo - 1e-9 <= r <= hi + 1e-9 for r in ratios)
+    assert np.ptp(ratios) > 0.05                      # a random factor, not a fixed one
