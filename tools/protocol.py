@@ -4,13 +4,14 @@ transfer protocol"). A developer's tool, not part of the library::
 
     python tools/protocol.py render [--part eval|train] [--workers 2]
     python tools/protocol.py score MODEL --name NAME [--jobs 2] [--sets real ho_mount ...]
-        [--assembler JSON]
+        [--assembler JSON] [--zoom JSON]
     python tools/protocol.py sweep MODEL --name NAME [--seeds 0 1]
     python tools/protocol.py table NAME [NAME ...]
 
 MODEL is an ONNX path or a shipped name (``star-dr``); every score runs the default
 configuration's detector (its second looks) on it, 1 onnxruntime thread (``--assembler``: the
-assembly thresholds over the model's own, as ``eval --assembler``). Sets are rendered
+assembly thresholds over the model's own, as ``eval --assembler``; ``--zoom``: the second looks over
+the configuration's, as ``eval --zoom``). Sets are rendered
 into ``runs/data/<set>`` (git-ignored) by the current renderer, whose version each COCO file
 records; a set already there is kept. The paper-family sets keep the names they were first
 drawn under (``paper80_r12_941``: renderer 12, seed 941); today's renderer draws them again
@@ -107,15 +108,16 @@ def render(part: str, workers: int) -> None:
                  "--out", str(DATA / "mixval" / "val.json"))
 
 
-def score(model: str, name: str, sets: list[str], jobs: int, assembler: str | None = None
-          ) -> None:
+def score(model: str, name: str, sets: list[str], jobs: int, assembler: str | None = None,
+          zoom: str | None = None) -> None:
     missing = [s for s in sets if not set_path(s).is_file()]
     if missing:
         raise SystemExit(f"not rendered: {missing} (python tools/protocol.py render)")
     EVAL.mkdir(parents=True, exist_ok=True)
 
     def one(s: str) -> tuple[str, int]:
-        extra = ("--assembler", assembler) if assembler else ()
+        extra = (("--assembler", assembler) if assembler else ()) + (
+            ("--zoom", zoom) if zoom else ())
         return s, recovery("eval", "--data", str(set_path(s)), "--model", model,
                            "--threads", "1", "--json", *extra, out=EVAL / f"{name}_{s}.txt")
 
@@ -222,6 +224,7 @@ def main(argv: list[str] | None = None) -> None:
     s.add_argument("--sets", nargs="+", default=["real", *EVAL_SETS],
                    choices=["real", *EVAL_SETS])
     s.add_argument("--assembler", help="assembly thresholds as JSON (eval --assembler)")
+    s.add_argument("--zoom", help="second-look settings as JSON (eval --zoom)")
     w = sub.add_parser("sweep")
     w.add_argument("model")
     w.add_argument("--name", required=True)
@@ -232,7 +235,7 @@ def main(argv: list[str] | None = None) -> None:
     if a.cmd == "render":
         render(a.part, a.workers)
     elif a.cmd == "score":
-        score(a.model, a.name, a.sets, a.jobs, a.assembler)
+        score(a.model, a.name, a.sets, a.jobs, a.assembler, a.zoom)
     elif a.cmd == "sweep":
         sweep(a.model, a.name, a.seeds)
     else:

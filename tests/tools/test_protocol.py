@@ -59,16 +59,22 @@ def test_score_refuses_sets_not_rendered(protocol):
         protocol.score("star-dr", "x", ["ho_mount"], jobs=1)
 
 
-@pytest.mark.parametrize("assembler", [None, '{"complete_threshold": 0.2}'])
-def test_score_runs_eval_per_set_with_the_thresholds_given(protocol, monkeypatch, assembler):
+@pytest.mark.parametrize("assembler, zoom", [(None, None), ('{"complete_threshold": 0.2}', None),
+                                             (None, '{"zoom_factor": 1.6}')])
+def test_score_runs_eval_per_set_with_the_settings_given(protocol, monkeypatch, assembler,
+                                                         zoom):
     calls = []
     monkeypatch.setattr(protocol, "set_path", lambda s: ROOT / "README.md")  # any existing file
     monkeypatch.setattr(protocol, "recovery", lambda *a, out=None: calls.append((a, out)) or 0)
-    protocol.score("star-dr", "x", ["ho_mount", "real"], jobs=1, assembler=assembler)
+    protocol.score("star-dr", "x", ["ho_mount", "real"], jobs=1, assembler=assembler, zoom=zoom)
     assert [out.name for _, out in calls] == ["x_ho_mount.txt", "x_real.txt"]
     for args, _ in calls:
         assert args[:2] == ("eval", "--data") and "--json" in args
-        assert (args[-2:] == ("--assembler", assembler)) if assembler else "--assembler" not in args
+        for flag, value in (("--assembler", assembler), ("--zoom", zoom)):
+            if value:
+                assert args[args.index(flag) + 1] == value
+            else:
+                assert flag not in args
 
 
 def test_sweep_config_runs_the_model_under_test(protocol, tmp_path):
