@@ -10,12 +10,12 @@ transfer protocol"). A developer's tool, not part of the library::
 
 MODEL is an ONNX path or a shipped name (``star-dr``); every score runs the default
 configuration's detector (its second looks) on it, 1 onnxruntime thread (``--assembler``: the
-assembly thresholds over the model's own, as ``eval --assembler``; ``--zoom``: the second looks over
-the configuration's, as ``eval --zoom``). Sets are rendered
-into ``runs/data/<set>`` (git-ignored) by the current renderer, whose version each COCO file
-records; a set already there is kept. The paper-family sets keep the names they were first
-drawn under (``paper80_r12_941``: renderer 12, seed 941); today's renderer draws them again
-from the same seeds. Scores go to ``runs/eval/<name>_<set>.txt`` (the ``eval --json`` output;
+assembly thresholds over the model's own, as ``eval --assembler``; ``--zoom``: the second
+looks over the configuration's, as ``eval --zoom``). Sets are rendered into ``runs/data/<set>``
+(git-ignored) by the current renderer, whose version each COCO file records; a set already
+there is kept. The paper-family sets keep the names they were first drawn under
+(``paper80_r12_941``: renderer 12, seed 941); today's renderer draws them again from the same
+seeds. Scores go to ``runs/eval/<name>_<set>.txt`` (the ``eval --json`` output;
 its last line is the row), sweeps to ``runs/eval/sweep_<name>_s<seed>.txt`` and ``.jsonl``.
 """
 

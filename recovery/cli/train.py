@@ -207,9 +207,8 @@ def run(args: argparse.Namespace) -> int:
             val_limit=args.val_limit, time_limit_min=args.time_limit_min, schedule=args.schedule,
             augment=not args.no_augment, photometric=args.photometric, plate_mix=args.plate_mix,
             hue_spin=args.hue_spin, squash=args.squash, shrink=args.shrink, enlarge=args.enlarge,
-            init=args.init,
-            fresh_heads=args.fresh_heads, images=args.images, precision=args.precision,
-            device=args.device, ddp=args.ddp)
+            init=args.init, fresh_heads=args.fresh_heads, images=args.images,
+            precision=args.precision, device=args.device, ddp=args.ddp)
     except ValueError as exc:   # a bad recipe value: name it, no traceback
         print(f"ugv-recovery train: {exc}", file=sys.stderr)
         return 2

@@ -4,9 +4,8 @@ One affine map ``A`` (2 x 3) takes original-image pixels to network-input pixels
 at integers): the letterbox to the input size (what the detector does at run time), then a
 random scale (0.8-1.1) and rotation (+-10 deg) about the UGV (and, for a share of the crops, a
 vertical squash that flattens the view, a shrink of a near UGV or an enlargement of a small
-one), then a crop of ``crop`` = (h, w)
-placed so that the UGV is inside it where it fits. No flips: a mirror image would swap the
-corner order (k1..k4 go round the top face in one sense).
+one), then a crop of ``crop`` = (h, w) placed so that the UGV is inside it where it fits. No
+flips: a mirror image would swap the corner order (k1..k4 go round the top face in one sense).
 
 Photometric augmentation changes pixel values only (the corners stay where they are). "basic" is
 brightness and contrast; "camera" adds what differs from one real camera to another and from
