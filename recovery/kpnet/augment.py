@@ -242,21 +242,26 @@ def photometric(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec) ->
     return out
 
 
+def turn_hue(img: np.ndarray, shift: int, saturation: float = 1.0) -> np.ndarray:
+    """A BGR uint8 image with every pixel's hue turned by ``shift`` OpenCV hue units (2 deg each;
+    greys stay grey) and its saturation scaled by ``saturation`` (clipped to 255)."""
+    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)   # H in 0..179
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
+    hsv[..., 1] = np.clip(hsv[..., 1].astype(np.float32) * saturation, 0, 255).astype(np.uint8)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+
+
 def camera_changes(rng: np.random.Generator, img: np.ndarray, spec: AugmentSpec) -> np.ndarray:
     """What another camera would change in a BGR uint8 image: white balance, hue and
     saturation, then (each with its probability) defocus or sharpening, sensor noise and
     JPEG recompression."""
     gain = 1.0 + rng.uniform(-spec.channel_gain, spec.channel_gain, 3)
     out = np.clip(img.astype(np.float32) * gain.astype(np.float32), 0, 255).astype(np.uint8)
-    hsv = cv2.cvtColor(out, cv2.COLOR_BGR2HSV)   # H in 0..179 (2 deg per unit)
     if spec.hue_spin > 0 and rng.random() < spec.hue_spin:
         shift = int(rng.integers(0, 180))
     else:
         shift = int(round(rng.uniform(-spec.hue_deg, spec.hue_deg) / 2.0))
-    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
-    sat = rng.uniform(*spec.saturation)
-    hsv[..., 1] = np.clip(hsv[..., 1].astype(np.float32) * sat, 0, 255).astype(np.uint8)
-    out = cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    out = turn_hue(out, shift, rng.uniform(*spec.saturation))
     u = rng.random()
     if u < spec.blur_prob:
         out = cv2.GaussianBlur(out, (0, 0), rng.uniform(*spec.blur_sigma))

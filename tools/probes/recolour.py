@@ -2,7 +2,8 @@
 how much a network leans on colour: ``--hue DEG`` turns every pixel's hue by DEG degrees
 (ground, sky and UGV alike; greys stay grey), ``--saturation F`` scales the saturation by F,
 ``--gray`` keeps the luminance only. Score the new set with ``ugv-recovery eval`` or
-``tools/probes/misses.py`` beside the original. Not part of the library::
+``tools/probes/misses.py`` beside the original (the hue turn and saturation are the training's
+own, ``recovery.kpnet.augment.turn_hue``). Not part of the library::
 
     python tools/probes/recolour.py SRC_JSON OUT_DIR (--hue DEG | --saturation F | --gray)
 """
@@ -16,6 +17,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from recovery.kpnet.augment import turn_hue
+
 
 def recolour(img: np.ndarray, hue_deg: float = 0.0, saturation: float = 1.0,
              gray: bool = False) -> np.ndarray:
@@ -23,11 +26,7 @@ def recolour(img: np.ndarray, hue_deg: float = 0.0, saturation: float = 1.0,
     by ``saturation``, or its luminance only (``gray``, three equal channels)."""
     if gray:
         return cv2.cvtColor(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY), cv2.COLOR_GRAY2BGR)
-    hsv = cv2.cvtColor(img, cv2.COLOR_BGR2HSV)        # H in 0..179 (2 deg per unit)
-    shift = int(round(hue_deg / 2.0))
-    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + shift) % 180).astype(np.uint8)
-    hsv[..., 1] = np.clip(hsv[..., 1].astype(np.float32) * saturation, 0, 255).astype(np.uint8)
-    return cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)
+    return turn_hue(img, int(round(hue_deg / 2.0)), saturation)   # 2 deg per OpenCV hue unit
 
 
 def recolour_set(src: Path, out: Path, hue_deg: float = 0.0, saturation: float = 1.0,
