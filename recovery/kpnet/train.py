@@ -963,6 +963,21 @@ def _load_init_checkpoint(path: str | Path) -> tuple[dict, KPNetSpec]:
     return ck, KPNetSpec.from_dict(ck["spec"])
 
 
+#: fresh fields whose default a fine-tune's log names when it differs from the checkpoint's
+#: (the files, the output folder and the seed are expected to differ)
+_FRESH_BUDGET_FIELDS = tuple(k for k in FRESH_FIELDS
+                             if k not in ("data", "val", "out", "init", "fresh_heads", "images",
+                                          "seed"))
+
+
+def _fresh_defaults_unlike(old: dict, new: dict, given: set[str]) -> dict[str, tuple]:
+    """{field: (checkpoint's, default)} of the budget and schedule fields a fine-tune takes
+    from the defaults because they were not given, where the checkpoint had another value
+    (e.g. the epoch size or the time limit of a long run restarted from its weights)."""
+    return {k: (old[k], new[k]) for k in _FRESH_BUDGET_FIELDS
+            if k in old and k in new and k not in given and old[k] != new[k]}
+
+
 def config_for_init(path: str | Path, given: TrainConfig,
                     replace: set[str] | frozenset[str] = frozenset()) -> TrainConfig:
     """The config of a fine-tune from checkpoint ``path``: the checkpoint's recipe (its
@@ -976,7 +991,8 @@ def config_for_init(path: str | Path, given: TrainConfig,
       naming those that do not: the weights would not load);
     - ``init``: ``path``.
 
-    Logs the recipe fields that differ from the checkpoint's. ValueError for a file that is
+    Logs the recipe fields that differ from the checkpoint's, and the budget and schedule
+    fields not given whose defaults differ from the checkpoint's. ValueError for a file that is
     not a UGV-KPNet checkpoint; FileNotFoundError for a missing one.
     """
     known = {f.name for f in fields(TrainConfig)}
@@ -1004,6 +1020,11 @@ def config_for_init(path: str | Path, given: TrainConfig,
                                            "taken)" if named else ""))
     changed = {k: ab for k, ab in recipe_changes(old, asdict(cfg)).items()
                if k not in FRESH_FIELDS}
+    defaulted = _fresh_defaults_unlike(old, asdict(cfg), set(replace))
+    if defaulted:
+        log.info("fine-tune from %s: the budget and schedule start afresh; not given, so "
+                 "the defaults (the checkpoint's in brackets): %s", path,
+                 ", ".join(f"{k} {b!r} ({a!r})" for k, (a, b) in defaulted.items()))
     if changed:
         log.info("fine-tune from %s with its recipe, changed by what was given: %s", path,
                  ", ".join(f"{k} {a!r} -> {b!r}" for k, (a, b) in changed.items()))

@@ -140,3 +140,22 @@ def test_a_file_that_is_not_a_pytorch_checkpoint_is_named(tiny_coco, tmp_path):
     given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"))
     with pytest.raises(ValueError, match="is not a PyTorch checkpoint.*from_onnx"):
         config_for_init(text, given)
+
+
+def test_budget_defaults_unlike_the_checkpoints_are_named(tiny_coco, tmp_path, trained, caplog):
+    """A restart from a long run's weights that leaves out --epoch-size / --val-limit gets
+    the defaults; the log says so, with the checkpoint's values beside them."""
+    given = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft"), epochs=3)
+    with caplog.at_level("INFO", logger="recovery.kpnet.train"):
+        config_for_init(trained, given, {"data", "out", "epochs"})
+    line = next(r.message for r in caplog.records if "start afresh" in r.message)
+    assert "epoch_size None (4)" in line and "val_limit 100 (0)" in line
+    assert "batch 16 (2)" in line and "lr None (0.001)" in line
+    assert "epochs" not in line and "seed" not in line   # given / expected to differ
+    caplog.clear()
+    same = TrainConfig(data=str(tiny_coco), out=str(tmp_path / "ft2"), epochs=1, epoch_size=4,
+                       batch=2, lr=1e-3, warmup_steps=1, val_limit=0)
+    with caplog.at_level("INFO", logger="recovery.kpnet.train"):
+        config_for_init(trained, same, {"data", "out", "epochs", "epoch_size", "batch", "lr",
+                                        "warmup_steps", "val_limit"})
+    assert "start afresh" not in caplog.text
