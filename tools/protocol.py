@@ -7,6 +7,7 @@ transfer protocol"). A developer's tool, not part of the library::
         [--assembler JSON] [--zoom JSON]
     python tools/protocol.py sweep MODEL --name NAME [--seeds 0 1]
     python tools/protocol.py table NAME [NAME ...]
+    python tools/protocol.py compare NAME_A NAME_B [--sets ...]
 
 MODEL is an ONNX path or a shipped name (``star-dr``); every score runs the default
 configuration's detector (its second looks) on it, 1 onnxruntime thread (``--assembler``: the
@@ -16,7 +17,9 @@ looks over the configuration's, as ``eval --zoom``). Sets are rendered into ``ru
 there is kept. The paper-family sets keep the names they were first drawn under
 (``paper80_r12_941``: renderer 12, seed 941); today's renderer draws them again from the same
 seeds. Scores go to ``runs/eval/<name>_<set>.txt`` (the ``eval --json`` output;
-its last line is the row), sweeps to ``runs/eval/sweep_<name>_s<seed>.txt`` and ``.jsonl``.
+its last line is the row) and ``runs/eval/<name>_<set>.matches.jsonl`` (each image's UGVs
+found and missed, ``eval --matches``), which ``compare`` pairs UGV by UGV; sweeps to
+``runs/eval/sweep_<name>_s<seed>.txt`` and ``.jsonl``.
 """
 
 from __future__ import annotations
@@ -49,6 +52,9 @@ EVAL_SETS: dict[str, list[str]] = {
     "paper80_r15_961": ["--n", "80", "--seed", "961", *PAPER],
     "paper80_r16_971": ["--n", "80", "--seed", "971", *PAPER],
 }
+#: The held-out sets a ship decision pools (the domains held out of training, a render with
+#: every domain, a new seed of the carrier's view).
+POOLED = ("ho_appearance", "ho_ground", "ho_mount", "alldomains300", "heldout777")
 #: Training sets of the shipped star-dr lineage (and of session 14's wide run): name -> (render
 #: arguments, split).
 TRAIN_SETS: dict[str, tuple[list[str], str]] = {
@@ -119,11 +125,56 @@ def score(model: str, name: str, sets: list[str], jobs: int, assembler: str | No
         extra = (("--assembler", assembler) if assembler else ()) + (
             ("--zoom", zoom) if zoom else ())
         return s, recovery("eval", "--data", str(set_path(s)), "--model", model,
-                           "--threads", "1", "--json", *extra, out=EVAL / f"{name}_{s}.txt")
+                           "--threads", "1", "--json", "--matches", str(matches_path(name, s)),
+                           *extra, out=EVAL / f"{name}_{s}.txt")
 
     with ThreadPoolExecutor(jobs) as pool:
         for s, rc in pool.map(one, sets):
             print(f"{name} {s}: {'done' if rc == 0 else f'failed (exit {rc})'}", flush=True)
+
+
+def matches_path(name: str, set_name: str) -> Path:
+    """Where a score writes each image's outcomes (``eval --matches``)."""
+    return EVAL / f"{name}_{set_name}.matches.jsonl"
+
+
+def compare(name_a: str, name_b: str, sets: list[str]) -> None:
+    """Model B against model A, UGV by UGV, on each set and on the :data:`POOLED` held-out
+    sets together: a markdown table of the recalls, the paired difference B - A with its 95 %
+    interval, the discordant UGVs and McNemar's exact p (recovery.offline.keypoint_eval.paired).
+    """
+    sys.path.insert(0, str(ROOT))
+    from recovery.offline.keypoint_eval.paired import compare as paired
+    from recovery.offline.keypoint_eval.paired import read_outcomes
+
+    def outcomes(name: str, s: str) -> list[dict]:
+        path = matches_path(name, s)
+        if not path.is_file():
+            raise SystemExit(f"no outcomes {path}: score {name} again (its "
+                             f"scores predate eval --matches)")
+        return [{**line, "set": s} for line in read_outcomes(path)]
+
+    print(f"| set | UGVs | R {name_a} % | R {name_b} % | B - A (95 % CI) | only A | only B | "
+          f"p | false A / B |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    pool_a: list[dict] = []
+    pool_b: list[dict] = []
+    rows = [(s, s) for s in sets]
+    if all(s in sets for s in POOLED):
+        rows.append(("held-out pooled", None))
+    for label, s in rows:
+        if s is None:
+            a, b = pool_a, pool_b
+        else:
+            a, b = outcomes(name_a, s), outcomes(name_b, s)
+            if s in POOLED:
+                pool_a += a
+                pool_b += b
+        c = paired(a, b)
+        lo, hi = c.ci95
+        print(f"| {label} | {c.n_ugvs} | {100 * c.recall_a:.1f} | {100 * c.recall_b:.1f} | "
+              f"{100 * c.recall_diff:+.1f} ({100 * lo:+.1f}, {100 * hi:+.1f}) | {c.only_a} | "
+              f"{c.only_b} | {c.p_value:.3g} | {c.false_a} / {c.false_b} |")
 
 
 def sweep_config(model: str, name: str, cfg_dir: Path | None = None) -> Path:
@@ -231,6 +282,11 @@ def main(argv: list[str] | None = None) -> None:
     w.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     t = sub.add_parser("table")
     t.add_argument("names", nargs="+")
+    c = sub.add_parser("compare")
+    c.add_argument("name_a")
+    c.add_argument("name_b")
+    c.add_argument("--sets", nargs="+", default=["real", *EVAL_SETS],
+                   choices=["real", *EVAL_SETS])
     a = p.parse_args(argv)
     if a.cmd == "render":
         render(a.part, a.workers)
@@ -238,6 +294,8 @@ def main(argv: list[str] | None = None) -> None:
         score(a.model, a.name, a.sets, a.jobs, a.assembler, a.zoom)
     elif a.cmd == "sweep":
         sweep(a.model, a.name, a.seeds)
+    elif a.cmd == "compare":
+        compare(a.name_a, a.name_b, a.sets)
     else:
         table(a.names)
 

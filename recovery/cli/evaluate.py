@@ -21,6 +21,10 @@ cached network outputs of this set and reports the best ones (use a validation s
 zoom of small UGVs (45 px, x 1.25, 3 passes; '{"zoom_small_px": 0}' turns it off) and the zoom
 out for big ones (x 0.5, 60 px; '{"zoom_out_scale": 0}' turns it off); their passes, the UGVs
 they added and per-stage times are printed with the timings.
+--matches JSONL writes every image's UGVs found and missed and its false detections, one JSON
+line per image (recovery.offline.keypoint_eval.paired): two models' files on the same set give a
+paired comparison (McNemar's exact test on the UGVs one finds and the other misses), much
+tighter than comparing the two recalls.
 --plate-swap DONOR_JSON pastes the top plate of each donor image onto each UGV of --data
 (recovery.offline.keypoint_eval.plate_swap; one-UGV images, at most --plate-swap-limit of each)
 and reports the real-frame checks with and without the swap: run it with renders as --data and
@@ -68,6 +72,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                         '(default: the config\'s)')
     p.add_argument("--tune", action="store_true", help="tune the assembly thresholds on this set")
     p.add_argument("--json", action="store_true", help="last line: one JSON object")
+    p.add_argument("--matches", type=Path, default=None, metavar="JSONL",
+                   help="write each image's UGVs found / missed and false detections here "
+                        "(JSON Lines), for a paired comparison of two models on the same set")
     p.add_argument("--plate-swap", type=Path, default=None, metavar="DONOR_JSON",
                    help="also score --data with the top plates of this set's UGVs pasted on")
     p.add_argument("--plate-swap-limit", type=int, default=40, metavar="N",
@@ -140,6 +147,10 @@ def run(args: argparse.Namespace) -> int:
     except (CocoError, FileNotFoundError) as exc:
         print(f"ugv-recovery eval: {exc}\n(`ugv-recovery data check FILE` lists every problem)",
               file=sys.stderr)
+        return 2
+    if args.matches is not None and not args.matches.parent.is_dir():
+        print(f"ugv-recovery eval: --matches: no folder {args.matches.parent} to write "
+              f"{args.matches.name} into", file=sys.stderr)
         return 2
     gt_json = to_coco_dict(dataset)   # k1..k4 order and category 1, as the results are
     asm_params = json.loads(args.assembler) if args.assembler else {}
@@ -224,6 +235,11 @@ def run(args: argparse.Namespace) -> int:
         zo = det.zoom_out_stats
         print(f"zoom out (x{det.zoom.out_scale:g}, >= {det.zoom.out_min_px:g} px): "
               f"{zo['added']} UGVs added, {zo['replaced']} partial detections replaced")
+    if args.matches is not None:
+        from recovery.offline.keypoint_eval.paired import write_outcomes
+
+        n = write_outcomes(args.matches, res.records)
+        print(f"outcomes of {n} images (UGVs found / missed, false detections): {args.matches}")
     rows = breakdown(res.records)
     row.update(rows)
     _print_breakdown(rows, pct)

@@ -68,13 +68,45 @@ def test_score_runs_eval_per_set_with_the_settings_given(protocol, monkeypatch, 
     monkeypatch.setattr(protocol, "recovery", lambda *a, out=None: calls.append((a, out)) or 0)
     protocol.score("star-dr", "x", ["ho_mount", "real"], jobs=1, assembler=assembler, zoom=zoom)
     assert [out.name for _, out in calls] == ["x_ho_mount.txt", "x_real.txt"]
-    for args, _ in calls:
+    for (args, _), s in zip(calls, ["ho_mount", "real"], strict=True):
         assert args[:2] == ("eval", "--data") and "--json" in args
+        assert args[args.index("--matches") + 1] == str(protocol.matches_path("x", s))
         for flag, value in (("--assembler", assembler), ("--zoom", zoom)):
             if value:
                 assert args[args.index(flag) + 1] == value
             else:
                 assert flag not in args
+
+
+def _write_outcomes(protocol, name: str, s: str, found: list[bool], false: int = 0) -> None:
+    lines = [{"image_id": k, "ugvs": [{"found": f}], "false": false if k == 0 else 0}
+             for k, f in enumerate(found)]
+    protocol.matches_path(name, s).write_text(
+        "".join(json.dumps(x) + "\n" for x in lines), encoding="utf-8")
+
+
+def test_compare_pairs_the_ugvs_per_set_and_pooled(protocol, capsys):
+    sets = list(protocol.POOLED)
+    for k, s in enumerate(sets):   # B finds one more UGV than A in every set but the first
+        base = [True] * 5 + [False] * 5
+        _write_outcomes(protocol, "a", s, base, false=1)
+        _write_outcomes(protocol, "b", s, base[:5] + [k > 0] + [False] * 4)
+    protocol.compare("a", "b", sets)
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("| set | UGVs | R a % | R b % |")
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in out[2:]}
+    assert list(rows) == [*sets, "held-out pooled"]
+    assert rows[sets[0]][1:4] == ["10", "50.0", "50.0"]
+    assert rows[sets[1]][1:4] == ["10", "50.0", "60.0"]
+    pooled = rows["held-out pooled"]
+    assert pooled[1:4] == ["50", "50.0", "58.0"] and pooled[5:7] == ["0", "4"]
+    assert pooled[-1].strip(" |") == "5 / 0"
+    assert float(pooled[7]) == pytest.approx(2 / 2**4)   # 4 of 4 discordant UGVs for B
+
+
+def test_compare_asks_for_a_rescore_without_outcomes(protocol):
+    with pytest.raises(SystemExit, match="score old again"):
+        protocol.compare("old", "new", ["ho_mount"])
 
 
 def test_sweep_config_runs_the_model_under_test(protocol, tmp_path):

@@ -66,6 +66,9 @@ class ImageRecord:
     peak_px: np.ndarray | None = None
     #: per UGV, the camera's azimuth seen from the UGV (deg, 0 = front view; NaN: unknown)
     azimuths_deg: list[float] = field(default_factory=list)
+    #: the image's COCO id and the name of its file (None where not known)
+    image_id: int | None = None
+    file_name: str | None = None
 
 
 def quad_size_px(quad: np.ndarray) -> float:

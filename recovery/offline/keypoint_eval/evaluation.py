@@ -194,7 +194,8 @@ def evaluate(detector, dataset, roi_jitter_px: float | None = None, seed: int = 
                                    gt_valid=gt.valid, image_size=gt.image_size,
                                    distances_m=camera_distances(im), match=match,
                                    azimuths_deg=camera_azimuths(im),
-                                   peak_px=heatmap_argmax(res, detector, image.shape)))
+                                   peak_px=heatmap_argmax(res, detector, image.shape),
+                                   image_id=im.image_id, file_name=im.path.name))
         results += [detection_to_coco(im.image_id, u.corners, u.present, u.score)
                     for u in res.ugvs]
     oks = {}

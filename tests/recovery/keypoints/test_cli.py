@@ -93,6 +93,27 @@ def test_eval_prints_the_table_row(coco_set, capsys):
     assert row["data_info"] == {}  # a hand-made file: no render info
 
 
+def test_eval_writes_each_images_outcomes(coco_set, tmp_path, capsys):
+    """--matches: one line per image, each UGV found or missed, for a paired comparison."""
+    from recovery.offline.keypoint_eval.paired import compare, read_outcomes
+
+    root, model = coco_set
+    out = tmp_path / "m.jsonl"
+    assert main(["eval", "--data", str(root / "val.json"), "--model", str(model),
+                 "--matches", str(out), "--json"]) == 0
+    row = _last_json(capsys)
+    lines = read_outcomes(out)
+    assert len(lines) == row["n_images"]
+    assert sum(len(x["ugvs"]) for x in lines) == row["n_gt"]
+    assert sum(u["found"] for x in lines for u in x["ugvs"]) == row["tp"]
+    assert sum(x["false"] for x in lines) == row["fp"]
+    assert compare(lines, lines).p_value == 1.0
+    missing = tmp_path / "no" / "m.jsonl"
+    assert main(["eval", "--data", str(root / "val.json"), "--model", str(model),
+                 "--matches", str(missing)]) == 2
+    assert "--matches: no folder" in capsys.readouterr().err
+
+
 def test_eval_roi_mode_and_tune(coco_set, capsys):
     root, model = coco_set
     # Image 1 only: UGV B is small enough for a 320 x 192 crop at scale 1, which the encoder
