@@ -47,14 +47,23 @@ EVAL_SETS: dict[str, list[str]] = {
     "ho_mount": ["--n", "200", "--seed", "903", "--domains", "--only", "mount:low"],
     "alldomains300": ["--n", "300", "--seed", "905", "--domains"],
     "heldout777": ["--n", "300", "--seed", "777"],
+    # session 18: second draws of the held-out rows (new seeds), so that a ship decision
+    # pools ~2,300 UGVs instead of ~1,000
+    "ho_appearance_911": ["--n", "300", "--seed", "911", "--domains", "--only",
+                          "appearance:bright"],
+    "ho_ground_912": ["--n", "300", "--seed", "912", "--domains", "--only", "ground:mud"],
+    "ho_mount_913": ["--n", "300", "--seed", "913", "--domains", "--only", "mount:low"],
+    "alldomains_915": ["--n", "300", "--seed", "915", "--domains"],
+    "heldout_778": ["--n", "300", "--seed", "778"],
     "paper80_r12_941": ["--n", "80", "--seed", "941", *PAPER],
     "paper80_r13_951": ["--n", "80", "--seed", "951", *PAPER],
     "paper80_r15_961": ["--n", "80", "--seed", "961", *PAPER],
     "paper80_r16_971": ["--n", "80", "--seed", "971", *PAPER],
 }
 #: The held-out sets a ship decision pools (the domains held out of training, a render with
-#: every domain, a new seed of the carrier's view).
-POOLED = ("ho_appearance", "ho_ground", "ho_mount", "alldomains300", "heldout777")
+#: every domain, new seeds of the carrier's view; two draws of each).
+POOLED = ("ho_appearance", "ho_ground", "ho_mount", "alldomains300", "heldout777",
+          "ho_appearance_911", "ho_ground_912", "ho_mount_913", "alldomains_915", "heldout_778")
 #: Training sets of the shipped star-dr lineage (and of session 14's wide run): name -> (render
 #: arguments, split).
 TRAIN_SETS: dict[str, tuple[list[str], str]] = {
