@@ -86,6 +86,12 @@ TRAIN_SETS: dict[str, tuple[list[str], str]] = {
     # session 16's fresh domain-randomised frames (a new seed of dr3k_r16's recipe)
     "dr4k_s51": (["--n", "4000", "--seed", "51", "--domains", *HOLD_OUT, *DR_MIX],
                  "train:0.95,val:0.05"),
+    # session 18: renderer 17 (the random family's long bands), all families and the random
+    # family alone
+    "dr3k_s61": (["--n", "3000", "--seed", "61", "--domains", *HOLD_OUT, *DR_MIX],
+                 "train:0.95,val:0.05"),
+    "random1500_s62": (["--n", "1500", "--seed", "62", "--domains", "--only", "appearance:random",
+                        "--hold-out", "ground:mud,mount:low", *DR_MIX], "train:0.95,val:0.05"),
 }
 #: The validation file the lineage trains with: these sets' val splits, interleaved.
 MIXVAL = ("dr3k_r16", "dr5k", "paper1500_r16")

@@ -12,10 +12,10 @@ connector panel on the rear face. Lid seams and bolts on the top; road wheels on
 Appearance families (:data:`APPEARANCE_FAMILIES`), one block of livery indices each
 (:func:`livery_index`): "classic" (the painted liveries above), "paper" (the paper's real UGV:
 dark body, red-and-white diagonal reflective tape along the top edges, two white target discs,
-small black boxes on top, no mast), "random" (any colour, random tape, decals and payloads: domain
-randomisation) and "bright" (saturated colours with racing stripes; held out of training by the
-transfer protocol). Every family keeps the front (+Y) different from the rear: the payload or
-sensor sits at the front.
+small black boxes on top, no mast), "random" (any colour, random tape, decals, long bands and
+payloads: domain randomisation) and "bright" (saturated colours with racing stripes; held out
+of training by the transfer protocol). Every family keeps the front (+Y) different from the
+rear: the payload or sensor sits at the front.
 """
 
 from __future__ import annotations
@@ -316,6 +316,8 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
         for xc in (w // 2 - gap - sw, w // 2 + gap):
             cv2.rectangle(img, (xc, 0), (xc + sw, h - 1), stripe, -1)
         cv2.circle(img, (col(0.0), row(-0.15)), int(0.07 * PX_PER_M), stripe, -1, cv2.LINE_AA)
+    if family == "random" and rng.random() < RANDOM_BAND_SHARE:
+        _long_bands(rng, img)
     if family == "random":
         for _ in range(int(rng.integers(0, 7))):
             c = tuple(float(v) for v in rng.uniform(0, 255, 3))
@@ -333,6 +335,36 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
         cv2.rectangle(img, (0, 0), (w - 1, int(0.02 * PX_PER_M)),
                       tuple(float(c) * 0.5 for c in colour), -1)
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+#: Share of "random" family tops painted with long bands (racing stripes, a contrasting centre
+#: panel, cross bands): edges inside the top that run its whole length or width and meet its
+#: outline, which an outline-following detector must learn not to take for the UGV's edges.
+RANDOM_BAND_SHARE = 0.35
+
+
+def _long_bands(rng: np.random.Generator, img: np.ndarray) -> None:
+    """Paint 1-3 bands across the whole top texture ``img`` (in place): mostly along the UGV
+    (texture columns, full height), else across it (rows, full width); 2-10 cm wide, one
+    colour (white, black or any) for all, a pair mirrored about the centre line half the time.
+    Texture rows run front (0) to rear, as in :func:`_family_top_texture`."""
+    h, w = img.shape[:2]
+    along = rng.random() < 0.75
+    span = w if along else h
+    colour = ((235.0, 235.0, 235.0), (25.0, 25.0, 25.0),
+              tuple(float(v) for v in rng.uniform(0, 255, 3)))[int(rng.integers(3))]
+    width = int(rng.uniform(0.02, 0.10) * PX_PER_M)
+    if rng.random() < 0.5:   # a mirrored pair about the centre line, as racing stripes
+        gap = int(rng.uniform(0.005, 0.06) * PX_PER_M)
+        starts = [span // 2 - gap - width, span // 2 + gap]
+    else:
+        starts = [int(rng.uniform(0, span - width)) for _ in range(int(rng.integers(1, 4)))]
+    for a in starts:
+        a = int(np.clip(a, 0, span - 1))
+        if along:
+            cv2.rectangle(img, (a, 0), (a + width, h - 1), colour, -1)
+        else:
+            cv2.rectangle(img, (0, a), (w - 1, a + width), colour, -1)
 
 
 #: Share of "random" family UGVs whose top and sides are a photograph (tinted by the body

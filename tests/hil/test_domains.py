@@ -102,6 +102,43 @@ def test_domain_filter_checks_axes_and_values():
         parse_domain_list("bright", "--only")
 
 
+def test_long_bands_run_the_whole_top():
+    """The random family's bands (racing stripes, cross bands) span the whole length or width
+    of the top, so they meet its outline."""
+    from hil.render.crawler import _long_bands
+
+    seen_along = seen_across = False
+    for seed in range(30):
+        img = np.full((360, 240, 3), 90.0, np.float32)
+        _long_bands(np.random.default_rng(seed), img)
+        changed = np.any(img != 90.0, axis=2)
+        assert changed.any(), seed
+        cols, rows = changed.all(axis=0), changed.all(axis=1)
+        if cols.any():    # along the UGV: every changed pixel lies in a full-height column
+            assert np.array_equal(changed, np.broadcast_to(cols, changed.shape)), seed
+            seen_along = True
+        else:             # across it: in full-width rows
+            assert np.array_equal(changed, np.broadcast_to(rows[:, None], changed.shape)), seed
+            seen_across = True
+    assert seen_along and seen_across
+
+
+def test_a_share_of_random_family_tops_carry_long_bands(monkeypatch):
+    import hil.render.crawler as crawler
+
+    def top(k: int, share: float) -> np.ndarray:
+        monkeypatch.setattr(crawler, "RANDOM_BAND_SHARE", share)
+        return crawler.livery.__wrapped__(livery_index("random", k)).textures["top"]
+
+    ks = range(40)
+    banded = [k for k in ks if not np.array_equal(top(k, 0.0), top(k, 0.35))]
+    assert 5 <= len(banded) <= 25                    # about 35 %
+    paper = crawler.livery.__wrapped__(livery_index("paper", 3)).textures["top"]
+    monkeypatch.setattr(crawler, "RANDOM_BAND_SHARE", 1.0)
+    assert np.array_equal(paper, crawler.livery.__wrapped__(livery_index("paper", 3))
+                          .textures["top"])          # the other families keep their look
+
+
 def test_random_lens_is_monotonic_barrel_within_the_fov_range():
     rng = np.random.default_rng(0)
     fam = MOUNT_FAMILIES["handheld"]

@@ -99,9 +99,10 @@ def test_compare_pairs_the_ugvs_per_set_and_pooled(protocol, capsys):
     assert rows[sets[0]][1:4] == ["10", "50.0", "50.0"]
     assert rows[sets[1]][1:4] == ["10", "50.0", "60.0"]
     pooled = rows["held-out pooled"]
-    assert pooled[1:4] == ["50", "50.0", "58.0"] and pooled[5:7] == ["0", "4"]
-    assert pooled[-1].strip(" |") == "5 / 0"
-    assert float(pooled[7]) == pytest.approx(2 / 2**4)   # 4 of 4 discordant UGVs for B
+    n, more = len(sets), len(sets) - 1
+    assert pooled[1:4] == [str(10 * n), "50.0", f"{100 * (5 * n + more) / (10 * n):.1f}"]
+    assert pooled[5:7] == ["0", str(more)] and pooled[-1].strip(" |") == f"{n} / 0"
+    assert float(pooled[7]) == pytest.approx(2 / 2**more, rel=1e-3)   # all discordant for B
 
 
 def test_compare_asks_for_a_rescore_without_outcomes(protocol):
