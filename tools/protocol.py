@@ -154,9 +154,11 @@ def matches_path(name: str, set_name: str) -> Path:
 
 
 def compare(name_a: str, name_b: str, sets: list[str]) -> None:
-    """Model B against model A, UGV by UGV, on each set and on the :data:`POOLED` held-out
-    sets together: a markdown table of the recalls, the paired difference B - A with its 95 %
-    interval, the discordant UGVs and McNemar's exact p (recovery.offline.keypoint_eval.paired).
+    """Model B against model A, UGV by UGV, on each set, on the :data:`POOLED` held-out
+    sets together and on those without the appearance sets (the ones session 18 probed to
+    design renderer 17's bands): a markdown table of the recalls, the paired difference B - A
+    with its 95 % interval, the discordant UGVs and McNemar's exact p
+    (recovery.offline.keypoint_eval.paired).
     """
     sys.path.insert(0, str(ROOT))
     from recovery.offline.keypoint_eval.paired import compare as paired
@@ -172,19 +174,18 @@ def compare(name_a: str, name_b: str, sets: list[str]) -> None:
     print(f"| set | UGVs | R {name_a} % | R {name_b} % | B - A (95 % CI) | only A | only B | "
           f"p | false A / B |")
     print("|---|---|---|---|---|---|---|---|---|")
-    pool_a: list[dict] = []
-    pool_b: list[dict] = []
-    rows = [(s, s) for s in sets]
+    per_set: dict[str, tuple[list[dict], list[dict]]] = {}
+    rows = [(s, (s,)) for s in sets]
     if all(s in sets for s in POOLED):
-        rows.append(("held-out pooled", None))
-    for label, s in rows:
-        if s is None:
-            a, b = pool_a, pool_b
-        else:
-            a, b = outcomes(name_a, s), outcomes(name_b, s)
-            if s in POOLED:
-                pool_a += a
-                pool_b += b
+        rows += [("held-out pooled", POOLED),
+                 ("pooled without appearance", tuple(s for s in POOLED
+                                                     if not s.startswith("ho_appearance")))]
+    for label, members in rows:
+        for s in members:
+            if s not in per_set:
+                per_set[s] = (outcomes(name_a, s), outcomes(name_b, s))
+        a = [line for s in members for line in per_set[s][0]]
+        b = [line for s in members for line in per_set[s][1]]
         c = paired(a, b)
         lo, hi = c.ci95
         print(f"| {label} | {c.n_ugvs} | {100 * c.recall_a:.1f} | {100 * c.recall_b:.1f} | "

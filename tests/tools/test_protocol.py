@@ -95,7 +95,9 @@ def test_compare_pairs_the_ugvs_per_set_and_pooled(protocol, capsys):
     out = capsys.readouterr().out.splitlines()
     assert out[0].startswith("| set | UGVs | R a % | R b % |")
     rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in out[2:]}
-    assert list(rows) == [*sets, "held-out pooled"]
+    assert list(rows) == [*sets, "held-out pooled", "pooled without appearance"]
+    rest = [s for s in sets if not s.startswith("ho_appearance")]
+    assert rows["pooled without appearance"][1] == str(10 * len(rest))
     assert rows[sets[0]][1:4] == ["10", "50.0", "50.0"]
     assert rows[sets[1]][1:4] == ["10", "50.0", "60.0"]
     pooled = rows["held-out pooled"]
