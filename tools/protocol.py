@@ -36,7 +36,9 @@ DATA = ROOT / "runs" / "data"
 EVAL = ROOT / "runs" / "eval"
 REAL = ROOT / "tests" / "data" / "real_ugv" / "labels.json"
 
-HOLD_OUT = ["--hold-out", "appearance:bright,ground:mud,mount:low"]
+#: held out of every training set; camo since renderer 18 (the families' other draws are those
+#: of renderer 17 when it is held out)
+HOLD_OUT = ["--hold-out", "appearance:bright,appearance:camo,ground:mud,mount:low"]
 DR_MIX = ["--mix", "random:0.3,edge:0.08,negative:0.07,multi:0.04,dock:0.12"]
 PAPER = ["--domains", "--only", "appearance:paper", "--hold-out", "ground:mud,mount:low"]
 
@@ -55,6 +57,9 @@ EVAL_SETS: dict[str, list[str]] = {
     "ho_mount_913": ["--n", "300", "--seed", "913", "--domains", "--only", "mount:low"],
     "alldomains_915": ["--n", "300", "--seed", "915", "--domains"],
     "heldout_778": ["--n", "300", "--seed", "778"],
+    # session 18: a second held-out appearance that no design change was probed on (renderer
+    # 18's camo family)
+    "ho_camo_921": ["--n", "300", "--seed", "921", "--domains", "--only", "appearance:camo"],
     "paper80_r12_941": ["--n", "80", "--seed", "941", *PAPER],
     "paper80_r13_951": ["--n", "80", "--seed", "951", *PAPER],
     "paper80_r15_961": ["--n", "80", "--seed", "961", *PAPER],

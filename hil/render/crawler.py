@@ -13,8 +13,10 @@ Appearance families (:data:`APPEARANCE_FAMILIES`), one block of livery indices e
 (:func:`livery_index`): "classic" (the painted liveries above), "paper" (the paper's real UGV:
 dark body, red-and-white diagonal reflective tape along the top edges, two white target discs,
 small black boxes on top, no mast), "random" (any colour, random tape, decals, long bands and
-payloads: domain randomisation) and "bright" (saturated colours with racing stripes; held out
-of training by the transfer protocol). Every family keeps the front (+Y) different from the
+payloads: domain randomisation), "bright" (saturated colours with racing stripes) and "camo"
+(dull military camouflage blotches, top and sides); the last two are held out of training by
+the transfer protocol (camo since renderer 18, a family no design change has been probed on).
+Every family keeps the front (+Y) different from the
 rear: the payload or sensor sits at the front.
 """
 
@@ -35,7 +37,7 @@ LIVERY_COLOURS = ((55, 95, 90), (50, 80, 55), (115, 160, 190), (38, 38, 40), (11
                   (30, 120, 215), (110, 65, 35), (185, 188, 185))
 PX_PER_M = 500.0
 #: Appearance families; livery indices ``FAMILY_STRIDE * i + k`` belong to family i.
-APPEARANCE_FAMILIES = ("classic", "paper", "random", "bright")
+APPEARANCE_FAMILIES = ("classic", "paper", "random", "bright", "camo")
 FAMILY_STRIDE = 1000
 
 
@@ -316,6 +318,8 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
         for xc in (w // 2 - gap - sw, w // 2 + gap):
             cv2.rectangle(img, (xc, 0), (xc + sw, h - 1), stripe, -1)
         cv2.circle(img, (col(0.0), row(-0.15)), int(0.07 * PX_PER_M), stripe, -1, cv2.LINE_AA)
+    if family == "camo":
+        _camouflage(rng, img, colour)
     if family == "random" and rng.random() < RANDOM_BAND_SHARE:
         _long_bands(rng, img)
     if family == "random":
@@ -335,6 +339,19 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
         cv2.rectangle(img, (0, 0), (w - 1, int(0.02 * PX_PER_M)),
                       tuple(float(c) * 0.5 for c in colour), -1)
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def _camouflage(rng: np.random.Generator, img: np.ndarray, body) -> None:
+    """Paint 2-3 layers of soft-edged camouflage blotches over ``img`` (float BGR, in place):
+    each layer one of :data:`CAMO_COLOURS` other than the nearest to ``body``, where a smooth
+    noise field (blotches 5-20 cm) lies above a threshold."""
+    h, w = img.shape[:2]
+    near = int(np.argmin([np.abs(np.subtract(c, body)).sum() for c in CAMO_COLOURS]))
+    others = [c for k, c in enumerate(CAMO_COLOURS) if k != near]
+    for k in rng.permutation(len(others))[:int(rng.integers(2, 4))]:
+        field = periodic_noise(rng, (h, w), float(rng.uniform(3.0, 4.0)))
+        mask = np.clip((field - rng.uniform(0.2, 0.7)) * 4.0, 0.0, 1.0)[..., None]
+        img[:] = img * (1.0 - mask) + np.asarray(others[int(k)], np.float32) * mask
 
 
 #: Share of "random" family tops painted with long bands (racing stripes, a contrasting centre
@@ -393,6 +410,8 @@ def _family_side_texture(rng: np.random.Generator, family: str, colour, length: 
     img = _paint(rng, w, h, tuple(float(c) * 0.9 for c in colour))
     if family == "random" and rng.random() < PHOTO_SKIN_SHARE:
         img = _photo_skin(rng, w, h, tuple(float(c) * 0.9 for c in colour))
+    if family == "camo":
+        _camouflage(rng, img, colour)
     if family == "random" and rng.random() < 0.6:   # the paper's UGV has no tape on its sides
         colours = _tape_colours(rng, family)
         tw = max(int(rng.uniform(0.015, 0.03) * PX_PER_M), 3)
@@ -579,6 +598,10 @@ PAPER_PLATE = ((52, 60, 55), (46, 50, 50), (58, 66, 62), (40, 46, 43), (62, 64, 
 
 #: Body colours (BGR) of the paper's UGV: black, dark grey, dark olive grey.
 PAPER_BODY = ((28, 28, 30), (42, 44, 46), (52, 60, 58), (36, 44, 40), (60, 62, 64))
+#: Camouflage colours (BGR) of the "camo" family: olive drab, khaki, dark green, brown, sand,
+#: slate grey; the body takes one, the blotches two or three others.
+CAMO_COLOURS = ((45, 90, 85), (110, 150, 170), (40, 70, 45), (40, 65, 100), (140, 175, 195),
+                (95, 100, 95))
 #: Saturated body colours (BGR) of the "bright" family: yellow, red, blue, orange, lime.
 BRIGHT_BODY = ((20, 200, 240), (30, 30, 200), (190, 90, 20), (20, 120, 240), (40, 200, 120))
 
@@ -587,6 +610,10 @@ def _family_colour(rng: np.random.Generator, family: str) -> tuple[float, float,
     if family == "paper":
         base = np.asarray(PAPER_BODY[int(rng.integers(len(PAPER_BODY)))], float)
         return tuple(float(c) for c in np.clip(base * rng.uniform(0.8, 1.3), 10, 255))
+    if family == "camo":
+        base = np.asarray(CAMO_COLOURS[int(rng.integers(len(CAMO_COLOURS)))], float)
+        return tuple(float(c) for c in np.clip(base * rng.uniform(0.8, 1.15)
+                                              + rng.normal(0, 5, 3), 10, 250))
     if family == "bright":
         base = np.asarray(BRIGHT_BODY[int(rng.integers(len(BRIGHT_BODY)))], float)
         return tuple(float(c) for c in np.clip(base * rng.uniform(0.8, 1.1)

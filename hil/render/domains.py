@@ -59,13 +59,13 @@ MOUNT_FAMILIES: dict[str, MountFamily | None] = {
 }
 #: Relative weights of the values of each axis (before a filter removes some).
 WEIGHTS = {
-    "appearance": {"classic": 0.25, "paper": 0.35, "random": 0.3, "bright": 0.1},
+    "appearance": {"classic": 0.25, "paper": 0.35, "random": 0.3, "bright": 0.1, "camo": 0.1},
     "ground": dict.fromkeys(GROUND_KINDS, 1.0) | {"photo": 2.0},
     "mount": {"carrier": 0.25, "handheld": 0.45, "low": 0.15, "high": 0.15},
 }
 AXES = tuple(WEIGHTS)
 #: Holding these out of training is the transfer protocol's default (MODELS.md).
-PROTOCOL_HOLD_OUT = {"appearance": ("bright",), "ground": ("mud",), "mount": ("low",)}
+PROTOCOL_HOLD_OUT = {"appearance": ("bright", "camo"), "ground": ("mud",), "mount": ("low",)}
 #: Photographs above the horizon in this share of the frames (when the horizon shows).
 BACKDROP_SHARE = 0.6
 #: UGV centre distance from the camera (m) for free mounts.

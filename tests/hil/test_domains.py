@@ -43,7 +43,7 @@ def test_livery_index_round_trips_the_family():
         for k in (0, 7, 999):
             assert family_of(livery_index(fam, k)) == fam
     with pytest.raises(ValueError, match="appearance family"):
-        livery_index("camo", 0)
+        livery_index("tiger", 0)
     with pytest.raises(ValueError, match="outside"):
         family_of(10**6)
 
@@ -100,6 +100,20 @@ def test_domain_filter_checks_axes_and_values():
         DomainFilter(only={"mount": ("low",)}, hold_out={"mount": ("low",)})
     with pytest.raises(DomainError, match="AXIS:VALUE"):
         parse_domain_list("bright", "--only")
+
+
+def test_the_camo_family_is_blotched_and_held_out_by_the_protocol():
+    import hil.render.crawler as crawler
+    from hil.render.domains import PROTOCOL_HOLD_OUT
+
+    assert "camo" in PROTOCOL_HOLD_OUT["appearance"] and "bright" in PROTOCOL_HOLD_OUT["appearance"]
+    for k in range(5):
+        lv = crawler.livery.__wrapped__(livery_index("camo", k))
+        for face in ("top", "side"):
+            px = lv.textures[face].reshape(-1, 3).astype(float)
+            # two or three camouflage colours over the body: many pixels far from the body's
+            far = np.abs(px - np.asarray(lv.body)).sum(axis=1) > 60
+            assert 0.1 < far.mean() < 0.95, (k, face, far.mean())
 
 
 def test_long_bands_run_the_whole_top():
