@@ -40,8 +40,9 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
                              "ground kind and a camera mount family (hand-held, low, high "
                              "cameras with random lens and barrel distortion, or the carrier's)")
     parser.add_argument("--hold-out", metavar="AXIS:VALUE,...",
-                        help="with --domains: values left out (e.g. appearance:bright,ground:mud,"
-                             "mount:low, the transfer protocol's hold-out)")
+                        help="with --domains: values left out (e.g. appearance:bright,"
+                             "appearance:camo,ground:mud,mount:low, the transfer protocol's "
+                             "hold-out)")
     parser.add_argument("--only", metavar="AXIS:VALUE,...",
                         help="with --domains: draw only these values (a held-out domain's set)")
     parser.add_argument("--config", help="configuration TOML (default: shipped defaults)")
