@@ -32,6 +32,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))   # the library's modules, when run from a checkout
 DATA = ROOT / "runs" / "data"
 EVAL = ROOT / "runs" / "eval"
 REAL = ROOT / "tests" / "data" / "real_ugv" / "labels.json"
@@ -144,6 +145,7 @@ def score(model: str, name: str, sets: list[str], jobs: int, assembler: str | No
     def one(s: str) -> tuple[str, int]:
         extra = (("--assembler", assembler) if assembler else ()) + (
             ("--zoom", zoom) if zoom else ())
+        matches_path(name, s).unlink(missing_ok=True)   # a failed score leaves none behind
         return s, recovery("eval", "--data", str(set_path(s)), "--model", model,
                            "--threads", "1", "--json", "--matches", str(matches_path(name, s)),
                            *extra, out=EVAL / f"{name}_{s}.txt")
@@ -165,30 +167,27 @@ def compare(name_a: str, name_b: str, sets: list[str]) -> None:
     with its 95 % interval, the discordant UGVs and McNemar's exact p
     (recovery.offline.keypoint_eval.paired).
     """
-    sys.path.insert(0, str(ROOT))
     from recovery.offline.keypoint_eval.paired import compare as paired
     from recovery.offline.keypoint_eval.paired import read_outcomes
 
-    def outcomes(name: str, s: str) -> list[dict]:
-        path = matches_path(name, s)
-        if not path.is_file():
-            raise SystemExit(f"no outcomes {path}: score {name} again (its "
-                             f"scores predate eval --matches)")
-        return [{**line, "set": s} for line in read_outcomes(path)]
-
+    missing = [(n, s) for n in (name_a, name_b) for s in sets if not matches_path(n, s).is_file()]
+    if missing:
+        todo = {n: [s for m, s in missing if m == n] for n, _ in missing}
+        raise SystemExit("no outcomes (eval --matches) for " + "; ".join(
+            f"{n} on {', '.join(ss)}: python tools/protocol.py score MODEL --name {n} --sets "
+            f"{' '.join(ss)}" for n, ss in todo.items()))
+    per_set = {s: ([{**line, "set": s} for line in read_outcomes(matches_path(name_a, s))],
+                   [{**line, "set": s} for line in read_outcomes(matches_path(name_b, s))])
+               for s in sets}
     print(f"| set | UGVs | R {name_a} % | R {name_b} % | B - A (95 % CI) | only A | only B | "
           f"p | false A / B |")
     print("|---|---|---|---|---|---|---|---|---|")
-    per_set: dict[str, tuple[list[dict], list[dict]]] = {}
     rows = [(s, (s,)) for s in sets]
     if all(s in sets for s in POOLED):
         rows += [("held-out pooled", POOLED),
                  ("pooled without appearance", tuple(s for s in POOLED
                                                      if not s.startswith("ho_appearance")))]
     for label, members in rows:
-        for s in members:
-            if s not in per_set:
-                per_set[s] = (outcomes(name_a, s), outcomes(name_b, s))
         a = [line for s in members for line in per_set[s][0]]
         b = [line for s in members for line in per_set[s][1]]
         c = paired(a, b)

@@ -344,7 +344,8 @@ def _family_top_texture(rng: np.random.Generator, family: str, colour, W: float,
 def _camouflage(rng: np.random.Generator, img: np.ndarray, body) -> None:
     """Paint 2-3 layers of soft-edged camouflage blotches over ``img`` (float BGR, in place):
     each layer one of :data:`CAMO_COLOURS` other than the nearest to ``body``, where a smooth
-    noise field (blotches 5-20 cm) lies above a threshold."""
+    tileable noise field (spectral exponent 3-4) lies above a threshold; on the top face the
+    blotches measure from a few cm to about 25 cm (median ~3 cm, 90th percentile ~24 cm)."""
     h, w = img.shape[:2]
     near = int(np.argmin([np.abs(np.subtract(c, body)).sum() for c in CAMO_COLOURS]))
     others = [c for k, c in enumerate(CAMO_COLOURS) if k != near]

@@ -148,9 +148,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"ugv-recovery eval: {exc}\n(`ugv-recovery data check FILE` lists every problem)",
               file=sys.stderr)
         return 2
-    if args.matches is not None and not args.matches.parent.is_dir():
-        print(f"ugv-recovery eval: --matches: no folder {args.matches.parent} to write "
-              f"{args.matches.name} into", file=sys.stderr)
+    if args.matches is not None and (args.matches.is_dir() or not args.matches.parent.is_dir()):
+        why = (f"{args.matches} is a folder" if args.matches.is_dir()
+               else f"no folder {args.matches.parent} to write {args.matches.name} into")
+        print(f"ugv-recovery eval: --matches: {why}", file=sys.stderr)
         return 2
     gt_json = to_coco_dict(dataset)   # k1..k4 order and category 1, as the results are
     asm_params = json.loads(args.assembler) if args.assembler else {}

@@ -116,6 +116,29 @@ def test_the_camo_family_is_blotched_and_held_out_by_the_protocol():
             assert 0.1 < far.mean() < 0.95, (k, face, far.mean())
 
 
+def test_holding_camo_out_draws_what_the_four_older_families_drew(scene, monkeypatch):
+    """Renderer 18 added camo; with it held out the domain draws are renderer 17's (so the
+    training sets drawn before it stay what a new draw gives)."""
+    import hil.render.domains as domains
+
+    filt = DomainFilter(hold_out={"appearance": ("bright", "camo")})
+
+    def draws() -> list[tuple]:
+        rng = np.random.default_rng(7)
+        out = []
+        for _ in range(40):
+            d = sample_domain(rng, scene, filt)
+            out.append((d.appearance, d.ground, d.mount, None if d.T_world_cam is None
+                        else tuple(np.round(d.T_world_cam.ravel(), 9))))
+        return out
+
+    with_camo = draws()
+    older = {k: v for k, v in domains.WEIGHTS["appearance"].items() if k != "camo"}
+    monkeypatch.setitem(domains.WEIGHTS, "appearance", older)
+    filt = DomainFilter(hold_out={"appearance": ("bright",)})
+    assert draws() == with_camo
+
+
 def test_long_bands_run_the_whole_top():
     """The random family's bands (racing stripes, cross bands) span the whole length or width
     of the top, so they meet its outline."""

@@ -108,8 +108,11 @@ def test_compare_pairs_the_ugvs_per_set_and_pooled(protocol, capsys):
 
 
 def test_compare_asks_for_a_rescore_without_outcomes(protocol):
-    with pytest.raises(SystemExit, match="score old again"):
-        protocol.compare("old", "new", ["ho_mount"])
+    _write_outcomes(protocol, "new", "ho_mount", [True])
+    with pytest.raises(SystemExit, match="old on ho_mount, real: .*--name old --sets ho_mount real"
+                       ) as err:
+        protocol.compare("old", "new", ["ho_mount", "real"])
+    assert "new on real" in str(err.value) and "new on ho_mount" not in str(err.value)
 
 
 def test_sweep_config_runs_the_model_under_test(protocol, tmp_path):

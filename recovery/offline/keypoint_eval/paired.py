@@ -5,8 +5,9 @@ UGVs one finds and the other misses (the discordant pairs). Comparing their reca
 independent proportions wastes that pairing: on ~1,000 UGVs the unpaired standard error of a
 recall difference is ~2 points, the paired one often under 1. :func:`compare` counts the
 discordant pairs and gives McNemar's exact test (a two-sided binomial test of the discordant
-UGVs against an even split) and a normal-approximation 95 % interval of the paired recall
-difference.
+UGVs against an even split) and the exact conditional 95 % interval of the paired recall
+difference (Clopper-Pearson on the discordant split, scaled by the discordant share), which
+leaves out 0 exactly when the test's p is below 0.05.
 
 The outcomes file (``ugv-recovery eval --matches FILE``) is JSON Lines, one line per image::
 
@@ -15,16 +16,17 @@ The outcomes file (``ugv-recovery eval --matches FILE``) is JSON Lines, one line
      "false": 0}
 
 ``ugvs`` in the file's annotation order (size: sqrt of the labelled quad's area, original
-pixels; ``iou`` / ``dist_px``: of the matched detection, null when missed), ``false``: the
-image's detections matched to no UGV.
+pixels, null when a corner is unlabelled; ``iou`` / ``dist_px``: of the matched detection,
+null when missed), ``false``: the image's detections matched to no UGV.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,12 +34,15 @@ import numpy as np
 from recovery.offline.keypoint_eval.breakdown import ImageRecord, quad_size_px
 from recovery.offline.keypoint_eval.metrics import corner_errors
 
-#: two-sided normal quantile of the 95 % interval
-_Z95 = 1.959963984540054
+#: sizes of one UGV in two outcome files that differ by more than this (px) are not one label
+SIZE_TOLERANCE_PX = 0.01
 
 
 def image_outcomes(record: ImageRecord) -> dict:
-    """One image's line of the outcomes file (see the module docstring)."""
+    """One image's line of the outcomes file (see the module docstring). ValueError for a
+    record without an image id (the line could not be paired)."""
+    if record.image_id is None:
+        raise ValueError("an evaluated image without an image id: its outcome cannot be paired")
     found = {j: (i, iou) for i, j, iou in record.match.tp}
     ugvs = []
     for j, quad in enumerate(record.gt_quads):
@@ -57,13 +62,18 @@ def image_outcomes(record: ImageRecord) -> dict:
 
 
 def write_outcomes(path: str | Path, records: Iterable[ImageRecord]) -> int:
-    """Write the outcomes file of ``records`` (JSON Lines); returns the number of images."""
-    n = 0
-    with open(path, "w", encoding="utf-8") as f:
-        for rec in records:
-            f.write(json.dumps(image_outcomes(rec)) + "\n")
-            n += 1
-    return n
+    """Write the outcomes file of ``records`` (JSON Lines; a temporary file renamed into
+    place, so that a failed write leaves no partial file); returns the number of images."""
+    path = Path(path)
+    lines = [json.dumps(image_outcomes(rec)) + "\n" for rec in records]
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(lines), encoding="utf-8")
+    os.replace(tmp, path)
+    return len(lines)
+
+
+def _is_count(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 0
 
 
 def read_outcomes(path: str | Path) -> list[dict]:
@@ -78,13 +88,13 @@ def read_outcomes(path: str | Path) -> list[dict]:
                 line = json.loads(text)
             except json.JSONDecodeError as exc:
                 raise ValueError(f"{path} line {k}: not JSON ({exc.msg})") from None
-            if (not isinstance(line, dict) or "image_id" not in line
+            if (not isinstance(line, dict) or not _is_count(line.get("image_id"))
                     or not isinstance(line.get("ugvs"), list)
-                    or not isinstance(line.get("false"), int)
+                    or not _is_count(line.get("false"))
                     or not all(isinstance(u, dict) and isinstance(u.get("found"), bool)
                                for u in line["ugvs"])):
-                raise ValueError(f"{path} line {k}: not an image's outcome (needs image_id, "
-                                 f"ugvs with found true/false, false as a count)")
+                raise ValueError(f"{path} line {k}: not an image's outcome (needs an integer "
+                                 f"image_id, ugvs with found true/false, false as a count)")
             out.append(line)
     return out
 
@@ -95,8 +105,9 @@ class PairedComparison:
 
     ``only_a`` / ``only_b``: UGVs found by one model and missed by the other; ``p_value``:
     McNemar's exact two-sided p of the discordant split (1.0 when there is none);
-    ``recall_diff`` = recall B - recall A with its 95 % interval ``ci95`` (normal
-    approximation of the paired difference); ``false_a`` / ``false_b``: false detections.
+    ``recall_diff`` = recall B - recall A with its exact conditional 95 % interval ``ci95``
+    (without discordant UGVs: +-the Clopper-Pearson bound of a discordant share of 0);
+    ``false_a`` / ``false_b``: false detections.
     """
 
     n_images: int
@@ -113,12 +124,45 @@ class PairedComparison:
     ci95: tuple[float, float]
     p_value: float
 
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def _key(line: dict) -> tuple:
     return line.get("set"), line["image_id"]
+
+
+def _name(key: tuple) -> str:
+    return f"image {key[1]}" + (f" of set {key[0]}" if key[0] is not None else "")
+
+
+def _same_labels(key: tuple, la: dict, lb: dict) -> None:
+    """ValueError unless two outcome lines of one image hold the same labelled UGVs."""
+    ua, ub = la["ugvs"], lb["ugvs"]
+    if len(ua) != len(ub):
+        raise ValueError(f"{_name(key)} has {len(ua)} UGVs in A's outcomes and {len(ub)} in "
+                         f"B's: not the same labels")
+    fa, fb = la.get("file_name"), lb.get("file_name")
+    if fa is not None and fb is not None and fa != fb:
+        raise ValueError(f"{_name(key)} is {fa} in A's outcomes and {fb} in B's: not the same "
+                         f"file")
+    for x, y in zip(ua, ub, strict=True):
+        sa, sb = x.get("size_px"), y.get("size_px")
+        if (sa is None) != (sb is None) or (
+                sa is not None and abs(float(sa) - float(sb)) > SIZE_TOLERANCE_PX):
+            raise ValueError(f"{_name(key)}: a UGV of {sa} px in A's outcomes is {sb} px in "
+                             f"B's: the set was drawn again between the two scores; score both "
+                             f"on the same file")
+
+
+def _interval(only_a: int, only_b: int, n: int) -> tuple[float, float]:
+    """Exact conditional 95 % interval of (only_b - only_a) / n (see :class:`PairedComparison`)."""
+    from scipy.stats import binomtest
+
+    d = only_a + only_b
+    if d == 0:
+        bound = 1.0 - 0.025 ** (1.0 / n)   # Clopper-Pearson upper bound of a share of 0 of n
+        return -bound, bound
+    ci = binomtest(only_b, d, 0.5).proportion_ci(0.95, method="exact")
+    return d / n * (2.0 * ci.low - 1.0), d / n * (2.0 * ci.high - 1.0)
 
 
 def compare(a: Sequence[dict], b: Sequence[dict]) -> PairedComparison:
@@ -132,40 +176,40 @@ def compare(a: Sequence[dict], b: Sequence[dict]) -> PairedComparison:
         for line in lines:
             k = _key(line)
             if k in keyed:
-                raise ValueError(f"model {name}'s outcomes hold image {k[1]} twice"
-                                 + (f" (set {k[0]})" if k[0] is not None else ""))
+                raise ValueError(f"model {name}'s outcomes hold {_name(k)} twice")
             keyed[k] = line
         return keyed
 
     ka, kb = by_key(a, "A"), by_key(b, "B")
     if ka.keys() != kb.keys():
-        missing = sorted(ka.keys() ^ kb.keys(), key=str)[:5]
-        raise ValueError(f"the two outcome sets cover different images ({len(ka)} and "
-                         f"{len(kb)}; e.g. {missing}): score both models on the same file")
+        only_in_a = sorted(ka.keys() - kb.keys(), key=str)
+        only_in_b = sorted(kb.keys() - ka.keys(), key=str)
+        raise ValueError(
+            f"the two outcome sets cover different images ({len(ka)} and {len(kb)}; only in "
+            f"A's: {len(only_in_a)}, e.g. {[_name(k) for k in only_in_a[:3]]}; only in B's: "
+            f"{len(only_in_b)}, e.g. {[_name(k) for k in only_in_b[:3]]}): score both models "
+            f"on the same file")
     both = only_a = only_b = neither = 0
     for k, la in ka.items():
-        ua, ub = la["ugvs"], kb[k]["ugvs"]
-        if len(ua) != len(ub):
-            raise ValueError(f"image {k[1]} has {len(ua)} UGVs in A's outcomes and {len(ub)} in "
-                             f"B's: not the same labels")
-        for x, y in zip(ua, ub, strict=True):
+        _same_labels(k, la, kb[k])
+        for x, y in zip(la["ugvs"], kb[k]["ugvs"], strict=True):
             fa, fb = x["found"], y["found"]
             both += fa and fb
             only_a += fa and not fb
             only_b += fb and not fa
             neither += not (fa or fb)
     n = both + only_a + only_b + neither
+    if n == 0:
+        raise ValueError("no labelled UGV in the outcomes: nothing to compare")
     discordant = only_a + only_b
     p = binomtest(only_b, discordant, 0.5).pvalue if discordant else 1.0
-    diff = (only_b - only_a) / n if n else float("nan")
-    se = (math.sqrt(max(discordant - n * diff * diff, 0.0)) / n) if n else float("nan")
+    diff = (only_b - only_a) / n
     return PairedComparison(
         n_images=len(ka), n_ugvs=n, both=both, only_a=only_a, only_b=only_b, neither=neither,
         false_a=sum(line["false"] for line in ka.values()),
         false_b=sum(line["false"] for line in kb.values()),
-        recall_a=(both + only_a) / n if n else float("nan"),
-        recall_b=(both + only_b) / n if n else float("nan"),
-        recall_diff=diff, ci95=(diff - _Z95 * se, diff + _Z95 * se), p_value=float(p))
+        recall_a=(both + only_a) / n, recall_b=(both + only_b) / n,
+        recall_diff=diff, ci95=_interval(only_a, only_b, n), p_value=float(p))
 
 
 __all__ = ["PairedComparison", "compare", "image_outcomes", "read_outcomes", "write_outcomes"]

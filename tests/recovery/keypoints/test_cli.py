@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -95,7 +96,7 @@ def test_eval_prints_the_table_row(coco_set, capsys):
 
 def test_eval_writes_each_images_outcomes(coco_set, tmp_path, capsys):
     """--matches: one line per image, each UGV found or missed, for a paired comparison."""
-    from recovery.offline.keypoint_eval.paired import compare, read_outcomes
+    from recovery.offline.keypoint_eval.paired import read_outcomes
 
     root, model = coco_set
     out = tmp_path / "m.jsonl"
@@ -107,11 +108,15 @@ def test_eval_writes_each_images_outcomes(coco_set, tmp_path, capsys):
     assert sum(len(x["ugvs"]) for x in lines) == row["n_gt"]
     assert sum(u["found"] for x in lines for u in x["ugvs"]) == row["tp"]
     assert sum(x["false"] for x in lines) == row["fp"]
-    assert compare(lines, lines).p_value == 1.0
+    images = json.loads((root / "val.json").read_text())["images"]
+    assert [x["file_name"] for x in lines] == [Path(im["file_name"]).name for im in images]
     missing = tmp_path / "no" / "m.jsonl"
     assert main(["eval", "--data", str(root / "val.json"), "--model", str(model),
                  "--matches", str(missing)]) == 2
     assert "--matches: no folder" in capsys.readouterr().err
+    assert main(["eval", "--data", str(root / "val.json"), "--model", str(model),
+                 "--matches", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
 
 
 def test_eval_roi_mode_and_tune(coco_set, capsys):

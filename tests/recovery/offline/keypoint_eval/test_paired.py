@@ -79,13 +79,61 @@ def test_the_discordant_pairs_decide():
     assert (c.false_a, c.false_b) == (0, 1)
     # McNemar exact: P(X <= 2 or X >= 12 | n = 14, p = 0.5) = 2 * 106 / 2^14
     assert c.p_value == pytest.approx(2 * 106 / 2**14)
+    # Clopper-Pearson of 12 of 14 (0.5719, 0.9822), scaled: 14 / 100 * (2 x - 1)
+    assert c.ci95 == pytest.approx((0.14 * (2 * 0.571858 - 1), 0.14 * (2 * 0.982208 - 1)),
+                                   abs=1e-5)
     lo, hi = c.ci95
-    assert lo > 0.0 and lo < 0.10 < hi
     # the paired interval is much tighter than two independent proportions' would be
     unpaired = 1.96 * np.sqrt(0.62 * 0.38 / 100 + 0.72 * 0.28 / 100)
     assert (hi - lo) / 2 < 0.6 * unpaired
     same = compare(a, a)
-    assert same.p_value == 1.0 and same.recall_diff == 0.0 and same.ci95 == (0.0, 0.0)
+    assert same.p_value == 1.0 and same.recall_diff == 0.0
+    assert same.ci95 == pytest.approx((-(1 - 0.025 ** (1 / 100)), 1 - 0.025 ** (1 / 100)))
+
+
+def _discordant(only_a: int, only_b: int, n: int) -> tuple[list[dict], list[dict]]:
+    found_a = [True] * only_a + [False] * only_b + [True] * (n - only_a - only_b)
+    found_b = [False] * only_a + [True] * only_b + [True] * (n - only_a - only_b)
+    return ([_lines([f], image_id=k) for k, f in enumerate(found_a)],
+            [_lines([f], image_id=k) for k, f in enumerate(found_b)])
+
+
+@given(st.integers(0, 15), st.integers(0, 15), st.integers(30, 200))
+def test_the_interval_leaves_out_zero_exactly_when_the_test_rejects(only_a, only_b, n):
+    c = compare(*_discordant(only_a, only_b, n))
+    lo, hi = c.ci95
+    assert lo <= c.recall_diff <= hi
+    assert (lo > 0.0 or hi < 0.0) == (c.p_value < 0.05), (c.ci95, c.p_value)
+
+
+def test_few_discordant_ugvs_are_not_called_a_difference():
+    c = compare(*_discordant(0, 5, 1000))    # 5 of 5 for B: p 0.0625
+    assert c.p_value == pytest.approx(0.0625) and c.ci95[0] < 0.0 < c.ci95[1]
+
+
+def test_a_set_drawn_again_between_two_scores_is_refused():
+    a = [{"image_id": 1, "file_name": "000001.jpg", "ugvs": [{"size_px": 30.0, "found": True}],
+          "false": 0}]
+    redrawn = [{**a[0], "ugvs": [{"size_px": 41.5, "found": True}]}]
+    with pytest.raises(ValueError, match="drawn again"):
+        compare(a, redrawn)
+    with pytest.raises(ValueError, match="not the same file"):
+        compare(a, [{**a[0], "file_name": "000002.jpg"}])
+    with pytest.raises(ValueError, match="nothing to compare"):
+        compare([_lines([], image_id=1)], [_lines([], image_id=1)])
+
+
+def test_an_outcome_needs_an_image_id(tmp_path):
+    rec = _record(3, [], [_square(0, 0, 10)])
+    with pytest.raises(ValueError, match="image id"):
+        image_outcomes(ImageRecord(**{**rec.__dict__, "image_id": None}))
+    bad = tmp_path / "bad.jsonl"
+    for line in ({"image_id": None, "ugvs": [], "false": 0},
+                 {"image_id": 1, "ugvs": [], "false": True},
+                 {"image_id": 1, "ugvs": [], "false": -1}):
+        bad.write_text(json.dumps(line) + "\n")
+        with pytest.raises(ValueError, match="line 1"):
+            read_outcomes(bad)
 
 
 def test_mismatched_outcomes_are_refused():
@@ -110,4 +158,4 @@ def test_counts_add_up_and_swapping_models_mirrors(pairs):
     assert (ab.only_a, ab.only_b) == (ba.only_b, ba.only_a)
     assert ab.recall_diff == pytest.approx(-ba.recall_diff)
     assert ab.p_value == pytest.approx(ba.p_value) and 0.0 < ab.p_value <= 1.0
-    assert ab.ci95[0] <= ab.recall_diff <= ab.ci95[1]
+    assert ab.ci95 == pytest.approx((-ba.ci95[1], -ba.ci95[0]))
