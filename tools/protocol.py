@@ -5,7 +5,7 @@ transfer protocol"). A developer's tool, not part of the library::
     python tools/protocol.py render [--part eval|train] [--workers 2]
     python tools/protocol.py score MODEL --name NAME [--jobs 2] [--sets real ho_mount ...]
         [--assembler JSON] [--zoom JSON]
-    python tools/protocol.py sweep MODEL --name NAME [--seeds 0 1]
+    python tools/protocol.py sweep MODEL --name NAME [--seeds 0 1] [--zoom JSON]
     python tools/protocol.py table NAME [NAME ...]
     python tools/protocol.py compare NAME_A NAME_B [--sets ...]
 
@@ -197,9 +197,11 @@ def compare(name_a: str, name_b: str, sets: list[str]) -> None:
               f"{c.only_b} | {c.p_value:.3g} | {c.false_a} / {c.false_b} |")
 
 
-def sweep_config(model: str, name: str, cfg_dir: Path | None = None) -> Path:
+def sweep_config(model: str, name: str, cfg_dir: Path | None = None,
+                 zoom: str | None = None) -> Path:
     """Write ``<cfg_dir>/<name>.toml``: the shipped default configuration with its detector
-    running ``model`` (an existing file by its absolute path, else a shipped name) on 1 thread.
+    running ``model`` (an existing file by its absolute path, else a shipped name) on 1 thread,
+    and the ``[detector]`` zoom keys of ``zoom`` (JSON, as ``score --zoom``) over its own.
     Exits when the written file does not load (``ugv-recovery config --check``)."""
     cfg_dir = ROOT / "runs" / "cfg" if cfg_dir is None else cfg_dir
     cfg_dir.mkdir(parents=True, exist_ok=True)
@@ -213,6 +215,8 @@ def sweep_config(model: str, name: str, cfg_dir: Path | None = None) -> Path:
 
     data = tomllib.loads((ROOT / "recovery" / "data" / "default.toml").read_text(encoding="utf-8"))
     data["detector"].update(model=model_ref, threads=1)
+    if zoom:
+        data["detector"].update(json.loads(zoom))
     cfg = cfg_dir / f"{name}.toml"
     cfg.write_text(tomli_w.dumps(data), encoding="utf-8")
     if recovery("config", "--check", str(cfg)):
@@ -220,11 +224,12 @@ def sweep_config(model: str, name: str, cfg_dir: Path | None = None) -> Path:
     return cfg
 
 
-def sweep(model: str, name: str, seeds: list[int]) -> None:
+def sweep(model: str, name: str, seeds: list[int], zoom: str | None = None) -> None:
     """Rendered closed-loop sweeps (40 runs a seed, 1 worker and 1 thread each, the seeds in
-    parallel) with the default configuration running ``model``."""
+    parallel) with the default configuration running ``model`` (and the second looks of
+    ``zoom``)."""
     EVAL.mkdir(parents=True, exist_ok=True)
-    cfg = sweep_config(model, name)
+    cfg = sweep_config(model, name, zoom=zoom)
 
     def one(seed: int) -> tuple[int, int]:
         stem = EVAL / f"sweep_{name}_s{seed}"
@@ -300,6 +305,7 @@ def main(argv: list[str] | None = None) -> None:
     w.add_argument("model")
     w.add_argument("--name", required=True)
     w.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    w.add_argument("--zoom", help="second-look settings as JSON over the config's (as score)")
     t = sub.add_parser("table")
     t.add_argument("names", nargs="+")
     c = sub.add_parser("compare")
@@ -313,7 +319,7 @@ def main(argv: list[str] | None = None) -> None:
     elif a.cmd == "score":
         score(a.model, a.name, a.sets, a.jobs, a.assembler, a.zoom)
     elif a.cmd == "sweep":
-        sweep(a.model, a.name, a.seeds)
+        sweep(a.model, a.name, a.seeds, a.zoom)
     elif a.cmd == "compare":
         compare(a.name_a, a.name_b, a.sets)
     else:

@@ -124,6 +124,11 @@ def test_sweep_config_runs_the_model_under_test(protocol, tmp_path):
     named = tomllib.loads(protocol.sweep_config("star-dr-wide", "wide", cfg_dir=tmp_path / "cfg")
                           .read_text(encoding="utf-8"))["detector"]
     assert named["model"] == "star-dr-wide"
+    assert named["zoom_factor"] == detector["zoom_factor"] != 1.6
+    zoomed = tomllib.loads(protocol.sweep_config("star-dr-wide", "z", cfg_dir=tmp_path / "cfg",
+                                                 zoom='{"zoom_factor": 1.6}')
+                           .read_text(encoding="utf-8"))["detector"]
+    assert zoomed["zoom_factor"] == 1.6 and zoomed["model"] == "star-dr-wide"
 
 
 def test_sweep_config_that_does_not_load_is_refused(protocol, tmp_path):
