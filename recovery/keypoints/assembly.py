@@ -8,7 +8,7 @@ scaling are isotropic, so they are also directions in the grid.
 The pipeline (``QuadAssembler.__call__``) reads as its steps:
 
     find_peaks -> refine_peaks -> score_edges -> assign_edges -> build_quads -> complete_quads
-    (infer_corner) -> drop_duplicates
+    (infer_corner, seen_from_above) -> drop_duplicates
 
 Topology: corners k1..k4 (heatmap channels 0..3, channel 4 = background), edges k1->k2, k2->k3,
 k3->k4, k4->k1 (PAF channels 2e, 2e+1 for edge e).
@@ -99,6 +99,37 @@ def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
+#: How far (sine of the angle) a corner of a top face seen from above may turn the wrong way:
+#: 5 deg, for keypoint noise on thin, far quads (every labelled quad of the protocol's sets and
+#: the real frames is convex and wound one way).
+FOLD_TOLERANCE = float(np.sin(np.radians(5.0)))
+
+
+def seen_from_above(corners: np.ndarray) -> bool:
+    """Whether 3 or 4 corners (n, 2), image or grid px (x right, y down), in channel order
+    (k1, k2, k3, k4 with the missing one left out) can be the UGV's top face seen from above.
+
+    The face is a rectangle; a camera above it sees its projection convex and wound
+    counter-clockwise on the screen (negative shoelace area in x-right, y-down coordinates),
+    through any lens that does not fold the image. A reading wound clockwise has left and right
+    swapped (a mirror image: its pose would be the UGV upside down), and a crossed or folded one
+    pairs corners that are not neighbours. Each corner may turn the wrong way by up to
+    :data:`FOLD_TOLERANCE`; fewer than 3 corners always pass (nothing to check).
+    """
+    pts = np.asarray(corners, dtype=np.float64)
+    if len(pts) < 3:
+        return True
+    ahead = np.roll(pts, -1, axis=0) - pts             # edge i: corner i -> corner i + 1
+    behind = np.roll(ahead, 1, axis=0)                  # edge i - 1
+    turn = behind[:, 0] * ahead[:, 1] - behind[:, 1] * ahead[:, 0]
+    lengths = np.hypot(*behind.T) * np.hypot(*ahead.T)
+    if not np.all(lengths > 0):
+        return False
+    area = 0.5 * float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1)
+                              - np.roll(pts[:, 0], -1) * pts[:, 1]))
+    return area < 0 and bool(np.all(turn <= FOLD_TOLERANCE * lengths))
+
+
 class QuadAssembler:
     """Corner peaks + PAF line integrals -> UGV quadrilaterals (OpenPose-style greedy grouping).
 
@@ -133,6 +164,11 @@ class QuadAssembler:
             recovery/kpnet/MODELS.md, "Session 15").
         complete_heat_weight: weight of the missing corner's own (weak) heatmap in the search.
         min_quad_score: quads with a lower overall score are dropped.
+        top_view_only: drop quads of 3 or 4 corners that the top face cannot make when seen
+            from above (:func:`seen_from_above`): wound the mirror way (left and right
+            swapped), crossed or folded. Every camera of the carrier and of the transfer
+            protocol is above the deck (0.3-2.0 m, the deck's top 0.23 m); False for a camera
+            below it.
         duplicate_radius: a quad at least 3 of whose corners (all, if it has fewer) lie within
             this (grid px) of corners of a better-scoring quad, whatever their channels, is the
             same UGV read with other corner identities (front and rear swapped, a rotation) and
@@ -148,7 +184,8 @@ class QuadAssembler:
                  length_prior: float = 0.5, min_corners: int = 2,
                  complete_threshold: float | None = 0.5, complete_search: float = 0.6,
                  complete_heat_weight: float = 2.0, min_quad_score: float = 0.3,
-                 duplicate_radius: float = 1.0, stride: int = 8) -> None:
+                 duplicate_radius: float = 1.0, top_view_only: bool = True,
+                 stride: int = 8) -> None:
         if not 0.0 < peak_threshold < 1.0:
             raise ValueError(f"peak_threshold must be in (0, 1), got {peak_threshold}")
         if nms_radius < 0 or refine_radius < 0 or max_peaks < 1:
@@ -181,6 +218,7 @@ class QuadAssembler:
         self.complete_heat_weight = float(complete_heat_weight)
         self.min_quad_score = float(min_quad_score)
         self.duplicate_radius = float(duplicate_radius)
+        self.top_view_only = bool(top_view_only)
         self.stride = int(stride)
 
     def params(self) -> dict[str, float | int | None]:
@@ -412,6 +450,8 @@ class QuadAssembler:
                 present[m] = True
                 inferred[m] = True
             if score < self.min_quad_score:
+                continue
+            if self.top_view_only and not seen_from_above(corners[present]):
                 continue
             out.append(UgvDetection(corners=corners, present=present, inferred=inferred,
                                     scores=scores, score=float(score)))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from recovery.geometry import EDGES
-from recovery.keypoints.assembly import AssemblyError, QuadAssembler, bilinear
+from recovery.keypoints.assembly import AssemblyError, QuadAssembler, bilinear, seen_from_above
 
 from .synth import QUAD_A, QUAD_B, add_corner, add_edge, add_ugv, blank_maps
 
@@ -188,7 +188,7 @@ def test_one_ugv_read_twice_with_other_identities_is_one_detection():
 
 
 #: A top face under perspective (grid px): the far edge k2 -> k3 shorter than the near k4 -> k1.
-TRAPEZOID = np.array([[28.0, 32.0], [31.0, 14.0], [53.0, 14.0], [54.0, 32.0]])
+TRAPEZOID = np.array([[54.0, 32.0], [53.0, 14.0], [31.0, 14.0], [28.0, 32.0]])
 
 
 def _trapezoid_without(missing: int):
@@ -234,7 +234,7 @@ def test_completion_search_without_paf_support_keeps_the_parallelogram():
 
 #: A top face whose k1 pokes out of the map's left border (grid px; the far corner k3 nearer its
 #: neighbours than a parallelogram puts it), shifted left by the parametrised amount.
-DIAMOND = np.array([[-4.0, 22.0], [12.0, 9.0], [26.0, 22.0], [12.0, 37.0]])
+DIAMOND = np.array([[-4.0, 22.0], [12.0, 37.0], [26.0, 22.0], [12.0, 9.0]])
 
 
 @pytest.mark.parametrize("out_by", [0.0, 2.0, 6.0])
@@ -269,3 +269,38 @@ def test_line_support_counts_only_the_part_on_the_map():
 def test_completion_search_arguments_checked(kwargs):
     with pytest.raises(ValueError, match="complete_search"):
         QuadAssembler(**kwargs)
+
+
+def test_a_mirror_or_folded_reading_is_no_ugv_unless_the_camera_may_be_below():
+    """A camera above the deck never sees the top face wound clockwise (left and right
+    swapped) or folded; such a reading is dropped, not reported (``top_view_only``)."""
+    mirror = QUAD_A[[3, 2, 1, 0]]
+    folded = QUAD_A[[0, 1, 3, 2]]
+    for quad, vis in ((mirror, (1, 1, 1, 1)), (folded, (1, 1, 1, 1)), (mirror, (1, 1, 1, 0))):
+        hm, pafs = blank_maps()
+        add_ugv(hm, pafs, quad, visible=vis)
+        assert QuadAssembler(complete_threshold=None)(hm, pafs) == []
+        kept = QuadAssembler(complete_threshold=None, top_view_only=False)(hm, pafs)
+        assert len(kept) == 1 and np.allclose(kept[0].corners[kept[0].present],
+                                              quad[np.array(vis, bool)], atol=0.15)
+    hm, pafs = blank_maps()
+    add_ugv(hm, pafs, QUAD_A, visible=(1, 1, 0, 0))     # two corners: nothing to judge
+    assert len(QuadAssembler()(hm, pafs)) == 1
+
+
+def test_seen_from_above_tolerates_a_slight_fold_only():
+    """k3 on the line k2 -> k4 (a straight corner), then pulled inward: a 2 deg fold passes
+    (keypoint noise on a thin quad), a 45 deg one does not."""
+    k1, k2, k4 = np.array([0.0, 0.0]), np.array([0.0, 4.0]), np.array([10.0, 0.0])
+    inward = np.array([-4.0, -10.0]) / np.hypot(4.0, 10.0)
+    half = np.hypot(*(k4 - k2)) / 2
+
+    def with_fold(deg: float) -> np.ndarray:
+        k3 = (k2 + k4) / 2 + inward * half * np.tan(np.radians(deg / 2))
+        return np.array([k1, k2, k3, k4])
+
+    assert seen_from_above(with_fold(0.0)) and seen_from_above(with_fold(2.0))
+    assert not seen_from_above(with_fold(45.0))
+    assert not seen_from_above(with_fold(0.0)[[3, 2, 1, 0]])            # wound the other way
+    assert not seen_from_above(np.array([k1, k1, k4]))                   # two corners coincide
+    assert seen_from_above(np.array([k1, k4]))                           # two: nothing to judge

@@ -48,7 +48,9 @@ def test_a_near_ugv_the_full_frame_misses_is_found_at_half_scale(encoder_path):
 def test_zoom_out_off_changes_nothing(encoder_path):
     det, net = make(encoder_path, blind_px=BLIND_PX)
     assert not det.zoom.out_enabled   # off unless asked for (the configuration asks)
-    res = det.detect(scene([NEAR, BIG]))
+    # BIG moved off NEAR's corners (the stand-in groups each k1 with the nearest marker of
+    # every other type; at BIG's own place its k1 took NEAR's k4, a folded quad)
+    res = det.detect(scene([NEAR, quad(560.0, 250.0, 60.0)]))
     assert net.inputs == [(360, 640)] and len(res.ugvs) == 1
     assert "zoom_out_network" not in res.timings_ms and det.zoom_out_stats["frames"] == 0
 
