@@ -44,7 +44,7 @@ log = logging.getLogger(__name__)
 WORK_DIR = ".render"
 FORMAT_VERSION = 1
 #: Bumped whenever the renderer's pictures change, so a resumed run never mixes two looks.
-RENDERER_VERSION = 18
+RENDERER_VERSION = 19
 
 
 class DatasetError(ValueError):

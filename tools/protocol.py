@@ -98,6 +98,12 @@ TRAIN_SETS: dict[str, tuple[list[str], str]] = {
                  "train:0.95,val:0.05"),
     "random1500_s62": (["--n", "1500", "--seed", "62", "--domains", "--only", "appearance:random",
                         "--hold-out", "ground:mud,mount:low", *DR_MIX], "train:0.95,val:0.05"),
+    # session 19: renderer 19 (the random family's payloads on either half), all families and
+    # the random family alone
+    "dr3k_s71": (["--n", "3000", "--seed", "71", "--domains", *HOLD_OUT, *DR_MIX],
+                 "train:0.95,val:0.05"),
+    "random3k_s72": (["--n", "3000", "--seed", "72", "--domains", "--only", "appearance:random",
+                      "--hold-out", "ground:mud,mount:low", *DR_MIX], "train:0.95,val:0.05"),
 }
 #: The validation file the lineage trains with: these sets' val splits, interleaved.
 MIXVAL = ("dr3k_r16", "dr5k", "paper1500_r16")

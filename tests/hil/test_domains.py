@@ -7,6 +7,8 @@ import json
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from hil.dataset import sample_domain_inputs, write_dataset
 from hil.poses import sample_frames
@@ -14,6 +16,7 @@ from hil.render.crawler import (
     APPEARANCE_FAMILIES,
     antenna_segment,
     crawler_parts,
+    crawler_shape,
     family_of,
     livery,
     livery_index,
@@ -31,6 +34,7 @@ from hil.render.photos import PHOTOS
 from recovery.cli import main
 from recovery.config import load_config
 from recovery.geometry import Scene, invert_transform, transform_points
+from recovery.keypoints.assembly import seen_from_above
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +82,21 @@ def test_some_random_family_ugvs_wear_a_photograph(monkeypatch):
     for k in skinned[:3]:                            # a photo, not a repaint
         diff = np.abs(as_shipped[k].astype(float) - painted[k].astype(float))
         assert diff.mean() > 10.0
+
+
+def test_random_family_payloads_sit_on_either_half_and_the_others_on_the_front():
+    """Renderer 19: a random-family payload is no cue to the front (the classic UGV's orange
+    beacon is at its rear); every other family keeps its payloads on the front half (+Y), and
+    the sensor head still marks the random family's front."""
+    def centres_y(fam: str) -> list[float]:
+        return [(d[2] + d[3]) / 2 for k in range(60)
+                for d, _ in crawler_shape(livery_index(fam, k)).payloads]
+
+    ys = np.array(centres_y("random"))
+    assert 0.3 < (ys < 0).mean() < 0.7, (ys < 0).mean()
+    assert all(crawler_shape(livery_index("random", k)).head for k in range(60))
+    for fam in ("bright", "camo"):
+        assert min(centres_y(fam)) > 0, fam
 
 
 def test_families_differ_and_keep_an_antenna_optional():
@@ -372,3 +391,26 @@ def test_paper_frames_show_the_whole_ugv_from_above_without_occluders(scene):
             px, front = x.camera.project(transform_points(x.T_cam_world @ T, scene.corners_ugv))
             assert front.all() and x.camera.in_image(px).all()
     assert placed >= 20
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1))
+def test_every_top_face_the_cameras_see_passes_the_assemblys_shape_check(scene, seed):
+    """The assembly drops quads that a camera above the deck cannot see
+    (``seen_from_above``); every camera the renderer draws (all mounts, lenses up to strong
+    barrel) sees each UGV's top face so, and its mirror reading (k1 <-> k4, k2 <-> k3) never."""
+    rng = np.random.default_rng(seed)
+    domain = sample_domain(rng, scene, DomainFilter())
+    camera = domain.camera or scene.camera
+    T_world_cam = (invert_transform(scene.T_cam_world) if domain.T_world_cam is None
+                   else domain.T_world_cam)
+    pose = place_in_view(rng, scene, camera, T_world_cam, need=4)
+    if pose is None:
+        return
+    T_cam_ugv = invert_transform(T_world_cam) @ scene.ugv_pose(*pose)
+    px, front = camera.project(transform_points(T_cam_ugv, scene.corners_ugv))
+    assert front.all()
+    assert seen_from_above(px), (domain.mount, px)
+    assert seen_from_above(px[[0, 1, 3]])               # 3 corners: k3 missing
+    assert not seen_from_above(px[[3, 2, 1, 0]])        # the mirror reading
+    assert not seen_from_above(px[[0, 2, 1, 3]])        # a crossed one
