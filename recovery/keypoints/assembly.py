@@ -99,10 +99,10 @@ def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
-#: How far (sine of the angle) a corner of a top face seen from above may turn the wrong way:
-#: 5 deg, for keypoint noise on thin, far quads (every labelled quad of the protocol's sets and
-#: the real frames is convex and wound one way).
-FOLD_TOLERANCE = float(np.sin(np.radians(5.0)))
+#: How far (radians) a corner of a top face seen from above may turn the wrong way: 5 deg, for
+#: keypoint noise on thin, far quads (every labelled quad of the protocol's sets and the real
+#: frames is convex and wound one way).
+FOLD_TOLERANCE = float(np.radians(5.0))
 
 
 def seen_from_above(corners: np.ndarray) -> bool:
@@ -114,20 +114,22 @@ def seen_from_above(corners: np.ndarray) -> bool:
     through any lens that does not fold the image. A reading wound clockwise has left and right
     swapped (a mirror image: its pose would be the UGV upside down), and a crossed or folded one
     pairs corners that are not neighbours. Each corner may turn the wrong way by up to
-    :data:`FOLD_TOLERANCE`; fewer than 3 corners always pass (nothing to check).
+    :data:`FOLD_TOLERANCE`; fewer than 3 corners always pass (nothing to check); corners that
+    coincide or are not finite (NaN: pass only the present ones) fail.
     """
     pts = np.asarray(corners, dtype=np.float64)
     if len(pts) < 3:
         return True
     ahead = np.roll(pts, -1, axis=0) - pts             # edge i: corner i -> corner i + 1
     behind = np.roll(ahead, 1, axis=0)                  # edge i - 1
-    turn = behind[:, 0] * ahead[:, 1] - behind[:, 1] * ahead[:, 0]
-    lengths = np.hypot(*behind.T) * np.hypot(*ahead.T)
-    if not np.all(lengths > 0):
+    if not (np.all(np.isfinite(pts)) and np.all(np.hypot(*ahead.T) > 0)):
         return False
+    # signed turn at each corner, -pi..pi: negative = the top face's way (counter-clockwise)
+    turn = np.arctan2(behind[:, 0] * ahead[:, 1] - behind[:, 1] * ahead[:, 0],
+                      np.sum(behind * ahead, axis=1))
     area = 0.5 * float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1)
                               - np.roll(pts[:, 0], -1) * pts[:, 1]))
-    return area < 0 and bool(np.all(turn <= FOLD_TOLERANCE * lengths))
+    return area < 0 and bool(np.all(turn <= FOLD_TOLERANCE))
 
 
 class QuadAssembler:
@@ -218,10 +220,12 @@ class QuadAssembler:
         self.complete_heat_weight = float(complete_heat_weight)
         self.min_quad_score = float(min_quad_score)
         self.duplicate_radius = float(duplicate_radius)
-        self.top_view_only = bool(top_view_only)
+        if not isinstance(top_view_only, bool):
+            raise ValueError(f"top_view_only must be true or false, got {top_view_only!r}")
+        self.top_view_only = top_view_only
         self.stride = int(stride)
 
-    def params(self) -> dict[str, float | int | None]:
+    def params(self) -> dict[str, float | int | bool | None]:
         """The thresholds, for logs and reports."""
         return {k: v for k, v in vars(self).items()}
 

@@ -48,8 +48,10 @@ def corner_score(det: KeypointDetector, image: np.ndarray, corners: np.ndarray) 
     return float(np.mean(out))
 
 
-def region_of(x: float, y: float, quad: np.ndarray, patch: int, size: float) -> str:
-    """Which part of the UGV's surroundings a patch centred at (x, y) px covers."""
+def region_of(x: float, y: float, quad: np.ndarray, patch: int, size: float,
+              outline: tuple[np.ndarray, np.ndarray]) -> str:
+    """Which part of the UGV's surroundings a patch centred at (x, y) px covers (``outline``:
+    :func:`lower_outline` of ``quad``)."""
     d = cv2.pointPolygonTest(quad.astype(np.float32).reshape(-1, 1, 2), (float(x), float(y)),
                              True)
     if abs(d) <= patch / 2:
@@ -59,14 +61,14 @@ def region_of(x: float, y: float, quad: np.ndarray, patch: int, size: float) -> 
     # below the plate: under its outline (image y grows down), at most half the UGV's size
     xs = quad[:, 0]
     if xs.min() <= x <= xs.max():
-        low = np.interp(x, *_lower_outline(quad))
+        low = np.interp(x, *outline)
         if low < y <= low + 0.5 * size:
             return "below"
     return "around"
 
 
-def _lower_outline(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The quad's lowest y at each x (its outline seen from below), as interpolation knots."""
+def lower_outline(quad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The quad's largest y at each x (its lower edge on the screen), as interpolation knots."""
     xs = np.linspace(quad[:, 0].min(), quad[:, 0].max(), 64)
     poly = quad.astype(np.float32).reshape(-1, 1, 2)
     lows = []
@@ -89,8 +91,11 @@ def main(data: str, out_dir: str, model: str = "star-authors", patch: int = 24,
             if not np.all(np.asarray(u.visibility) > 0):
                 continue
             image = cv2.imread(str(im.path), cv2.IMREAD_COLOR)
+            if image is None:
+                raise SystemExit(f"{im.path}: not a readable image")
             h, w = image.shape[:2]
             size = quad_size_px(quad)
+            outline = lower_outline(quad)
             base = corner_score(det, image, quad)
             fill = image.reshape(-1, 3).mean(axis=0)
             lo = np.maximum(quad.min(axis=0) - 0.6 * size, 0).astype(int)
@@ -104,7 +109,7 @@ def main(data: str, out_dir: str, model: str = "star-authors", patch: int = 24,
                     x0, x1 = max(x - patch // 2, 0), min(x + patch // 2, w)
                     masked[y0:y1, x0:x1] = fill
                     drop = base - corner_score(det, masked, quad)
-                    drops[region_of(x, y, quad, patch, size)].append(drop)
+                    drops[region_of(x, y, quad, patch, size, outline)].append(drop)
                     heat[y0:y1, x0:x1] += drop
                     count[y0:y1, x0:x1] += 1
             mean_heat = np.where(count > 0, heat / np.maximum(count, 1), 0.0)
@@ -116,8 +121,8 @@ def main(data: str, out_dir: str, model: str = "star-authors", patch: int = 24,
             overlay = cv2.resize(overlay, None, fx=3, fy=3, interpolation=cv2.INTER_NEAREST)
             name = f"{Path(im.path).stem}_{k}.png"
             cv2.imwrite(str(out / name), overlay)
-            print(f"{Path(im.path).name} UGV {k}: {size:.0f} px, judge score {base:.3f}, largest drop "
-                  f"{mean_heat.max():.3f} -> {out / name}")
+            print(f"{Path(im.path).name} UGV {k}: {size:.0f} px, judge score {base:.3f}, "
+                  f"largest drop {mean_heat.max():.3f} -> {out / name}")
     print(f"score drop by region ({model}, patch {patch} px, step {step} px):")
     for r in REGIONS:
         v = np.asarray(drops[r])

@@ -276,10 +276,13 @@ def test_a_mirror_or_folded_reading_is_no_ugv_unless_the_camera_may_be_below():
     swapped) or folded; such a reading is dropped, not reported (``top_view_only``)."""
     mirror = QUAD_A[[3, 2, 1, 0]]
     folded = QUAD_A[[0, 1, 3, 2]]
-    for quad, vis in ((mirror, (1, 1, 1, 1)), (folded, (1, 1, 1, 1)), (mirror, (1, 1, 1, 0))):
+    for quad, vis in ((mirror, (1, 1, 1, 1)), (folded, (1, 1, 1, 1)), (mirror, (1, 1, 1, 0)),
+                      (mirror, (0, 1, 1, 1))):
         hm, pafs = blank_maps()
         add_ugv(hm, pafs, quad, visible=vis)
         assert QuadAssembler(complete_threshold=None)(hm, pafs) == []
+        with pytest.raises(ValueError, match="top_view_only"):
+            QuadAssembler(top_view_only="false")
         kept = QuadAssembler(complete_threshold=None, top_view_only=False)(hm, pafs)
         assert len(kept) == 1 and np.allclose(kept[0].corners[kept[0].present],
                                               quad[np.array(vis, bool)], atol=0.15)
@@ -289,8 +292,8 @@ def test_a_mirror_or_folded_reading_is_no_ugv_unless_the_camera_may_be_below():
 
 
 def test_seen_from_above_tolerates_a_slight_fold_only():
-    """k3 on the line k2 -> k4 (a straight corner), then pulled inward: a 2 deg fold passes
-    (keypoint noise on a thin quad), a 45 deg one does not."""
+    """k3 on the line k2 -> k4 (a straight corner), then pulled inward: a 4 deg fold passes
+    (keypoint noise on a thin quad), 6 deg (over FOLD_TOLERANCE) and 45 deg do not."""
     k1, k2, k4 = np.array([0.0, 0.0]), np.array([0.0, 4.0]), np.array([10.0, 0.0])
     inward = np.array([-4.0, -10.0]) / np.hypot(4.0, 10.0)
     half = np.hypot(*(k4 - k2)) / 2
@@ -299,8 +302,13 @@ def test_seen_from_above_tolerates_a_slight_fold_only():
         k3 = (k2 + k4) / 2 + inward * half * np.tan(np.radians(deg / 2))
         return np.array([k1, k2, k3, k4])
 
-    assert seen_from_above(with_fold(0.0)) and seen_from_above(with_fold(2.0))
-    assert not seen_from_above(with_fold(45.0))
+    assert seen_from_above(with_fold(0.0)) and seen_from_above(with_fold(4.0))
+    assert not seen_from_above(with_fold(6.0)) and not seen_from_above(with_fold(45.0))
+    # a needle with k1 and k4 swapped: one corner turns back almost straight (178 deg the
+    # wrong way), which a sine alone would take for a slight fold
+    needle = np.array([[2.2, 8.28], [9.34, 1.93], [9.93, 0.93], [0.59, 9.93]])
+    assert not seen_from_above(needle)
+    assert not seen_from_above(np.array([k1, [np.nan, np.nan], k4]))     # pass present ones
     assert not seen_from_above(with_fold(0.0)[[3, 2, 1, 0]])            # wound the other way
     assert not seen_from_above(np.array([k1, k1, k4]))                   # two corners coincide
     assert seen_from_above(np.array([k1, k4]))                           # two: nothing to judge
