@@ -687,28 +687,24 @@ class CrawlerShape:
     payloads: tuple[tuple[tuple[float, ...], tuple[float, float, float]], ...] = ()
 
 
-def _payloads(rng: np.random.Generator, family: str, W: float = 0.48, L: float = 0.72,
+def _payloads(rng: np.random.Generator, W: float = 0.48, L: float = 0.72,
               halves: np.random.Generator | None = None
               ) -> tuple[tuple[tuple[float, ...], tuple[float, float, float]], ...]:
-    """1-4 small boxes on the top (the paper's UGV carries small black boxes and sensors on its
-    front half; other families get random colours). With ``halves`` (the random family since
-    renderer 19) each box lands on the front or the rear half at even odds, drawn from that
-    generator so that ``rng``'s draws stay those of renderer 18: a coloured box is then no cue
-    to which end is the front (the classic UGV's orange beacon stands at its rear)."""
+    """1-4 small boxes of random colours on the top of a generic (non-classic, non-paper) UGV,
+    ((x0, x1, y0, y1, height) m in F^R, BGR), on its front half. With ``halves`` (the random
+    family since renderer 19) each box lands on the front or the rear half at even odds, drawn
+    from that generator so that ``rng``'s draws stay those of renderer 18: a coloured box is
+    then no cue to which end is the front (the classic UGV's orange beacon stands at its rear).
+    The paper family's boxes are :func:`_paper_payloads`."""
     out = []
-    for _ in range(int(rng.integers(2, 7) if family == "paper" else rng.integers(1, 5))):
+    for _ in range(int(rng.integers(1, 5))):
         sx, sy = rng.uniform(0.03, 0.12), rng.uniform(0.03, 0.09)
         x = rng.uniform(-W / 2 + 0.05 + sx / 2, W / 2 - 0.05 - sx / 2)
         y = rng.uniform(0.02, L / 2 - 0.04 - sy / 2)
         if halves is not None and halves.random() < 0.5:
             y = -y
         hgt = rng.uniform(0.015, 0.07)
-        if family == "paper":
-            c = tuple(float(v) for v in rng.uniform(14, 45) * np.ones(3))
-            if rng.random() < 0.2:
-                c = (30.0, 30.0, float(rng.uniform(170, 230)))   # a red button / light
-        else:
-            c = tuple(float(v) for v in rng.uniform(15, 230, 3))
+        c = tuple(float(v) for v in rng.uniform(15, 230, 3))
         out.append(((x - sx / 2, x + sx / 2, y - sy / 2, y + sy / 2, hgt), c))
     return tuple(out)
 
@@ -755,7 +751,7 @@ def crawler_shape(livery_index: int) -> CrawlerShape:
             antenna_len=float(rng.uniform(0.2, 0.5)) if rng.random() < (0.1 if not tall else 0.4)
             else 0.0,
             hatch=bool(tall and rng.random() < 0.4), mast=bool(tall and rng.random() < 0.4),
-            payloads=_payloads(rng, family, halves=np.random.default_rng(
+            payloads=_payloads(rng, halves=np.random.default_rng(
                 [int(livery_index), 0x5AA1]) if family == "random" else None))
     if livery_index == 0:
         return CrawlerShape(0.085, 0.074, 0.09, 0.08, 0.065, 0.0, 0.13, 0.2, True, 1, 0.2, True,

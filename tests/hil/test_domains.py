@@ -100,8 +100,8 @@ def test_random_family_payloads_sit_on_either_half_and_the_others_on_the_front()
     # the halves come from their own generator: sizes, places across, heights and colours are
     # renderer 18's draws, only the sign of y differs
     import hil.render.crawler as crawler
-    before = crawler._payloads(np.random.default_rng(5), "random")
-    after = crawler._payloads(np.random.default_rng(5), "random", halves=np.random.default_rng(6))
+    before = crawler._payloads(np.random.default_rng(5))
+    after = crawler._payloads(np.random.default_rng(5), halves=np.random.default_rng(6))
     for (d0, c0), (d1, c1) in zip(before, after, strict=True):
         assert c0 == c1 and d0[:2] == d1[:2] and d0[4] == d1[4]
         assert (d0[2], d0[3]) in ((d1[2], d1[3]), (-d1[3], -d1[2]))
