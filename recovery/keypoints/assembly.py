@@ -99,37 +99,43 @@ def bilinear(grid: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return top * (1 - fy) + bottom * fy
 
 
-#: How far (radians) a corner of a top face seen from above may turn the wrong way: 5 deg, for
-#: keypoint noise on thin, far quads (every labelled quad of the protocol's sets and the real
-#: frames is convex and wound one way).
-FOLD_TOLERANCE = float(np.radians(5.0))
+def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """z of (a - o) x (b - o): > 0 when o -> a -> b turns clockwise on the screen (y down)."""
+    return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
+
+
+def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
+    """Whether segments a-b and c-d cross at a point inside both."""
+    return (_cross(a, b, c) * _cross(a, b, d) < 0) and (_cross(c, d, a) * _cross(c, d, b) < 0)
 
 
 def seen_from_above(corners: np.ndarray) -> bool:
     """Whether 3 or 4 corners (n, 2), image or grid px (x right, y down), in channel order
     (k1, k2, k3, k4 with the missing one left out) can be the UGV's top face seen from above.
 
-    The face is a rectangle; a camera above it sees its projection convex and wound
-    counter-clockwise on the screen (negative shoelace area in x-right, y-down coordinates),
-    through any lens that does not fold the image. A reading wound clockwise has left and right
-    swapped (a mirror image: its pose would be the UGV upside down), and a crossed or folded one
-    pairs corners that are not neighbours. Each corner may turn the wrong way by up to
-    :data:`FOLD_TOLERANCE`; fewer than 3 corners always pass (nothing to check); corners that
-    coincide or are not finite (NaN: pass only the present ones) fail.
+    The face is a rectangle; a camera above it sees its corners wound counter-clockwise on the
+    screen (negative shoelace area in x-right, y-down coordinates) as a simple polygon. A
+    reading wound clockwise has left and right swapped (a mirror image: its pose would be the
+    UGV upside down); one whose opposite edges cross pairs corners that are not neighbours.
+    This holds exactly in undistorted (pinhole) coordinates; a wide lens's barrel distortion
+    can bend a corner in (allowed: convexity is not asked) and, rarely, cross the polygon.
+    Fewer than 3 corners always pass (nothing to check); corners that coincide or are not
+    finite (NaN: pass only the present ones) fail.
     """
     pts = np.asarray(corners, dtype=np.float64)
     if len(pts) < 3:
         return True
     ahead = np.roll(pts, -1, axis=0) - pts             # edge i: corner i -> corner i + 1
-    behind = np.roll(ahead, 1, axis=0)                  # edge i - 1
     if not (np.all(np.isfinite(pts)) and np.all(np.hypot(*ahead.T) > 0)):
         return False
-    # signed turn at each corner, -pi..pi: negative = the top face's way (counter-clockwise)
-    turn = np.arctan2(behind[:, 0] * ahead[:, 1] - behind[:, 1] * ahead[:, 0],
-                      np.sum(behind * ahead, axis=1))
     area = 0.5 * float(np.sum(pts[:, 0] * np.roll(pts[:, 1], -1)
                               - np.roll(pts[:, 0], -1) * pts[:, 1]))
-    return area < 0 and bool(np.all(turn <= FOLD_TOLERANCE))
+    if not area < 0:
+        return False
+    if len(pts) == 4:
+        return not (_segments_cross(pts[0], pts[1], pts[2], pts[3])
+                    or _segments_cross(pts[1], pts[2], pts[3], pts[0]))
+    return True
 
 
 class QuadAssembler:
@@ -168,9 +174,11 @@ class QuadAssembler:
         min_quad_score: quads with a lower overall score are dropped.
         top_view_only: drop quads of 3 or 4 corners that the top face cannot make when seen
             from above (:func:`seen_from_above`): wound the mirror way (left and right
-            swapped), crossed or folded. Every camera of the carrier and of the transfer
-            protocol is above the deck (0.3-2.0 m, the deck's top 0.23 m); False for a camera
-            below it.
+            swapped), crossed, or with corners on one point. Every camera of the carrier and
+            of the transfer protocol is above the deck (0.3-2.0 m, the deck's top 0.23 m), but
+            the check is exact only for an undistorted image: a wide lens's barrel distortion
+            can bend or cross the corner polygon of a true UGV (5 of 2,978 renderer views), so
+            it is off by default (opt in for a rectified or narrow-lens camera).
         duplicate_radius: a quad at least 3 of whose corners (all, if it has fewer) lie within
             this (grid px) of corners of a better-scoring quad, whatever their channels, is the
             same UGV read with other corner identities (front and rear swapped, a rotation) and
@@ -186,7 +194,7 @@ class QuadAssembler:
                  length_prior: float = 0.5, min_corners: int = 2,
                  complete_threshold: float | None = 0.5, complete_search: float = 0.6,
                  complete_heat_weight: float = 2.0, min_quad_score: float = 0.3,
-                 duplicate_radius: float = 1.0, top_view_only: bool = True,
+                 duplicate_radius: float = 1.0, top_view_only: bool = False,
                  stride: int = 8) -> None:
         if not 0.0 < peak_threshold < 1.0:
             raise ValueError(f"peak_threshold must be in (0, 1), got {peak_threshold}")

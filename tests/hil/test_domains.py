@@ -404,12 +404,16 @@ def test_paper_frames_show_the_whole_ugv_from_above_without_occluders(scene):
 @settings(max_examples=60, deadline=None)
 @given(seed=st.integers(0, 2**31 - 1))
 def test_every_top_face_the_cameras_see_passes_the_assemblys_shape_check(scene, seed):
-    """The assembly drops quads that a camera above the deck cannot see
-    (``seen_from_above``); every camera the renderer draws (all mounts, lenses up to strong
-    barrel) sees each UGV's top face so, and its mirror reading (k1 <-> k4, k2 <-> k3) never."""
+    """The assembly's opt-in check (``seen_from_above``) in undistorted coordinates: every
+    camera pose and focal length the renderer draws (all mounts) sees each UGV's top face so,
+    and its mirror reading (k1 <-> k4, k2 <-> k3) and a crossed one never. (Through the drawn
+    barrel lenses a few views bend or cross the corner polygon: why the check is off by
+    default.)"""
+    import dataclasses
+
     rng = np.random.default_rng(seed)
     domain = sample_domain(rng, scene, DomainFilter())
-    camera = domain.camera or scene.camera
+    camera = dataclasses.replace(domain.camera or scene.camera, distortion=np.zeros(5))
     T_world_cam = (invert_transform(scene.T_cam_world) if domain.T_world_cam is None
                    else domain.T_world_cam)
     pose = place_in_view(rng, scene, camera, T_world_cam, need=4)

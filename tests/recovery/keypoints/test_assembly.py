@@ -271,16 +271,16 @@ def test_completion_search_arguments_checked(kwargs):
         QuadAssembler(**kwargs)
 
 
-def test_a_mirror_or_folded_reading_is_no_ugv_unless_the_camera_may_be_below():
+def test_a_mirror_or_crossed_reading_is_no_ugv_unless_the_camera_may_be_below():
     """A camera above the deck never sees the top face wound clockwise (left and right
-    swapped) or folded; such a reading is dropped, not reported (``top_view_only``)."""
+    swapped) or crossed; with ``top_view_only`` (opt-in) such a reading is dropped."""
     mirror = QUAD_A[[3, 2, 1, 0]]
-    folded = QUAD_A[[0, 1, 3, 2]]
-    for quad, vis in ((mirror, (1, 1, 1, 1)), (folded, (1, 1, 1, 1)), (mirror, (1, 1, 1, 0)),
+    crossed = QUAD_A[[0, 1, 3, 2]]
+    for quad, vis in ((mirror, (1, 1, 1, 1)), (crossed, (1, 1, 1, 1)), (mirror, (1, 1, 1, 0)),
                       (mirror, (0, 1, 1, 1))):
         hm, pafs = blank_maps()
         add_ugv(hm, pafs, quad, visible=vis)
-        assert QuadAssembler(complete_threshold=None)(hm, pafs) == []
+        assert QuadAssembler(complete_threshold=None, top_view_only=True)(hm, pafs) == []
         with pytest.raises(ValueError, match="top_view_only"):
             QuadAssembler(top_view_only="false")
         kept = QuadAssembler(complete_threshold=None, top_view_only=False)(hm, pafs)
@@ -288,12 +288,12 @@ def test_a_mirror_or_folded_reading_is_no_ugv_unless_the_camera_may_be_below():
                                               quad[np.array(vis, bool)], atol=0.15)
     hm, pafs = blank_maps()
     add_ugv(hm, pafs, QUAD_A, visible=(1, 1, 0, 0))     # two corners: nothing to judge
-    assert len(QuadAssembler()(hm, pafs)) == 1
+    assert len(QuadAssembler(top_view_only=True)(hm, pafs)) == 1
 
 
-def test_seen_from_above_tolerates_a_slight_fold_only():
-    """k3 on the line k2 -> k4 (a straight corner), then pulled inward: a 4 deg fold passes
-    (keypoint noise on a thin quad), 6 deg (over FOLD_TOLERANCE) and 45 deg do not."""
+def test_seen_from_above_takes_a_lens_bent_quad_and_refuses_crossed_or_mirror_ones():
+    """k3 on the line k2 -> k4, then pulled inward: a bent-in corner is what a wide lens makes
+    of a near one, and passes; crossed, mirror-wound or coinciding readings do not."""
     k1, k2, k4 = np.array([0.0, 0.0]), np.array([0.0, 4.0]), np.array([10.0, 0.0])
     inward = np.array([-4.0, -10.0]) / np.hypot(4.0, 10.0)
     half = np.hypot(*(k4 - k2)) / 2
@@ -302,13 +302,15 @@ def test_seen_from_above_tolerates_a_slight_fold_only():
         k3 = (k2 + k4) / 2 + inward * half * np.tan(np.radians(deg / 2))
         return np.array([k1, k2, k3, k4])
 
-    assert seen_from_above(with_fold(0.0)) and seen_from_above(with_fold(4.0))
-    assert not seen_from_above(with_fold(6.0)) and not seen_from_above(with_fold(45.0))
-    # a needle with k1 and k4 swapped: one corner turns back almost straight (178 deg the
-    # wrong way), which a sine alone would take for a slight fold
-    needle = np.array([[2.2, 8.28], [9.34, 1.93], [9.93, 0.93], [0.59, 9.93]])
-    assert not seen_from_above(needle)
-    assert not seen_from_above(np.array([k1, [np.nan, np.nan], k4]))     # pass present ones
-    assert not seen_from_above(with_fold(0.0)[[3, 2, 1, 0]])            # wound the other way
+    for deg in (0.0, 4.0, 20.0):
+        assert seen_from_above(with_fold(deg)), deg
+    # a low-mount renderer view through a strong barrel lens: k3 bent in by 32 deg
+    lens = np.array([[395.3, 126.9], [493.5, 341.0], [525.8, 240.4], [625.1, 155.8]])
+    assert seen_from_above(lens)
+    square = np.array([k1, k2, [10.0, 4.0], k4])
+    assert not seen_from_above(square[[0, 2, 1, 3]])                      # crossed
+    assert not seen_from_above(square[[3, 2, 1, 0]])                      # wound the other way
+    assert not seen_from_above(with_fold(0.0)[[3, 2, 1, 0]])
     assert not seen_from_above(np.array([k1, k1, k4]))                   # two corners coincide
+    assert not seen_from_above(np.array([k1, [np.nan, np.nan], k4]))     # pass present ones
     assert seen_from_above(np.array([k1, k4]))                           # two: nothing to judge
