@@ -26,9 +26,22 @@ from recovery.offline.keypoint_eval.breakdown import quad_size_px
 WINDOW = 1  # output cells either side of a corner
 
 
+def corner_peaks(det: KeypointDetector, image: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(4,) the largest value of each labelled corner's own heatmap channel within WINDOW
+    output cells of it (full-frame pass, no second looks); ``corners`` (4, 2) image px."""
+    h, w = image.shape[:2]
+    maps = det.detect(image, return_maps=True).heatmaps
+    lb = letterbox_geometry(w, h, *det.input_size)
+    cells = np.rint((lb.to_input(corners) + 0.5) / det.info.stride - 0.5).astype(int)
+    out = []
+    for c, (cx, cy) in enumerate(cells):
+        win = maps[c, max(cy - WINDOW, 0):cy + WINDOW + 1, max(cx - WINDOW, 0):cx + WINDOW + 1]
+        out.append(float(win.max()) if win.size else 0.0)
+    return np.asarray(out)
+
+
 def main(model: str, data: str, min_px: float = 30.0) -> None:
     det = KeypointDetector(resolve_model(model), threads=1)
-    stride = det.info.stride
     values = []
     for im in load_coco_keypoints(data).images:
         ugvs = [u for u in im.ugvs if np.all(np.asarray(u.visibility) > 0)
@@ -36,17 +49,7 @@ def main(model: str, data: str, min_px: float = 30.0) -> None:
         if not ugvs:
             continue
         image = cv2.imread(str(im.path), cv2.IMREAD_COLOR)
-        h, w = image.shape[:2]
-        maps = det.detect(image, return_maps=True).heatmaps
-        lb = letterbox_geometry(w, h, *det.input_size)
-        for u in ugvs:
-            cells = np.rint((lb.to_input(np.asarray(u.keypoints, float)) + 0.5) / stride - 0.5)
-            row = []
-            for c, (cx, cy) in enumerate(cells.astype(int)):
-                win = maps[c, max(cy - WINDOW, 0):cy + WINDOW + 1,
-                           max(cx - WINDOW, 0):cx + WINDOW + 1]
-                row.append(float(win.max()) if win.size else 0.0)
-            values.append(row)
+        values.extend(corner_peaks(det, image, np.asarray(u.keypoints, float)) for u in ugvs)
     if not values:
         raise SystemExit(f"{data}: no fully labelled UGV of at least {min_px:g} px")
     v = np.asarray(values)

@@ -22,30 +22,21 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from judge_heat import corner_peaks  # tools/probes, beside this script
 
 from recovery.coco import load_coco_keypoints
 from recovery.keypoints.detector import KeypointDetector
 from recovery.keypoints.model import resolve_model
-from recovery.keypoints.preprocess import letterbox_geometry
 from recovery.offline.keypoint_eval.breakdown import quad_size_px
 
 REGIONS = ("plate", "edge", "below", "around")
-WINDOW = 1  # output cells either side of a corner
 #: a mean score drop drawn full red in the overlays (the same scale for every frame)
 HEAT_FULL = 0.08
 
 
 def corner_score(det: KeypointDetector, image: np.ndarray, corners: np.ndarray) -> float:
-    """Mean over the 4 corners of the judge's own-channel heatmap peak within WINDOW cells."""
-    h, w = image.shape[:2]
-    maps = det.detect(image, return_maps=True).heatmaps
-    lb = letterbox_geometry(w, h, *det.input_size)
-    cells = np.rint((lb.to_input(corners) + 0.5) / det.info.stride - 0.5).astype(int)
-    out = []
-    for c, (cx, cy) in enumerate(cells):
-        win = maps[c, max(cy - WINDOW, 0):cy + WINDOW + 1, max(cx - WINDOW, 0):cx + WINDOW + 1]
-        out.append(float(win.max()) if win.size else 0.0)
-    return float(np.mean(out))
+    """The judge's corner score: :func:`judge_heat.corner_peaks` averaged over the 4 corners."""
+    return float(np.mean(corner_peaks(det, image, corners)))
 
 
 def region_of(x: float, y: float, quad: np.ndarray, patch: int, size: float,
