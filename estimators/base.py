@@ -14,12 +14,26 @@ Time discipline (a tracker is a library core; the stream's clock is the caller's
   (fewer than 3 good corners) is fused the ordinary way;
 - prediction over any interval costs at most :data:`estimators.motion.MAX_STEPS` steps per
   command segment (:meth:`estimators.motion.MotionModel.propagate`), never time linear in a gap.
+
+Half a turn by motion: the UGV's top is a rectangle, so corners read front-for-rear (a far,
+end-on view) fit a pose half a turn round just as well, and a track started from them holds its
+heading 180 deg off while everything else agrees. The motion model tells: driven by its track
+speeds, such a track sees the UGV move backwards, and its forward slip factor ``a_v`` (the share
+of the commanded speed the UGV makes good, physically in (0, ~1]) goes negative. When the
+newest state's ``a_v`` is below ``half_turn_slip`` and :data:`HALF_TURN_SIGMAS` standard
+deviations below 0, the track is turned half a turn round (yaw + pi; v and a_v change sign, and
+their covariance terms with them) and restarted from that state (counts and the commands in
+force survive; ``stats.half_turns``; the update's outcome says ``half_turned``). The corners that
+follow keep the network's labelling; labelling them as the track sees the UGV is the caller's
+(``recovery.loop.corners.resolve_half_turn``).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from abc import ABC, abstractmethod
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,6 +46,16 @@ from estimators.motion import IAV, IAW, IV, IW, IYAW, STATE_DIM, MotionModel
 from estimators.types import Estimate, TrackerStats, UpdateOutcome
 
 FloatArray = NDArray[np.float64]
+
+logger = logging.getLogger(__name__)
+
+#: a forward slip factor estimated below this turns the track half a turn round (the UGV moved
+#: against its track speeds at over half their speed: see the module docstring)
+HALF_TURN_SLIP = -0.5
+#: ... when it is also this many standard deviations below 0
+HALF_TURN_SIGMAS = 3.0
+#: the state's sign change under half a turn: v and a_v (yaw gets + pi)
+_HALF_TURN_SIGNS = np.where(np.isin(np.arange(STATE_DIM), (IV, IAV)), -1.0, 1.0)
 
 
 class Tracker(ABC):
@@ -47,12 +71,15 @@ class Tracker(ABC):
         init_turn_sigma: prior standard deviation of omega at start, rad/s.
         init_slip_sigma: prior standard deviation of the slip factors at start.
         max_gap_s: a measurement this long (s) after the last one used restarts the track.
+        half_turn_slip: a forward slip factor estimated below this (< 0) turns the track half
+            a turn round (module docstring); None: never.
     """
 
     def __init__(self, camera: CornerCamera, motion: MotionModel | None = None,
                  gate_probability: float = 0.997, max_measurement_age_s: float = 0.3,
                  init_speed_sigma: float = 0.5, init_turn_sigma: float = 1.0,
-                 init_slip_sigma: float = 0.1, max_gap_s: float = 5.0) -> None:
+                 init_slip_sigma: float = 0.1, max_gap_s: float = 5.0,
+                 half_turn_slip: float | None = HALF_TURN_SLIP) -> None:
         if not isinstance(camera, CornerCamera):
             raise TypeError(f"camera: expected a CornerCamera, got {type(camera).__name__}")
         self.camera = camera
@@ -73,6 +100,11 @@ class Tracker(ABC):
             raise ValueError(f"max_gap_s: must be finite and > max_measurement_age_s "
                              f"({max_measurement_age_s}), got {max_gap_s!r}")
         self.max_gap_s = float(max_gap_s)
+        if half_turn_slip is not None and not (isinstance(half_turn_slip, (int, float))
+                                               and -math.inf < half_turn_slip < 0):
+            raise ValueError(f"half_turn_slip: must be a finite number < 0 or None, "
+                             f"got {half_turn_slip!r}")
+        self.half_turn_slip = None if half_turn_slip is None else float(half_turn_slip)
         self._last_used_t = -math.inf
         self._init_sigmas = (float(init_speed_sigma), float(init_turn_sigma),
                              float(init_slip_sigma))
@@ -116,20 +148,48 @@ class Tracker(ABC):
     def _used(self, t: float, outcome: UpdateOutcome) -> UpdateOutcome:
         if outcome.accepted:
             self._last_used_t = max(self._last_used_t, t)
+            if self._turn_half_by_motion():
+                outcome = replace(outcome, half_turned=True)
         return outcome
+
+    def _turn_half_by_motion(self) -> bool:
+        """Turn the track half a turn round if its newest forward slip factor says it is
+        (module docstring); whether it did."""
+        if self.half_turn_slip is None:
+            return False
+        t, x, P = self._newest_state()
+        a_v, sd = float(x[IAV]), math.sqrt(max(float(P[IAV, IAV]), 0.0))
+        if not (a_v < self.half_turn_slip and a_v + HALF_TURN_SIGMAS * sd < 0.0):
+            return False
+        xt = _HALF_TURN_SIGNS * x
+        xt[IYAW] = wrap_angle(float(x[IYAW]) + math.pi)
+        Pt = _HALF_TURN_SIGNS[:, None] * P * _HALF_TURN_SIGNS[None, :]
+        now, last_used = self.time, self._last_used_t
+        self._restart(t, "half_turns")
+        self._start(t, xt, Pt)
+        self._last_used_t = last_used
+        self.predict(now)
+        logger.warning("track turned half a turn round at t=%.3f s: the UGV moved against its "
+                       "track speeds (forward slip factor %.2f +- %.2f)", t, a_v, sd)
+        return True
+
+    def _restart(self, t: float, counter: str) -> None:
+        """Forget the track before a new start at ``t``, counting it in ``counter``: counts and
+        the commands in force from ``t`` on survive."""
+        counts = dict(self._counts)
+        kept = self._commands.window(t, math.inf)
+        self.reset()
+        for cmd in kept:
+            self._commands.add(cmd)
+        self._counts = counts
+        self._counts[counter] = counts.get(counter, 0) + 1
 
     def _begin(self, t: float, x: FloatArray, P: FloatArray, restart: bool, **fields: int
                ) -> UpdateOutcome:
         """Start (or, after a gap, restart) the track at ``t``: counts and the commands in force
         from ``t`` on survive a restart."""
         if restart:
-            counts = dict(self._counts)
-            kept = self._commands.window(t, math.inf)
-            self.reset()
-            for cmd in kept:
-                self._commands.add(cmd)
-            self._counts = counts
-            self._counts["restarts"] = counts.get("restarts", 0) + 1
+            self._restart(t, "restarts")
         self._start(t, x, P)
         self._last_used_t = t
         self._counts["updates"] += 1
@@ -138,6 +198,10 @@ class Tracker(ABC):
     @abstractmethod
     def _start(self, t: float, x: FloatArray, P: FloatArray) -> None:
         """Begin tracking at ``t`` from state ``x`` with covariance ``P``."""
+
+    @abstractmethod
+    def _newest_state(self) -> tuple[float, FloatArray, FloatArray]:
+        """The newest state the tracker holds: (its time s, state (7,), covariance (7, 7))."""
 
     @abstractmethod
     def _process(self, t: float, kind: str, data: tuple) -> UpdateOutcome:

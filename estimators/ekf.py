@@ -23,7 +23,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
 from estimators.angles import wrap_angle
-from estimators.base import Tracker
+from estimators.base import HALF_TURN_SLIP, Tracker
 from estimators.camera import CornerCamera
 from estimators.measurement import (
     POSE_H,
@@ -66,9 +66,11 @@ class EkfTracker(Tracker):
     def __init__(self, camera: CornerCamera, motion: MotionModel | None = None,
                  gate_probability: float = 0.997, max_measurement_age_s: float = 0.3,
                  init_speed_sigma: float = 0.5, init_turn_sigma: float = 1.0,
-                 init_slip_sigma: float = 0.1, max_gap_s: float = 5.0) -> None:
+                 init_slip_sigma: float = 0.1, max_gap_s: float = 5.0,
+                 half_turn_slip: float | None = HALF_TURN_SLIP) -> None:
         super().__init__(camera, motion, gate_probability, max_measurement_age_s,
-                         init_speed_sigma, init_turn_sigma, init_slip_sigma, max_gap_s)
+                         init_speed_sigma, init_turn_sigma, init_slip_sigma, max_gap_s,
+                         half_turn_slip)
         self._gates = chi2_gates(self.gate_probability, 8)
         self._kf = ExtendedKalmanFilter(dim_x=STATE_DIM, dim_z=3)
         self._commands = CommandLog()
@@ -102,6 +104,9 @@ class EkfTracker(Tracker):
         self._t = t
         self._anchor = (t, x.copy(), P.copy())
         self._initialised = True
+
+    def _newest_state(self) -> tuple[float, FloatArray, FloatArray]:
+        return self._t, self._kf.x.copy(), self._kf.P.copy()
 
     @property
     def initialised(self) -> bool:

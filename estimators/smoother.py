@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from estimators.angles import wrap_angle
-from estimators.base import Tracker
+from estimators.base import HALF_TURN_SLIP, Tracker
 from estimators.camera import CornerCamera
 from estimators.measurement import (
     POSE_H,
@@ -128,9 +128,11 @@ class FixedLagSmootherTracker(Tracker):
                  init_turn_sigma: float = 1.0, init_slip_sigma: float = 0.1,
                  robust: str = "huber", robust_k: float = 2.5,
                  relinearize_threshold: float | tuple[float, ...] = RELINEARIZE_THRESHOLD,
-                 relinearize_skip: int = 1, max_gap_s: float = 5.0) -> None:
+                 relinearize_skip: int = 1, max_gap_s: float = 5.0,
+                 half_turn_slip: float | None = HALF_TURN_SLIP) -> None:
         super().__init__(camera, motion, gate_probability, max_measurement_age_s,
-                         init_speed_sigma, init_turn_sigma, init_slip_sigma, max_gap_s)
+                         init_speed_sigma, init_turn_sigma, init_slip_sigma, max_gap_s,
+                         half_turn_slip)
         if not math.isfinite(lag_s) or lag_s <= 0:
             raise ValueError(f"lag_s: must be finite and > 0, got {lag_s!r}")
         if robust not in ("huber", "cauchy", "none"):
@@ -200,6 +202,12 @@ class FixedLagSmootherTracker(Tracker):
         key = gtsam.symbol(KEY_CHAR, self._next)
         self._next += 1
         return key
+
+    def _newest_state(self) -> tuple[float, FloatArray, FloatArray]:
+        if self._newest is None:
+            raise NotInitialisedError("the smoother has no state yet")
+        t, x, P = self._newest
+        return t, x.copy(), P.copy()
 
     @property
     def initialised(self) -> bool:

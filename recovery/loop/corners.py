@@ -11,7 +11,10 @@ four pixels, the heading off by 180 deg. Every corner then lies a diagonal away 
 track expects it, the tracker's gates reject them all, and after ``max_gap_s`` the track would
 restart from them with the wrong heading. While the track knows its heading
 (:data:`HALF_TURN_MAX_YAW_STD`), :func:`resolve_half_turn` takes the labelling that lies nearer
-the predicted corners, when it is clearly nearer (:data:`HALF_TURN_RATIO`).
+the predicted corners, when it is clearly nearer (:data:`HALF_TURN_RATIO`). A track that
+*started* from a half-turned reading holds the wrong heading and agrees with every later one;
+the tracker turns it round itself once the UGV drives against its track speeds (the motion rule
+of :mod:`estimators.base`), and from then on this rule relabels the reading.
 """
 
 from __future__ import annotations

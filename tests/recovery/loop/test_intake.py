@@ -99,6 +99,33 @@ def test_without_the_relabelling_the_half_turned_corners_are_all_gated(setup):
     assert not outcome.accepted and outcome.reason == "no corners"
 
 
+def test_a_track_started_half_a_turn_round_turns_by_motion_then_relabels_the_reading(setup):
+    """The network reads a driving UGV front-for-rear from the first frame on, so the track
+    starts with its heading 180 deg off; once the UGV has driven against the track speeds the
+    tracker turns the track round (estimators.base), and from then on the intake relabels the
+    same reading against it: accepted corners, the true heading."""
+    import math
+
+    from recovery.components import make_tracker
+    from recovery.loop.corners import HALF_TURN
+
+    intake, scene = setup
+    tracker = make_tracker("ekf", scene, load_config())
+    x0, y0, yaw, speed = 0.5, 4.0, math.pi - 0.2, 0.3          # m, m, rad, m/s
+    outcomes, yaw_err = [], None
+    for i in range(1, 81):                                      # 8 s at 10 Hz
+        t = 0.1 * i
+        x, y = x0 - speed * t * math.sin(yaw), y0 + speed * t * math.cos(yaw)
+        px, _ = scene.project_corners(scene.ugv_pose(x, y, yaw))
+        outcomes.append(intake.observe(detection(px[HALF_TURN]), t, None, None, scene,
+                                       tracker)[0])
+        tracker.update_control(t, speed, speed)
+        yaw_err = abs(math.remainder(tracker.estimate().yaw - yaw, math.tau))
+    assert tracker.stats.half_turns == 1
+    assert intake.half_turns > 0 and outcomes[-10:] == ["corners"] * 10
+    assert yaw_err < math.radians(3.0)
+
+
 def test_resolve_half_turn_needs_a_known_heading_and_a_clear_winner():
     from recovery.loop.corners import HALF_TURN, HALF_TURN_MAX_YAW_STD, resolve_half_turn
 
