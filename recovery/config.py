@@ -4,9 +4,10 @@ A configuration file is complete: every section and key of ``recovery/data/defau
 present (``ugv-recovery config`` prints the defaults to start from), except the few optional keys
 that have a default in their dataclass (``camera.model``, ``detector.providers``,
 ``detector.sha256``, ``detector.zoom_*``, ``noise.calibration_bias_px``, ``tracker.max_gap_s``,
-``tracker.max_future_s``, ``guidance.controller``, ``guidance.solver_deadline_s``,
-``supervisor.max_dropped_frames``, ``supervisor.calibration_frames``,
-``supervisor.calibration_gate_px``, ``supervisor.calibration_min_corners``,
+``tracker.max_future_s``, ``tracker.half_turn_by_motion``, ``guidance.controller``,
+``guidance.solver_deadline_s``, ``supervisor.max_dropped_frames``,
+``supervisor.calibration_frames``, ``supervisor.calibration_gate_px``,
+``supervisor.calibration_min_corners``,
 ``supervisor.calibration_max_residual_px``, ``supervisor.calibration_max_mount_shift_m``,
 ``supervisor.calibration_max_mount_turn_deg``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so
 older files keep loading. An unknown key, a missing key, a value of the wrong type or a
@@ -137,14 +138,17 @@ class NoiseConfig:
 @dataclass(frozen=True)
 class TrackerConfig:
     """Which tracker back end runs and its windows (s); optional: the gap after which a
-    measurement restarts the track, and how far ahead of the control clock a frame stamp may
-    lie before it is dropped (issue 14, time discipline)."""
+    measurement restarts the track, how far ahead of the control clock a frame stamp may lie
+    before it is dropped (issue 14, time discipline), and whether a track whose UGV moves
+    against its track speeds is turned half a turn round (``estimators.base``; off only for a
+    vehicle that can be pushed backwards against its tracks)."""
 
     kind: str
     lag_s: float
     command_timeout_s: float
     max_gap_s: float = 5.0
     max_future_s: float = 0.5
+    half_turn_by_motion: bool = True
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ from recovery.geometry import Scene
 
 def tracker_kwargs(config: Config) -> dict[str, Any]:
     """Tracker constructor arguments from ``config`` (noise, tracker, limits sections)."""
+    from estimators.base import HALF_TURN_SLIP
     from estimators.motion import MotionModel
 
     n = config.noise
@@ -22,7 +23,8 @@ def tracker_kwargs(config: Config) -> dict[str, Any]:
                          command_timeout_s=config.tracker.command_timeout_s)
     return dict(motion=motion, gate_probability=n.gate_probability,
                 max_measurement_age_s=n.max_measurement_age_s,
-                max_gap_s=config.tracker.max_gap_s)
+                max_gap_s=config.tracker.max_gap_s,
+                half_turn_slip=HALF_TURN_SLIP if config.tracker.half_turn_by_motion else None)
 
 
 def make_tracker(kind: str, scene: Scene, config: Config) -> Any:

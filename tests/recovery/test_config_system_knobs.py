@@ -1,4 +1,5 @@
-"""The system's knobs in the configuration: [guidance] controller and solver_deadline_s,
+"""The system's knobs in the configuration: [tracker] half_turn_by_motion, [guidance] controller
+and solver_deadline_s,
 [supervisor] calibration_frames, calibration_gate_px, calibration_min_corners,
 calibration_max_residual_px and the mount tolerance calibration_max_mount_shift_m /
 calibration_max_mount_turn_deg (defaults, bounds, older files)."""
@@ -22,11 +23,13 @@ def test_shipped_values():
     assert c.supervisor.calibration_max_residual_px == 3.0
     assert c.supervisor.calibration_max_mount_shift_m == 0.3
     assert c.supervisor.calibration_max_mount_turn_deg == 8.0
+    assert c.tracker.half_turn_by_motion is True
 
 
 def test_older_files_without_the_keys_load_with_the_shipped_values():
     data = defaults()
-    for section, key in (("guidance", "controller"), ("guidance", "solver_deadline_s"),
+    for section, key in (("tracker", "half_turn_by_motion"),
+                         ("guidance", "controller"), ("guidance", "solver_deadline_s"),
                          ("supervisor", "calibration_frames"),
                          ("supervisor", "calibration_gate_px"),
                          ("supervisor", "calibration_min_corners"),
@@ -38,6 +41,7 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
 
 
 @pytest.mark.parametrize("section, key, value, message", [
+    ("tracker", "half_turn_by_motion", 1, "expected true/false"),
     ("guidance", "controller", "pid", "must be 'mpc' or 'baseline'"),
     ("guidance", "controller", 1, "expected a string"),
     ("guidance", "solver_deadline_s", -0.01, r"must lie in \[0, 1\] s"),
@@ -64,6 +68,7 @@ def test_bad_values_are_refused_by_name(section, key, value, message):
 
 
 @pytest.mark.parametrize("section, key, value", [
+    ("tracker", "half_turn_by_motion", False),
     ("guidance", "controller", "baseline"), ("guidance", "solver_deadline_s", 0.0),
     ("guidance", "solver_deadline_s", 1.0), ("supervisor", "calibration_frames", 1),
     ("supervisor", "calibration_frames", 1000), ("supervisor", "calibration_gate_px", 200.0),
@@ -79,3 +84,13 @@ def test_the_bounds_themselves_load(section, key, value):
     data = defaults()
     data[section][key] = value
     assert getattr(getattr(config_from_dict(data), section), key) == value
+
+
+def test_half_turn_by_motion_reaches_the_trackers():
+    from estimators.base import HALF_TURN_SLIP
+    from recovery.tracking import tracker_kwargs
+
+    data = defaults()
+    assert tracker_kwargs(config_from_dict(data))["half_turn_slip"] == HALF_TURN_SLIP
+    data["tracker"]["half_turn_by_motion"] = False
+    assert tracker_kwargs(config_from_dict(data))["half_turn_slip"] is None
