@@ -81,11 +81,14 @@ def draw_pose(image: np.ndarray, T_world_ugv: np.ndarray, scene: Scene, axis_len
 
 
 def draw_text(image: np.ndarray, lines: list[str]) -> np.ndarray:
-    """Text lines in the top-left corner. Returns a new image."""
+    """Text lines in the top-left corner, white on a dark band each (readable on any
+    background). Returns a new image."""
     out = image.copy()
+    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.45
     for n, text in enumerate(lines):
-        cv2.putText(out, text, (8, 18 + 16 * n), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (0, 0, 0), 3,
-                    cv2.LINE_AA)
-        cv2.putText(out, text, (8, 18 + 16 * n), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255),
-                    1, cv2.LINE_AA)
+        (w, h), base = cv2.getTextSize(text, font, scale, 1)
+        x, y = 8, 18 + 16 * n
+        band = out[max(y - h - 3, 0):y + base + 1, max(x - 3, 0):x + w + 3]
+        band[:] = (0.35 * band).astype(out.dtype)
+        cv2.putText(out, text, (x, y), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
     return out

@@ -8,7 +8,7 @@ import pytest
 from recovery.config import load_config
 from recovery.geometry import Scene
 from recovery.keypoints.types import UgvDetection
-from recovery.offline.overlay import EDGE_COLOURS, draw_detection, draw_pose
+from recovery.offline.overlay import EDGE_COLOURS, draw_detection, draw_pose, draw_text
 from tests.recovery.keypoints.models import encoder_model, tiny_torch_model
 
 
@@ -25,6 +25,22 @@ def test_draw_detection_edges_in_four_colours():
     mids = [(150, 100), (200, 250), (150, 300), (100, 200)]  # (y, x) on edges e0..e3
     for (y, x), colour in zip(mids, EDGE_COLOURS, strict=True):
         assert tuple(int(v) for v in out[y, x]) == colour
+
+
+def test_draw_text_is_white_on_a_dark_band_as_wide_as_the_text():
+    """On a bright frame every line is readable and nothing is drawn beyond its own width (an
+    outline drawn thicker than the text ran wider and doubled it)."""
+    import cv2
+
+    img = np.full((120, 640, 3), 230, np.uint8)
+    lines = ["#0 score 0.65", "ground: x +1.129 m  y +1.647 m  yaw +171.1 deg  reproj 14.40 px"]
+    out = draw_text(img, lines)
+    assert img.min() == 230                                  # the input is not modified
+    changed = np.any(out != img, axis=2)
+    width = cv2.getTextSize(lines[1], cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)[0][0]
+    assert np.flatnonzero(changed.any(axis=0)).max() <= 8 + width + 3
+    row = out[26:36, 8:8 + width]                            # the second line's band
+    assert row.max() > 200 and np.median(row) < 100          # white text, dark band
 
 
 def test_draw_detection_inferred_corner_is_hollow():
