@@ -22,6 +22,10 @@ from pathlib import Path
 
 log = logging.getLogger(__name__)
 
+#: a ground-plane pose fitting the corners worse than this many corner sigmas
+#: (``noise.corner_sigma_px``) gets a note: the image's camera is probably not the configured one
+CAMERA_MISFIT_SIGMAS = 3.0
+
 
 def add_parser(sub: argparse._SubParsersAction, name: str,
                help_text: str) -> argparse.ArgumentParser:
@@ -57,8 +61,10 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     return p
 
 
-def _frame_record(det, image, roi, scene, args, overlay_name: str | None) -> dict:
-    """Detect in one image; its JSON record, with its human-readable lines under "_lines"."""
+def _frame_record(det, image, roi, scene, args, overlay_name: str | None,
+                  misfit_px: float) -> dict:
+    """Detect in one image; its JSON record, with its human-readable lines under "_lines"
+    (a note where the ground-plane pose fits the corners worse than ``misfit_px``)."""
     import cv2
     import numpy as np
 
@@ -97,6 +103,12 @@ def _frame_record(det, image, roi, scene, args, overlay_name: str | None) -> dic
                     text.append(line)
             for k, msg in poses["errors"].items():
                 lines.append(f"     pose {k}: no solution ({msg})")
+            ground = ud["pose"]["ground"]
+            if ground and ground["reproj_px"] > misfit_px:
+                lines.append(f"     note: the ground-plane pose misses the corners by "
+                             f"{ground['reproj_px']:.1f} px: this image's camera is probably "
+                             f"not the configured one ([camera], [mount]); the poses are in "
+                             f"that camera's world (--config with this camera's calibration)")
             best_pose = poses["ground"] if poses["ground"] is not None and poses["ground"].ok \
                 else poses["lm"]
             if overlay_name and best_pose is not None and best_pose.ok:
@@ -144,6 +156,7 @@ def run(args: argparse.Namespace) -> int:
     if args.overlay:
         args.overlay.mkdir(parents=True, exist_ok=True)
     roi = None if args.roi is None else np.array(args.roi)
+    misfit_px = CAMERA_MISFIT_SIGMAS * config.noise.corner_sigma_px
 
     if args.images:  # image files: one summary object at the end (as before)
         records, status = [], 0
@@ -156,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
                     continue
                 rec = _frame_record(det, frame.image, roi, scene, args,
                                     f"{Path(frame.name).stem}_overlay.png" if args.overlay
-                                    else None)
+                                    else None, misfit_px)
                 lines = rec.pop("_lines")
                 print(f"{frame.name}: {lines[0]}", file=out)
                 for line in lines[1:]:
@@ -183,7 +196,7 @@ def run(args: argparse.Namespace) -> int:
                     break
                 rec = _frame_record(det, frame.image, roi, scene, args,
                                     f"frame_{frame.index:06d}_overlay.png" if args.overlay
-                                    else None)
+                                    else None, misfit_px)
                 lines = rec.pop("_lines")
                 print(f"{frame.name} t {frame.t:.3f} s: {lines[0]}", file=out)
                 for line in lines[1:]:

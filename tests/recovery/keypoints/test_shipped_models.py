@@ -60,6 +60,21 @@ def test_detect_image_with_the_default_config(rendered_image, capsys):
     assert out["model"]["path"].endswith(SHIPPED["star-dr-wide"])  # the config's detector.model
 
 
+def test_detect_says_when_the_image_is_not_from_the_configured_camera(rendered_image, capsys):
+    """A real hand-held photo through the carrier's configured camera: the ground-plane pose
+    misses its corners by far more than their noise, and detect says why; a frame of the
+    configured camera gets no such note."""
+    from pathlib import Path
+
+    real = Path(__file__).resolve().parents[2] / "data" / "real_ugv" / "real-018.jpg"
+    assert main(["detect", str(real)]) == 0
+    out = capsys.readouterr().out
+    assert "1 UGV(s)" in out and "not the configured one" in out
+    assert main(["detect", str(rendered_image)]) == 0
+    out = capsys.readouterr().out
+    assert "pose ground" in out and "not the configured one" not in out
+
+
 def _corrupt(path, n=64):
     data = bytearray(path.read_bytes())
     mid = len(data) // 2  # inside the weights
