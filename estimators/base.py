@@ -21,11 +21,15 @@ heading 180 deg off while everything else agrees. The motion model tells: driven
 speeds, such a track sees the UGV move backwards, and its forward slip factor ``a_v`` (the share
 of the commanded speed the UGV makes good, physically in (0, ~1]) goes negative. When the
 newest state's ``a_v`` is below ``half_turn_slip`` and :data:`HALF_TURN_SIGMAS` standard
-deviations below 0, the track is turned half a turn round (yaw + pi; v and a_v change sign, and
-their covariance terms with them) and restarted from that state (counts and the commands in
-force survive; ``stats.half_turns``; the update's outcome says ``half_turned``). The corners that
-follow keep the network's labelling; labelling them as the track sees the UGV is the caller's
-(``recovery.loop.corners.resolve_half_turn``).
+deviations below 0, the track is turned half a turn round (yaw + pi; v changes sign, and its
+covariance terms with it; ``a_v``, learnt under the wrong heading, starts again from the start
+prior, widened by how far its turned value lies from it) and restarted from that state (counts
+and the commands in force survive, as after a gap, and measurements stamped before it are too
+old; ``stats.turned_by_motion``; the update's outcome says ``turned_by_motion``). The corners
+that follow keep the network's labelling; labelling them as the track sees the UGV is the
+caller's (``recovery.loop.corners.resolve_half_turn``). Only sustained motion against the track
+speeds gets there: ``a_v`` follows a slow random walk (``slip_sigma``), and a right track whose
+UGV is pushed backwards for 3 s keeps it above 0.7 (tested).
 """
 
 from __future__ import annotations
@@ -54,8 +58,6 @@ logger = logging.getLogger(__name__)
 HALF_TURN_SLIP = -0.5
 #: ... when it is also this many standard deviations below 0
 HALF_TURN_SIGMAS = 3.0
-#: the state's sign change under half a turn: v and a_v (yaw gets + pi)
-_HALF_TURN_SIGNS = np.where(np.isin(np.arange(STATE_DIM), (IV, IAV)), -1.0, 1.0)
 
 
 class Tracker(ABC):
@@ -149,7 +151,7 @@ class Tracker(ABC):
         if outcome.accepted:
             self._last_used_t = max(self._last_used_t, t)
             if self._turn_half_by_motion():
-                outcome = replace(outcome, half_turned=True)
+                outcome = replace(outcome, turned_by_motion=True)
         return outcome
 
     def _turn_half_by_motion(self) -> bool:
@@ -161,13 +163,11 @@ class Tracker(ABC):
         a_v, sd = float(x[IAV]), math.sqrt(max(float(P[IAV, IAV]), 0.0))
         if not (a_v < self.half_turn_slip and a_v + HALF_TURN_SIGMAS * sd < 0.0):
             return False
-        xt = _HALF_TURN_SIGNS * x
-        xt[IYAW] = wrap_angle(float(x[IYAW]) + math.pi)
-        Pt = _HALF_TURN_SIGNS[:, None] * P * _HALF_TURN_SIGNS[None, :]
+        xt, Pt = _turned_half(x, P, self._init_sigmas[2])
         now, last_used = self.time, self._last_used_t
-        self._restart(t, "half_turns")
+        self._restart(t, "turned_by_motion")
         self._start(t, xt, Pt)
-        self._last_used_t = last_used
+        self._last_used_t = last_used      # the turn is no gap: the next reading must not restart
         self.predict(now)
         logger.warning("track turned half a turn round at t=%.3f s: the UGV moved against its "
                        "track speeds (forward slip factor %.2f +- %.2f)", t, a_v, sd)
@@ -275,3 +275,20 @@ class Tracker(ABC):
                         v=float(x[IV]), omega=float(x[IW]), cov=cov,
                         z=self.camera.centre_z(float(x[0]), float(x[1])),
                         slip=(float(x[IAV]), float(x[IAW])), stats=self.stats)
+
+
+def _turned_half(x: FloatArray, P: FloatArray, slip_sigma: float
+                 ) -> tuple[FloatArray, FloatArray]:
+    """The state (7,) and covariance (7, 7) half a turn round: yaw + pi (wrapped), v negated with
+    its covariance terms; the forward slip factor restarts from the start prior (1, its standard
+    deviation ``slip_sigma``) widened by the distance of the turned value (-a_v) from 1, without
+    cross terms (learnt under the wrong heading, it lags the truth)."""
+    signs = np.ones(STATE_DIM)
+    signs[IV] = -1.0
+    xt = signs * x
+    xt[IYAW] = wrap_angle(float(x[IYAW]) + math.pi)
+    Pt = signs[:, None] * P * signs[None, :]
+    xt[IAV] = 1.0
+    Pt[IAV, :] = Pt[:, IAV] = 0.0
+    Pt[IAV, IAV] = slip_sigma ** 2 + (1.0 + float(x[IAV])) ** 2
+    return xt, Pt

@@ -28,8 +28,8 @@ class TrackerStats:
         consecutive_rejections: whole measurements rejected in a row, up to now.
         restarts: tracks restarted from a measurement that came more than ``max_gap_s`` after
             the last one used (see :mod:`estimators.base`).
-        half_turns: tracks turned half a turn round because the UGV moved against its track
-            speeds (see :mod:`estimators.base`).
+        turned_by_motion: tracks turned half a turn round because the UGV moved against its
+            track speeds (see :mod:`estimators.base`).
     """
 
     updates: int = 0
@@ -39,7 +39,7 @@ class TrackerStats:
     too_old: int = 0
     consecutive_rejections: int = 0
     restarts: int = 0
-    half_turns: int = 0
+    turned_by_motion: int = 0
 
 
 @dataclass(frozen=True)
@@ -101,8 +101,8 @@ class UpdateOutcome:
             the update used: 1, or more for a corner set that no ground pose fits to its sigma
             and that passed only at the noise its own fit shows
             (:func:`estimators.measurement.gate_corners`).
-        half_turned: after this update the track was turned half a turn round (the UGV had
-            moved against its track speeds: :mod:`estimators.base`).
+        turned_by_motion: after this update the track was turned half a turn round (the UGV
+            had moved against its track speeds: :mod:`estimators.base`).
     """
 
     accepted: bool
@@ -114,4 +114,4 @@ class UpdateOutcome:
     late: bool = False
     corners_used: tuple[bool, ...] | None = None
     noise_scale: float = 1.0
-    half_turned: bool = False
+    turned_by_motion: bool = False

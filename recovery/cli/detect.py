@@ -23,7 +23,8 @@ from pathlib import Path
 log = logging.getLogger(__name__)
 
 #: a ground-plane pose fitting the corners worse than this many corner sigmas
-#: (``noise.corner_sigma_px``) gets a note: the image's camera is probably not the configured one
+#: (``noise.corner_sigma_px``) while the 6-DoF pose fits them gets a note: the image's camera is
+#: probably not on the configured mount (the trackers start from fits up to 4 sigma RMS)
 CAMERA_MISFIT_SIGMAS = 3.0
 
 
@@ -61,10 +62,24 @@ def add_parser(sub: argparse._SubParsersAction, name: str,
     return p
 
 
+def _camera_note(pose: dict, misfit_px: float) -> str | None:
+    """Why the poses may not be where they say (a str), or None: the ground-plane pose (the
+    configured camera and mount) misses the corners by more than ``misfit_px`` while the 6-DoF
+    pose (the camera's intrinsics only) fits them within it; ``pose``: {"ground", "lm"}
+    summaries (``reproj_px``) or None."""
+    ground, lm = pose.get("ground"), pose.get("lm")
+    if not (ground and lm and ground["reproj_px"] > misfit_px >= lm["reproj_px"]):
+        return None
+    return (f"the ground-plane pose misses the corners by {ground['reproj_px']:.1f} px, the 6-DoF "
+            f"pose by {lm['reproj_px']:.1f}: this image's camera is probably not where [mount] "
+            f"puts it; the poses are in that mount's world (--config with this camera's "
+            f"calibration)")
+
+
 def _frame_record(det, image, roi, scene, args, overlay_name: str | None,
                   misfit_px: float) -> dict:
     """Detect in one image; its JSON record, with its human-readable lines under "_lines"
-    (a note where the ground-plane pose fits the corners worse than ``misfit_px``)."""
+    (a UGV's "pose_note" where :func:`_camera_note` has one)."""
     import cv2
     import numpy as np
 
@@ -103,12 +118,10 @@ def _frame_record(det, image, roi, scene, args, overlay_name: str | None,
                     text.append(line)
             for k, msg in poses["errors"].items():
                 lines.append(f"     pose {k}: no solution ({msg})")
-            ground = ud["pose"]["ground"]
-            if ground and ground["reproj_px"] > misfit_px:
-                lines.append(f"     note: the ground-plane pose misses the corners by "
-                             f"{ground['reproj_px']:.1f} px: this image's camera is probably "
-                             f"not the configured one ([camera], [mount]); the poses are in "
-                             f"that camera's world (--config with this camera's calibration)")
+            note = _camera_note(ud["pose"], misfit_px)
+            if note:
+                ud["pose_note"] = note
+                lines.append(f"     note: {note}")
             best_pose = poses["ground"] if poses["ground"] is not None and poses["ground"].ok \
                 else poses["lm"]
             if overlay_name and best_pose is not None and best_pose.ok:

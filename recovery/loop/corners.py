@@ -8,8 +8,8 @@ The measurement strings (what :meth:`recovery.system.RecoverySystem.observe` ret
 Half a turn: the UGV's top is a rectangle, so a network that reads the front from the wrong end
 (an end-on view, a front and rear that look alike) labels k1..k4 as k3, k4, k1, k2: the same
 four pixels, the heading off by 180 deg. Every corner then lies a diagonal away from where the
-track expects it, the tracker's gates reject them all, and after ``max_gap_s`` the track would
-restart from them with the wrong heading. While the track knows its heading
+track expects it and the tracker's gates reject them all, until the covariance has grown wide
+enough to take them at a pose tens of degrees off. While the track knows its heading
 (:data:`HALF_TURN_MAX_YAW_STD`), :func:`resolve_half_turn` takes the labelling that lies nearer
 the predicted corners, when it is clearly nearer (:data:`HALF_TURN_RATIO`). A track that
 *started* from a half-turned reading holds the wrong heading and agrees with every later one;

@@ -84,11 +84,12 @@ def draw_text(image: np.ndarray, lines: list[str]) -> np.ndarray:
     """Text lines in the top-left corner, white on a dark band each (readable on any
     background). Returns a new image."""
     out = image.copy()
-    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.45
-    for n, text in enumerate(lines):
-        (w, h), base = cv2.getTextSize(text, font, scale, 1)
-        x, y = 8, 18 + 16 * n
-        band = out[max(y - h - 3, 0):y + base + 1, max(x - 3, 0):x + w + 3]
+    font, scale, pitch = cv2.FONT_HERSHEY_SIMPLEX, 0.45, 16
+    for n, text in enumerate(lines):      # every band first: no band covers a line's descenders
+        (w, _), _ = cv2.getTextSize(text, font, scale, 1)
+        top, x = 4 + pitch * n, 8
+        band = out[top:top + pitch, max(x - 3, 0):x + w + 3]
         band[:] = (0.35 * band).astype(out.dtype)
-        cv2.putText(out, text, (x, y), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
+    for n, text in enumerate(lines):
+        cv2.putText(out, text, (8, 18 + pitch * n), font, scale, (255, 255, 255), 1, cv2.LINE_AA)
     return out

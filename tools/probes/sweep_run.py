@@ -16,26 +16,31 @@ import json
 import math
 import sys
 from pathlib import Path
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))   # the library, from a checkout
 
+import numpy as np  # noqa: E402
+
+from hil.scenario import FrameLog, ScenarioParams  # noqa: E402
 from hil.sweep import SweepSpec, run_one, sample_params  # noqa: E402
 
 KEYS = ("index", "seed", "docked", "reason", "time_s", "detection_rate", "lateral_err_cm",
         "yaw_err_deg", "start", "kind")
 
 
-def _pose(p) -> str:
+def _pose(p: tuple[float, float, float] | None) -> str:
+    """(x m, y m, yaw rad) as "x y yaw_deg", or "-"."""
     return "-" if p is None else f"{p[0]:+.2f} {p[1]:+.2f} {math.degrees(p[2]):+4.0f}"
 
 
-def trace(params, config: str | None) -> None:
+def trace(params: ScenarioParams, config: str | None) -> None:
     """Run the scenario, printing one line per camera frame and then its outcome (see the
     module docstring)."""
     from hil.scenario import Scenario
     from hil.sweep import _worker_config
 
-    def on_frame(frame, image, step) -> None:
+    def on_frame(frame: FrameLog, image: np.ndarray | None, step: Any) -> None:
         est = step.estimate
         slip = "-" if est is None else f"{est.slip[0]:+.2f} {est.slip[1]:+.2f}"
         print(f"{frame.t:6.2f} {frame.state:9s} true {_pose(frame.true_pose)}  track "

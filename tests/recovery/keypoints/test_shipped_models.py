@@ -69,10 +69,23 @@ def test_detect_says_when_the_image_is_not_from_the_configured_camera(rendered_i
     real = Path(__file__).resolve().parents[2] / "data" / "real_ugv" / "real-018.jpg"
     assert main(["detect", str(real)]) == 0
     out = capsys.readouterr().out
-    assert "1 UGV(s)" in out and "not the configured one" in out
+    assert "1 UGV(s)" in out and "not where [mount] puts it" in out
+    assert main(["detect", str(real), "--json"]) == 0
+    ugv = json.loads(capsys.readouterr().out.strip().splitlines()[-1])["images"][0]["ugvs"][0]
+    assert "not where [mount] puts it" in ugv["pose_note"]
     assert main(["detect", str(rendered_image)]) == 0
     out = capsys.readouterr().out
-    assert "pose ground" in out and "not the configured one" not in out
+    assert "pose ground" in out and "[mount]" not in out
+
+
+def test_the_camera_note_needs_a_ground_misfit_that_the_6dof_pose_does_not_share():
+    from recovery.cli.detect import _camera_note
+
+    assert "14.4 px" in _camera_note({"ground": {"reproj_px": 14.4}, "lm": {"reproj_px": 1.6}},
+                                     6.6)
+    assert _camera_note({"ground": {"reproj_px": 5.0}, "lm": {"reproj_px": 1.6}}, 6.6) is None
+    assert _camera_note({"ground": {"reproj_px": 14.4}, "lm": {"reproj_px": 9.0}}, 6.6) is None
+    assert _camera_note({"ground": {"reproj_px": 14.4}, "lm": None}, 6.6) is None
 
 
 def _corrupt(path, n=64):

@@ -121,7 +121,7 @@ def test_a_track_started_half_a_turn_round_turns_by_motion_then_relabels_the_rea
                                        tracker)[0])
         tracker.update_control(t, speed, speed)
         yaw_err = abs(math.remainder(tracker.estimate().yaw - yaw, math.tau))
-    assert tracker.stats.half_turns == 1
+    assert tracker.stats.turned_by_motion == 1
     assert intake.half_turns > 0 and outcomes[-10:] == ["corners"] * 10
     assert yaw_err < math.radians(3.0)
 

@@ -41,6 +41,8 @@ def test_draw_text_is_white_on_a_dark_band_as_wide_as_the_text():
     assert np.flatnonzero(changed.any(axis=0)).max() <= 8 + width + 3
     row = out[26:36, 8:8 + width]                            # the second line's band
     assert row.max() > 200 and np.median(row) < 100          # white text, dark band
+    descenders = draw_text(img, ["pgyq", "next line"])[19:21, 8:40]   # not darkened by line 2
+    assert descenders.max() > 200
 
 
 def test_draw_detection_inferred_corner_is_hollow():
