@@ -6,8 +6,8 @@ that have a default in their dataclass (``camera.model``, ``detector.providers``
 ``detector.sha256``, ``detector.zoom_*``, ``noise.calibration_bias_px``, ``tracker.max_gap_s``,
 ``tracker.max_future_s``, ``tracker.half_turn_by_motion``, ``guidance.controller``,
 ``guidance.solver_deadline_s``, ``supervisor.max_dropped_frames``,
-``supervisor.calibration_frames``, ``supervisor.calibration_gate_px``,
-``supervisor.calibration_min_corners``,
+``supervisor.acquire_max_misses``, ``supervisor.calibration_frames``,
+``supervisor.calibration_gate_px``, ``supervisor.calibration_min_corners``,
 ``supervisor.calibration_max_residual_px``, ``supervisor.calibration_max_mount_shift_m``,
 ``supervisor.calibration_max_mount_turn_deg``, ``can.rearm_quiet_s``, ``can.rearm_max_per_min``), so
 older files keep loading. An unknown key, a missing key, a value of the wrong type or a
@@ -194,6 +194,10 @@ class SupervisorConfig:
     docked_yaw_tol_deg: float
     #: camera frames dropped in a row (bad stamp, too old) that make it HOLD; optional
     max_dropped_frames: int = 5
+    #: ACQUIRE -> APPROACH: frames without a detection allowed among the confirmation's window
+    #: (``acquire_frames`` detections in the last ``acquire_frames + acquire_max_misses``
+    #: frames; 0: in a row); optional
+    acquire_max_misses: int = 3
     #: CALIBRATE: complete detections of the docked UGV averaged into the calibration; optional
     calibration_frames: int = 10
     #: CALIBRATE: a detection counts only with every corner this close (px, at the camera's
@@ -418,6 +422,8 @@ def _check_physics(c: Config) -> None:
              g.solver_deadline_s)
     s = c.supervisor
     _require(s.acquire_frames >= 1, "supervisor.acquire_frames", "must be >= 1", s.acquire_frames)
+    _require(0 <= s.acquire_max_misses <= MAX_ACQUIRE_MISSES, "supervisor.acquire_max_misses",
+             f"must lie in [0, {MAX_ACQUIRE_MISSES}]", s.acquire_max_misses)
     for name in ("lost_timeout_s", "max_position_std", "docked_lateral_tol", "docked_yaw_tol_deg"):
         _require(getattr(s, name) > 0, f"supervisor.{name}", "must be > 0", getattr(s, name))
     _require(s.max_retries >= 0, "supervisor.max_retries", "must be >= 0", s.max_retries)
@@ -440,6 +446,8 @@ def _check_physics(c: Config) -> None:
 #: than a third of the 640 px working width would let a stray detection in).
 MAX_SOLVER_DEADLINE_S = 1.0
 MAX_CALIBRATION_FRAMES = 1000
+#: the most frames without a detection the confirmation of a new track may allow
+MAX_ACQUIRE_MISSES = 100
 MAX_CALIBRATION_GATE_PX = 200.0
 MAX_MOUNT_SHIFT_M = 5.0
 MAX_MOUNT_TURN_DEG = 90.0

@@ -7,6 +7,11 @@
     the position uncertainty grows too large, or the CAN link or the UGV reports a fault; it goes
     back to where it came from when all of that clears.
 
+Confirmation (ACQUIRE -> APPROACH): ``acquire_frames`` camera frames with an accepted detection
+among the last ``acquire_frames + acquire_max_misses`` (an M-of-N rule, the usual confirmation
+of a new track: a detector that misses a far UGV now and then still confirms it, while a few
+scattered false detections do not); ``acquire_max_misses = 0`` asks for them in a row.
+
 Time: the track counts as lost when the last detection is more than ``lost_timeout_s`` old; a
 tick whose time is before the previous one's or before the last detection (a negative age: the
 clock went back) holds, and counts as no detection, until the clock is past both again; so does
@@ -22,6 +27,7 @@ from __future__ import annotations
 
 import enum
 import logging
+from collections import deque
 from dataclasses import dataclass
 
 from recovery.config import SupervisorConfig
@@ -62,9 +68,10 @@ class SupervisorInput:
         entry_fault: during entry the UGV left the corridor's tolerance (would hit a rail).
         guidance_ok: the guidance controller produced a plan (False: it stopped after repeated
             solver failures).
-        consecutive_detections: camera frames in a row with an accepted detection, counted per
-            frame by the caller when frames and ticks run at different rates; None: count ticks
-            with ``detected``.
+        recent_detections: camera frames with an accepted detection among the last
+            :attr:`Supervisor.acquire_window` frames, counted per frame by the caller when frames
+            and ticks run at different rates (the frame intake); None: the supervisor counts its
+            own ticks with ``detected`` over that window.
         clock_fault: why the caller distrusts its time stamps (None: no fault); holds.
     """
 
@@ -78,7 +85,7 @@ class SupervisorInput:
     docked: bool = False
     entry_fault: bool = False
     guidance_ok: bool = True
-    consecutive_detections: int | None = None
+    recent_detections: int | None = None
     clock_fault: str | None = None
 
 
@@ -97,6 +104,7 @@ class Supervisor:
 
     def __init__(self, config: SupervisorConfig) -> None:
         self.config = config
+        self.acquire_window = config.acquire_frames + config.acquire_max_misses
         self.transitions: list[Transition] = []
         self.reset()
 
@@ -104,7 +112,8 @@ class Supervisor:
         """Start over: CALIBRATE, or WAIT when a calibration already exists."""
         self.state = State.WAIT if calibrated else State.CALIBRATE
         self.retries = 0
-        self._consecutive = 0
+        self._recent_ticks: deque[bool] = deque(maxlen=self.acquire_window)
+        self._recent = 0
         self._last_detection_t: float | None = None
         self._last_t: float | None = None
         self._held_from: State | None = None
@@ -135,6 +144,18 @@ class Supervisor:
             return f"position std {u.position_std:.3f} m above {self.config.max_position_std} m"
         return None
 
+    def _count_recent(self, u: SupervisorInput, detected: bool, clock_back: bool) -> None:
+        """The detections among the last ``acquire_window`` frames (the caller's count, else
+        this supervisor's ticks); a clock that went back starts the count over."""
+        if clock_back:
+            self._recent_ticks.clear()
+            self._recent = 0
+        elif u.recent_detections is not None:
+            self._recent = u.recent_detections
+        else:
+            self._recent_ticks.append(detected)
+            self._recent = sum(self._recent_ticks)
+
     def update(self, u: SupervisorInput) -> State:
         """Advance by one tick and return the new state."""
         back = None  # the clock went back: before the last tick or the last detection
@@ -146,12 +167,7 @@ class Supervisor:
             if u.detected:
                 self._last_detection_t = u.t
         detected = u.detected and back is None
-        if back is not None:
-            self._consecutive = 0
-        elif u.consecutive_detections is not None:
-            self._consecutive = u.consecutive_detections
-        else:
-            self._consecutive = self._consecutive + 1 if detected else 0
+        self._count_recent(u, detected, back is not None)
         s = self.state
         if s is State.CALIBRATE:
             if u.calibrated:
@@ -177,8 +193,9 @@ class Supervisor:
                 self._go(u.t, State.HOLD, hold)
             return self.state
         if s is State.ACQUIRE:
-            if self._consecutive >= self.config.acquire_frames:
-                self._go(u.t, State.APPROACH, f"{self._consecutive} consecutive detections")
+            if self._recent >= self.config.acquire_frames:
+                self._go(u.t, State.APPROACH, f"detected in {self._recent} of the last "
+                         f"{self.acquire_window} frames")
         elif s is State.APPROACH:
             if u.docked:
                 self._go(u.t, State.DOCKED, "on the frame within tolerance")

@@ -158,12 +158,12 @@ class RecoverySystem:
         start = time.perf_counter()
         with self._lock:
             t = self.clock.tick(t)
-            (detected, consecutive), clock_fault = self.intake.take(), self.clock.fault
+            (detected, recent), clock_fault = self.intake.take(), self.clock.fault
             own = corners.track_estimate(self.tracker, t)
             estimate = None if own is None else self.world_estimate(own)
         inp = supervisor_input.supervisor_input(
             t, calibrated=self.calibration is not None, detected=detected,
-            consecutive=consecutive, link_ok=link_ok, ugv_fault=ugv_fault,
+            recent=recent, link_ok=link_ok, ugv_fault=ugv_fault,
             clock_fault=clock_fault, guidance_ok=self._guidance_ok, estimate=estimate,
             tracked=own, state=self.supervisor.state, controller=self.controller)
         state, command, self._guidance_ok = commands.decide(

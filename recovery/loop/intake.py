@@ -5,13 +5,15 @@ an accepted one goes, with its detection's corners converted to the camera's wor
 to the calibration step while there is no calibration, to the tracker afterwards
 (:mod:`recovery.loop.corners`; a detection labelled half a turn round against a track that
 knows its heading is relabelled first, counted in ``half_turns``). The intake also keeps the
-detection streak the supervisor sees: whether a detection was accepted since the last control
-tick (each is seen once, so a camera that stops loses the track) and how many frames in a row
-had one (a drop ends a run).
+detection record the supervisor sees: whether a detection was accepted since the last control
+tick (each is seen once, so a camera that stops loses the track) and how many of the last
+``window`` frames had one (a dropped frame counts as one without), for the supervisor's
+M-of-N confirmation of a new track.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -24,13 +26,16 @@ from recovery.loop.roi import predicted_corners
 
 class FrameIntake:
     """Stamps, CALIBRATE frames and tracker updates of the camera frames (see the module
-    docstring); ``corner_sigma_px``: per-axis noise of a detected corner (px)."""
+    docstring); ``corner_sigma_px``: per-axis noise of a detected corner (px); ``window``:
+    the frames over which the supervisor counts detections (its ``acquire_window``)."""
 
     def __init__(self, clock: FrameClock, calibration: CalibrationStep,
-                 corner_sigma_px: float) -> None:
+                 corner_sigma_px: float, window: int) -> None:
+        if window < 1:
+            raise ValueError(f"FrameIntake: window must be >= 1 frame, got {window}")
         self.clock, self.calibration, self.corner_sigma_px = clock, calibration, corner_sigma_px
         self.pending = False     # a detection accepted since the last control tick
-        self.consecutive = 0     # frames in a row with an accepted detection
+        self._recent: deque[bool] = deque(maxlen=window)   # the last frames: accepted or not
         self.half_turns = 0      # detections relabelled half a turn round (loop.corners)
 
     def check(self, t: Any, future_ref: float | None) -> str | None:
@@ -67,8 +72,8 @@ class FrameIntake:
         elif tracker is None:
             self.calibration.missed()
         if measurement == TOO_OLD:
-            self._drop(TOO_OLD)
-        self.consecutive = self.consecutive + 1 if accepted else 0
+            self.clock.drop(TOO_OLD)
+        self._recent.append(accepted)
         self.pending = self.pending or accepted
         return measurement, latency, frames
 
@@ -84,11 +89,17 @@ class FrameIntake:
         self.half_turns += int(turned)
         return px, visible
 
+    @property
+    def recent_detections(self) -> int:
+        """Frames with an accepted detection among the last ``window``."""
+        return sum(self._recent)
+
     def take(self) -> tuple[bool, int]:
-        """For a control tick: (a detection accepted since the last tick, frames in a row)."""
+        """For a control tick: (a detection accepted since the last tick, frames with one
+        among the last ``window``)."""
         detected, self.pending = self.pending, False
-        return detected, self.consecutive
+        return detected, self.recent_detections
 
     def _drop(self, reason: str) -> None:
         self.clock.drop(reason)
-        self.consecutive = 0
+        self._recent.append(False)

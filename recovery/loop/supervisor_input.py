@@ -58,20 +58,22 @@ def dock_signals(estimate: Any, track_std: float | None, state: State, frame: An
     return DockSignals(position_std, at_staging, bool(controller_docked), entry_fault)
 
 
-def supervisor_input(t: float, *, calibrated: bool, detected: bool, consecutive: int,
+def supervisor_input(t: float, *, calibrated: bool, detected: bool, recent: int,
                      link_ok: bool, ugv_fault: bool, clock_fault: str | None, guidance_ok: bool,
                      estimate: Any, tracked: Any, state: State, controller: Any
                      ) -> SupervisorInput:
     """The tick's :class:`~recovery.supervisor.SupervisorInput` (t in s), with
     :func:`dock_signals` of ``estimate`` (F^W, calibration included) in ``state``; ``tracked``:
-    the tracker's own estimate (its position std), ``controller``: its frame and docked flag."""
+    the tracker's own estimate (its position std), ``controller``: its frame and docked flag;
+    ``recent``: camera frames with an accepted detection among the supervisor's
+    ``acquire_window`` (the frame intake's count)."""
     track_std = None if tracked is None else float(tracked.position_std)
     signals = dock_signals(estimate, track_std, state, controller.frame, controller.docked)
     return SupervisorInput(
         t=t, calibrated=calibrated, detected=detected, position_std=signals.position_std,
         link_ok=link_ok, ugv_fault=ugv_fault, at_staging=signals.at_staging,
         docked=signals.docked, entry_fault=signals.entry_fault, guidance_ok=guidance_ok,
-        consecutive_detections=consecutive, clock_fault=clock_fault)
+        recent_detections=recent, clock_fault=clock_fault)
 
 
 def docked_input(inp: SupervisorInput) -> SupervisorInput:

@@ -1,6 +1,6 @@
 """The system's knobs in the configuration: [tracker] half_turn_by_motion, [guidance] controller
 and solver_deadline_s,
-[supervisor] calibration_frames, calibration_gate_px, calibration_min_corners,
+[supervisor] acquire_max_misses, calibration_frames, calibration_gate_px, calibration_min_corners,
 calibration_max_residual_px and the mount tolerance calibration_max_mount_shift_m /
 calibration_max_mount_turn_deg (defaults, bounds, older files)."""
 
@@ -24,12 +24,14 @@ def test_shipped_values():
     assert c.supervisor.calibration_max_mount_shift_m == 0.3
     assert c.supervisor.calibration_max_mount_turn_deg == 8.0
     assert c.tracker.half_turn_by_motion is True
+    assert c.supervisor.acquire_frames == 5 and c.supervisor.acquire_max_misses == 3
 
 
 def test_older_files_without_the_keys_load_with_the_shipped_values():
     data = defaults()
     for section, key in (("tracker", "half_turn_by_motion"),
                          ("guidance", "controller"), ("guidance", "solver_deadline_s"),
+                         ("supervisor", "acquire_max_misses"),
                          ("supervisor", "calibration_frames"),
                          ("supervisor", "calibration_gate_px"),
                          ("supervisor", "calibration_min_corners"),
@@ -46,6 +48,10 @@ def test_older_files_without_the_keys_load_with_the_shipped_values():
     ("guidance", "controller", 1, "expected a string"),
     ("guidance", "solver_deadline_s", -0.01, r"must lie in \[0, 1\] s"),
     ("guidance", "solver_deadline_s", 2.0, r"must lie in \[0, 1\] s"),
+    ("supervisor", "acquire_max_misses", -1, r"must lie in \[0, 100\]"),
+    ("supervisor", "acquire_max_misses", 101, r"must lie in \[0, 100\]"),
+    ("supervisor", "acquire_max_misses", 1.5, "expected an integer"),
+    ("supervisor", "acquire_max_misses", True, "expected an integer"),
     ("supervisor", "calibration_frames", 0, r"must lie in \[1, 1000\]"),
     ("supervisor", "calibration_frames", 5000, r"must lie in \[1, 1000\]"),
     ("supervisor", "calibration_frames", 2.5, "expected an integer"),
@@ -71,6 +77,7 @@ def test_bad_values_are_refused_by_name(section, key, value, message):
     ("tracker", "half_turn_by_motion", False),
     ("guidance", "controller", "baseline"), ("guidance", "solver_deadline_s", 0.0),
     ("guidance", "solver_deadline_s", 1.0), ("supervisor", "calibration_frames", 1),
+    ("supervisor", "acquire_max_misses", 0), ("supervisor", "acquire_max_misses", 100),
     ("supervisor", "calibration_frames", 1000), ("supervisor", "calibration_gate_px", 200.0),
     ("supervisor", "calibration_min_corners", 4),
     ("supervisor", "calibration_max_residual_px", 0.0),

@@ -42,19 +42,55 @@ def test_nominal_recovery(sup):
     assert all(tr.reason for tr in sup.transitions)
 
 
-def test_acquire_needs_consecutive_detections(sup):
+def run_acquire(sup, pattern, dt=0.1):
+    """Ticks 1..n with ``detected`` from ``pattern`` after the first detection (t = 0):
+    the tick at which APPROACH began (None: never)."""
     sup.reset(calibrated=True)
-    sup.update(tick(0.0))
+    assert sup.update(tick(0.0)) is State.ACQUIRE
+    for i, seen in enumerate(pattern, start=1):
+        if sup.update(tick(dt * i, detected=bool(seen))) is State.APPROACH:
+            return i
+    return None
+
+
+def test_acquire_confirms_m_detections_of_the_last_n_frames(sup):
+    assert (sup.config.acquire_frames, sup.acquire_window) == (5, 8)   # the shipped 5 of 8
+    assert run_acquire(sup, [1, 1, 1, 1]) == 4
+    # a detector that misses a far UGV now and then still confirms it
+    assert run_acquire(sup, [0, 1, 0, 1, 1, 0, 1]) == 7
+    assert "5 of the last 8 frames" in sup.transitions[-1].reason
+    # scattered detections (1 in 3) never do, however long they go on
+    assert run_acquire(sup, [0, 0, 1] * 30) is None
     assert sup.state is State.ACQUIRE
-    for i in range(1, sup.config.acquire_frames - 1):
+
+
+def test_acquire_counts_only_the_window(sup):
+    # 4 detections (ticks 0-3), 4 misses, then detections: by tick 12 only 8-12 are in it
+    assert run_acquire(sup, [1, 1, 1, 0, 0, 0, 0, 1, 1, 1, 1, 1]) == 12
+
+
+def test_no_misses_allowed_asks_for_them_in_a_row():
+    sup = Supervisor(replace(load_config().supervisor, acquire_max_misses=0))
+    assert sup.acquire_window == 5
+    assert run_acquire(sup, [1, 1, 1, 0, 1, 1, 1]) is None    # a miss restarts the count
+    assert run_acquire(sup, [1, 1, 1, 0, 1, 1, 1, 1, 1]) == 9
+
+
+def test_acquire_takes_the_callers_frame_count(sup):
+    sup.reset(calibrated=True)
+    sup.update(tick(0.0, recent_detections=1))
+    assert sup.update(tick(0.1, recent_detections=4)) is State.ACQUIRE
+    assert sup.update(tick(0.2, detected=False, recent_detections=5)) is State.APPROACH
+
+
+def test_a_clock_going_back_starts_the_count_over(sup):
+    sup.reset(calibrated=True)
+    for i in range(4):
         sup.update(tick(0.1 * i))
-    sup.update(tick(0.5, detected=False))
-    assert sup.state is State.ACQUIRE  # a miss restarts the count, not the state
-    for i in range(sup.config.acquire_frames - 1):
-        sup.update(tick(0.6 + 0.1 * i))
-    assert sup.state is State.ACQUIRE
-    sup.update(tick(2.0))
-    assert sup.state is State.APPROACH
+    assert sup.update(tick(0.05)) is State.WAIT        # back: no detection, the count restarts
+    for i in range(4):
+        assert sup.update(tick(0.4 + 0.1 * i)) is State.ACQUIRE
+    assert sup.update(tick(0.8)) is State.APPROACH     # 5 detections after the clock came back
 
 
 def test_track_loss_holds_then_resumes(sup):

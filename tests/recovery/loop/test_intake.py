@@ -1,4 +1,4 @@
-"""recovery.loop.intake: stamps, CALIBRATE frames, the tracker and the detection streak."""
+"""recovery.loop.intake: stamps, CALIBRATE frames, the tracker and the detection record."""
 
 from types import SimpleNamespace
 
@@ -49,19 +49,34 @@ def test_calibrate_frames_then_the_tracker(setup):
     assert intake.observe(None, 0.7, None, None, scene, tracker)[0] == "none"
 
 
-def test_the_streak_counts_accepted_frames_and_a_drop_ends_it(setup):
+def test_the_record_counts_accepted_frames_in_the_window_and_a_drop_is_a_miss(setup):
     intake, scene = setup
     px = expected_docked_corners(scene)
-    tracker = Tracker([(True, "")] * 3 + [(False, "too old")])
+    window = load_config().supervisor.acquire_frames + load_config().supervisor.acquire_max_misses
+    assert intake.take() == (False, 0)
+    tracker = Tracker([(True, "")] * 3 + [(False, "too old")] + [(True, "")] * window)
     for t in (0.1, 0.2, 0.3):
         intake.observe(detection(px), t, None, None, scene, tracker)
     assert intake.take() == (True, 3)
     assert intake.take() == (False, 3)          # each detection is seen by one tick
     assert intake.observe(detection(px), 0.4, None, None, scene, tracker)[0] == "too old"
-    assert intake.take() == (False, 0) and intake.clock.dropped_frames == {"too old": 1}
+    assert intake.take() == (False, 3) and intake.clock.dropped_frames == {"too old": 1}
     assert intake.observe(detection(px), 0.4, None, None, scene, tracker)[0] == \
         "stamp not increasing"
     assert intake.clock.dropped_run == 2
+    assert intake.take() == (False, 3)          # two frames without, within the window
+    for i in range(window):
+        intake.observe(detection(px), 0.5 + 0.1 * i, None, None, scene, tracker)
+    assert intake.take() == (True, window)      # the misses left the window
+
+
+def test_the_intake_refuses_an_empty_window():
+    from recovery.loop.calibration_step import CalibrationStep
+    from recovery.loop.clock import FrameClock
+    from recovery.loop.intake import FrameIntake
+
+    with pytest.raises(ValueError, match="window must be >= 1"):
+        FrameIntake(FrameClock(0.5, 5), CalibrationStep(10, 40.0, 1.0, 3, 3.0, 0.3, 8.0), 2.2, 0)
 
 
 def _tracked(setup, pose=(0.5, 3.0, 0.3), frames=5):

@@ -55,11 +55,11 @@ def test_an_entry_fault_is_a_rail_crossing_during_enter(frame):
 
 def test_the_input_and_the_docked_tick():
     controller = SimpleNamespace(frame=frame_geometry(load_config()), docked=True)
-    inp = supervisor_input(1.0, calibrated=True, detected=True, consecutive=3, link_ok=True,
+    inp = supervisor_input(1.0, calibrated=True, detected=True, recent=3, link_ok=True,
                            ugv_fault=False, clock_fault=None, guidance_ok=False,
                            estimate=est(y=0.6), tracked=est(std=0.01), state=State.APPROACH,
                            controller=controller)
     assert (inp.t, inp.docked, inp.at_staging, inp.position_std, inp.guidance_ok,
-            inp.consecutive_detections) == (1.0, True, True, 0.01, False, 3)
+            inp.recent_detections) == (1.0, True, True, 0.01, False, 3)
     again = docked_input(inp)
     assert again.docked and again.guidance_ok and not again.at_staging and again.t == 1.0
