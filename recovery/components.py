@@ -198,5 +198,4 @@ def make_intake(config: Config, settings: SystemSettings) -> Any:
                                        settings.calibration_max_residual_px,
                                        settings.calibration_max_mount_shift_m,
                                        settings.calibration_max_mount_turn_deg),
-                       config.noise.corner_sigma_px,
-                       config.supervisor.acquire_frames + config.supervisor.acquire_max_misses)
+                       config.noise.corner_sigma_px, config.supervisor.acquire_window)

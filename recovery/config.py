@@ -196,7 +196,7 @@ class SupervisorConfig:
     max_dropped_frames: int = 5
     #: ACQUIRE -> APPROACH: frames without a detection allowed among the confirmation's window
     #: (``acquire_frames`` detections in the last ``acquire_frames + acquire_max_misses``
-    #: frames; 0: in a row); optional
+    #: frames; 0: in a row; at most ``acquire_frames``); optional
     acquire_max_misses: int = 3
     #: CALIBRATE: complete detections of the docked UGV averaged into the calibration; optional
     calibration_frames: int = 10
@@ -216,6 +216,11 @@ class SupervisorConfig:
     calibration_max_mount_shift_m: float = 0.3
     #: CALIBRATE: ... or turned more than this (degrees) from it; 0 = no check; optional
     calibration_max_mount_turn_deg: float = 8.0
+
+    @property
+    def acquire_window(self) -> int:
+        """Camera frames over which the confirmation counts detections (M-of-N's N)."""
+        return self.acquire_frames + self.acquire_max_misses
 
 
 @dataclass(frozen=True)
@@ -422,8 +427,9 @@ def _check_physics(c: Config) -> None:
              g.solver_deadline_s)
     s = c.supervisor
     _require(s.acquire_frames >= 1, "supervisor.acquire_frames", "must be >= 1", s.acquire_frames)
-    _require(0 <= s.acquire_max_misses <= MAX_ACQUIRE_MISSES, "supervisor.acquire_max_misses",
-             f"must lie in [0, {MAX_ACQUIRE_MISSES}]", s.acquire_max_misses)
+    _require(0 <= s.acquire_max_misses <= s.acquire_frames, "supervisor.acquire_max_misses",
+             f"must lie in [0, acquire_frames = {s.acquire_frames}] (a confirmation needs "
+             "detections in at least half of its frames)", s.acquire_max_misses)
     for name in ("lost_timeout_s", "max_position_std", "docked_lateral_tol", "docked_yaw_tol_deg"):
         _require(getattr(s, name) > 0, f"supervisor.{name}", "must be > 0", getattr(s, name))
     _require(s.max_retries >= 0, "supervisor.max_retries", "must be >= 0", s.max_retries)
@@ -446,8 +452,6 @@ def _check_physics(c: Config) -> None:
 #: than a third of the 640 px working width would let a stray detection in).
 MAX_SOLVER_DEADLINE_S = 1.0
 MAX_CALIBRATION_FRAMES = 1000
-#: the most frames without a detection the confirmation of a new track may allow
-MAX_ACQUIRE_MISSES = 100
 MAX_CALIBRATION_GATE_PX = 200.0
 MAX_MOUNT_SHIFT_M = 5.0
 MAX_MOUNT_TURN_DEG = 90.0

@@ -8,9 +8,14 @@
     back to where it came from when all of that clears.
 
 Confirmation (ACQUIRE -> APPROACH): ``acquire_frames`` camera frames with an accepted detection
-among the last ``acquire_frames + acquire_max_misses`` (an M-of-N rule, the usual confirmation
-of a new track: a detector that misses a far UGV now and then still confirms it, while a few
-scattered false detections do not); ``acquire_max_misses = 0`` asks for them in a row.
+among the last ``acquire_frames + acquire_max_misses`` (``acquire_window``; an M-of-N rule, the
+usual confirmation of a new track: a detector that misses a far UGV now and then still
+confirms it, while scattered false detections do not; ``acquire_max_misses = 0`` asks for them
+in a row, and it may not exceed ``acquire_frames``). Only frames after the supervisor last stood
+in WAIT count: an acquisition broken off (back to WAIT) starts again from nothing. The frames
+are counted by the caller (:attr:`SupervisorInput.recent_detections`, e.g. the system's frame
+intake, which restarts its count after every tick that ends in WAIT or CALIBRATE); without
+that count the supervisor counts its own ticks.
 
 Time: the track counts as lost when the last detection is more than ``lost_timeout_s`` old; a
 tick whose time is before the previous one's or before the last detection (a negative age: the
@@ -69,9 +74,10 @@ class SupervisorInput:
         guidance_ok: the guidance controller produced a plan (False: it stopped after repeated
             solver failures).
         recent_detections: camera frames with an accepted detection among the last
-            :attr:`Supervisor.acquire_window` frames, counted per frame by the caller when frames
-            and ticks run at different rates (the frame intake); None: the supervisor counts its
-            own ticks with ``detected`` over that window.
+            :attr:`Supervisor.acquire_window` frames since the supervisor last stood in WAIT
+            (0..acquire_window), counted per frame by the caller when frames and ticks run at
+            different rates (the frame intake); None: the supervisor counts its own ticks with
+            ``detected`` over that window.
         clock_fault: why the caller distrusts its time stamps (None: no fault); holds.
     """
 
@@ -100,11 +106,16 @@ class Transition:
 
 
 class Supervisor:
-    """The recovery state machine; see the module docstring for the states."""
+    """The recovery state machine; see the module docstring for the states.
+
+    Attributes:
+        acquire_window: the frames (or, counting its own, ticks) over which ACQUIRE counts
+            detections: ``acquire_frames + acquire_max_misses`` of ``config``.
+    """
 
     def __init__(self, config: SupervisorConfig) -> None:
         self.config = config
-        self.acquire_window = config.acquire_frames + config.acquire_max_misses
+        self.acquire_window = config.acquire_window
         self.transitions: list[Transition] = []
         self.reset()
 
@@ -145,13 +156,19 @@ class Supervisor:
         return None
 
     def _count_recent(self, u: SupervisorInput, detected: bool, clock_back: bool) -> None:
-        """The detections among the last ``acquire_window`` frames (the caller's count, else
-        this supervisor's ticks); a clock that went back starts the count over."""
-        if clock_back:
+        """The detections among the last ``acquire_window`` frames since the last tick in
+        WAIT (the caller's count, else this supervisor's ticks); a tick whose clock went back
+        counts none, and starts the supervisor's own count over."""
+        n = u.recent_detections
+        if n is not None and not 0 <= n <= self.acquire_window:
+            raise ValueError(f"recent_detections must lie in [0, acquire_window = "
+                             f"{self.acquire_window}], got {n}")
+        if clock_back or self.state in (State.CALIBRATE, State.WAIT):
             self._recent_ticks.clear()
+        if clock_back:
             self._recent = 0
-        elif u.recent_detections is not None:
-            self._recent = u.recent_detections
+        elif n is not None:
+            self._recent = n
         else:
             self._recent_ticks.append(detected)
             self._recent = sum(self._recent_ticks)
@@ -194,8 +211,9 @@ class Supervisor:
             return self.state
         if s is State.ACQUIRE:
             if self._recent >= self.config.acquire_frames:
+                unit = "ticks" if u.recent_detections is None else "frames"
                 self._go(u.t, State.APPROACH, f"detected in {self._recent} of the last "
-                         f"{self.acquire_window} frames")
+                         f"{self.acquire_window} {unit}")
         elif s is State.APPROACH:
             if u.docked:
                 self._go(u.t, State.DOCKED, "on the frame within tolerance")

@@ -168,6 +168,9 @@ class RecoverySystem:
             tracked=own, state=self.supervisor.state, controller=self.controller)
         state, command, self._guidance_ok = commands.decide(
             self.supervisor, self.controller, inp, None if estimate is None else estimate.state5)
+        if state in (State.CALIBRATE, State.WAIT):
+            with self._lock:
+                self.intake.restart_count()   # a new acquisition counts only its own frames
         return state, command, estimate, {"control": (time.perf_counter() - start) * 1e3}
 
     def step(self, image: np.ndarray, t: float, link_ok: bool = True,

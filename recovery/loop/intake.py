@@ -8,7 +8,9 @@ knows its heading is relabelled first, counted in ``half_turns``). The intake al
 detection record the supervisor sees: whether a detection was accepted since the last control
 tick (each is seen once, so a camera that stops loses the track) and how many of the last
 ``window`` frames had one (a dropped frame counts as one without), for the supervisor's
-M-of-N confirmation of a new track.
+M-of-N confirmation of a new track; the system restarts that count (``restart_count``) after
+every control tick that ends in WAIT or CALIBRATE, so only frames of the current acquisition
+count.
 """
 
 from __future__ import annotations
@@ -91,8 +93,14 @@ class FrameIntake:
 
     @property
     def recent_detections(self) -> int:
-        """Frames with an accepted detection among the last ``window``."""
+        """Frames with an accepted detection among the last ``window`` (since the last
+        ``restart_count``)."""
         return sum(self._recent)
+
+    def restart_count(self) -> None:
+        """Forget the frames counted so far (the supervisor stands in WAIT or CALIBRATE); a
+        detection not yet taken by a tick stays pending."""
+        self._recent.clear()
 
     def take(self) -> tuple[bool, int]:
         """For a control tick: (a detection accepted since the last tick, frames with one

@@ -100,6 +100,7 @@ def test_the_intake_and_supervisor_carry_the_configured_values(config):
     assert (intake.calibration.frames, intake.calibration.gate_px) == (10, 40.0)
     assert intake.corner_sigma_px == config.noise.corner_sigma_px
     assert intake._recent.maxlen == make_supervisor(config).acquire_window == 8
+    assert config.supervisor.acquire_window == 8
     assert make_supervisor(config).config == config.supervisor
 
 

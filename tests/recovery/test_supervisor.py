@@ -58,7 +58,7 @@ def test_acquire_confirms_m_detections_of_the_last_n_frames(sup):
     assert run_acquire(sup, [1, 1, 1, 1]) == 4
     # a detector that misses a far UGV now and then still confirms it
     assert run_acquire(sup, [0, 1, 0, 1, 1, 0, 1]) == 7
-    assert "5 of the last 8 frames" in sup.transitions[-1].reason
+    assert "5 of the last 8 ticks" in sup.transitions[-1].reason
     # scattered detections (1 in 3) never do, however long they go on
     assert run_acquire(sup, [0, 0, 1] * 30) is None
     assert sup.state is State.ACQUIRE
@@ -74,6 +74,36 @@ def test_no_misses_allowed_asks_for_them_in_a_row():
     assert sup.acquire_window == 5
     assert run_acquire(sup, [1, 1, 1, 0, 1, 1, 1]) is None    # a miss restarts the count
     assert run_acquire(sup, [1, 1, 1, 0, 1, 1, 1, 1, 1]) == 9
+
+
+def test_a_broken_off_acquisition_starts_again_from_nothing(sup):
+    sup.reset(calibrated=True)
+    for i in range(4):                                 # 4 of the 5 detections ...
+        assert sup.update(tick(0.1 * i)) is State.ACQUIRE
+    assert sup.update(tick(0.4, link_ok=False)) is State.WAIT   # ... then broken off
+    for i in range(3):
+        assert sup.update(tick(0.5 + 0.1 * i, detected=False)) is State.WAIT
+    for i in range(4):                                 # 5 fresh ones needed, not 1
+        assert sup.update(tick(0.8 + 0.1 * i)) is State.ACQUIRE
+    assert sup.update(tick(1.2)) is State.APPROACH
+
+
+def test_detections_while_calibrating_do_not_count():
+    sup = Supervisor(load_config().supervisor)
+    for i in range(5):
+        assert sup.update(tick(0.1 * i, calibrated=False)) is State.CALIBRATE
+    assert sup.update(tick(0.5, detected=False)) is State.WAIT
+    for i in range(4):
+        assert sup.update(tick(0.6 + 0.1 * i)) is State.ACQUIRE
+    assert sup.update(tick(1.0)) is State.APPROACH
+
+
+@pytest.mark.parametrize("count", [-1, 9])
+def test_a_callers_count_outside_the_window_is_refused(sup, count):
+    sup.reset(calibrated=True)
+    with pytest.raises(ValueError,
+                       match=r"recent_detections must lie in \[0, acquire_window = 8\]"):
+        sup.update(tick(0.0, recent_detections=count))
 
 
 def test_acquire_takes_the_callers_frame_count(sup):

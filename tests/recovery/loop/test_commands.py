@@ -62,7 +62,7 @@ def test_decide_stops_without_a_track_and_steps_the_controller_with_one():
     state, cmd, ok = decide(sup, ctrl, SupervisorInput(t=0.0, calibrated=True, detected=False,
                                                        position_std=None), None)
     assert state is State.WAIT and cmd.reason == "wait" and ok and ctrl.steps == 0
-    for k in range(1, 6):  # acquire_frames detections in a row: APPROACH
+    for k in range(1, 6):  # acquire_frames detections since WAIT: APPROACH
         state, cmd, ok = decide(sup, ctrl, SupervisorInput(
             t=0.1 * k, calibrated=True, detected=True, position_std=0.05),
             (0.0, 3.0, 0.0, 0.0, 0.0))

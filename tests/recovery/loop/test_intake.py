@@ -52,7 +52,8 @@ def test_calibrate_frames_then_the_tracker(setup):
 def test_the_record_counts_accepted_frames_in_the_window_and_a_drop_is_a_miss(setup):
     intake, scene = setup
     px = expected_docked_corners(scene)
-    window = load_config().supervisor.acquire_frames + load_config().supervisor.acquire_max_misses
+    window = load_config().supervisor.acquire_window
+    assert window == 8
     assert intake.take() == (False, 0)
     tracker = Tracker([(True, "")] * 3 + [(False, "too old")] + [(True, "")] * window)
     for t in (0.1, 0.2, 0.3):
@@ -68,6 +69,11 @@ def test_the_record_counts_accepted_frames_in_the_window_and_a_drop_is_a_miss(se
     for i in range(window):
         intake.observe(detection(px), 0.5 + 0.1 * i, None, None, scene, tracker)
     assert intake.take() == (True, window)      # the misses left the window
+    assert intake.observe(detection(px), 0.5 + 0.1 * (window - 1), None, None, scene,
+                          tracker)[0] == "stamp not increasing"
+    assert intake.take() == (False, window - 1)   # a drop is a miss in a full window
+    intake.restart_count()
+    assert intake.take() == (False, 0)
 
 
 def test_the_intake_refuses_an_empty_window():
