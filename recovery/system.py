@@ -157,20 +157,17 @@ class RecoverySystem:
         ValueError): the state, the command, the estimate, latencies (ms)."""
         start = time.perf_counter()
         with self._lock:
-            t = self.clock.tick(t)
-            (detected, recent), clock_fault = self.intake.take(), self.clock.fault
+            t, clock_fault = self.clock.tick(t), self.clock.fault   # the fault after the tick
+            detected, recent = self.intake.take(self.supervisor.state)
             own = corners.track_estimate(self.tracker, t)
             estimate = None if own is None else self.world_estimate(own)
         inp = supervisor_input.supervisor_input(
-            t, calibrated=self.calibration is not None, detected=detected,
-            recent=recent, link_ok=link_ok, ugv_fault=ugv_fault,
-            clock_fault=clock_fault, guidance_ok=self._guidance_ok, estimate=estimate,
+            t, calibrated=self.calibration is not None, detected=detected, recent=recent,
+            link_ok=link_ok, ugv_fault=ugv_fault, clock_fault=clock_fault,
+            guidance_ok=self._guidance_ok, estimate=estimate,
             tracked=own, state=self.supervisor.state, controller=self.controller)
         state, command, self._guidance_ok = commands.decide(
             self.supervisor, self.controller, inp, None if estimate is None else estimate.state5)
-        if state in (State.CALIBRATE, State.WAIT):
-            with self._lock:
-                self.intake.restart_count()   # a new acquisition counts only its own frames
         return state, command, estimate, {"control": (time.perf_counter() - start) * 1e3}
 
     def step(self, image: np.ndarray, t: float, link_ok: bool = True,

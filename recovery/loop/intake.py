@@ -8,9 +8,9 @@ knows its heading is relabelled first, counted in ``half_turns``). The intake al
 detection record the supervisor sees: whether a detection was accepted since the last control
 tick (each is seen once, so a camera that stops loses the track) and how many of the last
 ``window`` frames had one (a dropped frame counts as one without), for the supervisor's
-M-of-N confirmation of a new track; the system restarts that count (``restart_count``) after
-every control tick that ends in WAIT or CALIBRATE, so only frames of the current acquisition
-count.
+M-of-N confirmation of a new track, counting only the frames since the supervisor last stood in
+WAIT or CALIBRATE (``take`` is told its state), so that an acquisition broken off starts again
+from nothing.
 """
 
 from __future__ import annotations
@@ -24,6 +24,10 @@ from recovery.loop.calibration_step import CalibrationStep
 from recovery.loop.clock import TOO_OLD, FrameClock
 from recovery.loop.corners import resolve_half_turn, update_tracker
 from recovery.loop.roi import predicted_corners
+from recovery.supervisor import State
+
+#: the supervisor's states in which the detections counted so far are forgotten
+RESTART_STATES = (State.CALIBRATE, State.WAIT)
 
 
 class FrameIntake:
@@ -38,6 +42,7 @@ class FrameIntake:
         self.clock, self.calibration, self.corner_sigma_px = clock, calibration, corner_sigma_px
         self.pending = False     # a detection accepted since the last control tick
         self._recent: deque[bool] = deque(maxlen=window)   # the last frames: accepted or not
+        self._since_take = 0     # frames recorded since the last control tick
         self.half_turns = 0      # detections relabelled half a turn round (loop.corners)
 
     def check(self, t: Any, future_ref: float | None) -> str | None:
@@ -75,7 +80,7 @@ class FrameIntake:
             self.calibration.missed()
         if measurement == TOO_OLD:
             self.clock.drop(TOO_OLD)
-        self._recent.append(accepted)
+        self._record(accepted)
         self.pending = self.pending or accepted
         return measurement, latency, frames
 
@@ -93,21 +98,24 @@ class FrameIntake:
 
     @property
     def recent_detections(self) -> int:
-        """Frames with an accepted detection among the last ``window`` (since the last
-        ``restart_count``)."""
+        """Frames with an accepted detection among the last ``window`` counted."""
         return sum(self._recent)
 
-    def restart_count(self) -> None:
-        """Forget the frames counted so far (the supervisor stands in WAIT or CALIBRATE); a
-        detection not yet taken by a tick stays pending."""
-        self._recent.clear()
-
-    def take(self) -> tuple[bool, int]:
-        """For a control tick: (a detection accepted since the last tick, frames with one
-        among the last ``window``)."""
+    def take(self, state: State) -> tuple[bool, int]:
+        """For a control tick, the supervisor in ``state`` before it: (a detection accepted
+        since the last tick, frames with one among the last ``window``); in a
+        :data:`RESTART_STATES` state only the frames since the last tick count."""
+        if state in RESTART_STATES:
+            while len(self._recent) > self._since_take:
+                self._recent.popleft()
+        self._since_take = 0
         detected, self.pending = self.pending, False
         return detected, self.recent_detections
 
+    def _record(self, accepted: bool) -> None:
+        self._recent.append(accepted)
+        self._since_take += 1
+
     def _drop(self, reason: str) -> None:
         self.clock.drop(reason)
-        self._recent.append(False)
+        self._record(False)

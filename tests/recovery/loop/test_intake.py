@@ -9,6 +9,9 @@ from recovery.components import make_intake, system_settings
 from recovery.config import load_config
 from recovery.geometry import Scene
 from recovery.loop.calibration_step import expected_docked_corners
+from recovery.supervisor import State
+
+ACQ = State.ACQUIRE   # a tick of an acquisition under way: the window counts as it is
 
 
 @pytest.fixture()
@@ -54,26 +57,27 @@ def test_the_record_counts_accepted_frames_in_the_window_and_a_drop_is_a_miss(se
     px = expected_docked_corners(scene)
     window = load_config().supervisor.acquire_window
     assert window == 8
-    assert intake.take() == (False, 0)
-    tracker = Tracker([(True, "")] * 3 + [(False, "too old")] + [(True, "")] * window)
+    assert intake.take(ACQ) == (False, 0)
+    tracker = Tracker([(True, "")] * 3 + [(False, "too old")] + [(True, "")] * (window + 1))
     for t in (0.1, 0.2, 0.3):
         intake.observe(detection(px), t, None, None, scene, tracker)
-    assert intake.take() == (True, 3)
-    assert intake.take() == (False, 3)          # each detection is seen by one tick
+    assert intake.take(ACQ) == (True, 3)
+    assert intake.take(ACQ) == (False, 3)          # each detection is seen by one tick
     assert intake.observe(detection(px), 0.4, None, None, scene, tracker)[0] == "too old"
-    assert intake.take() == (False, 3) and intake.clock.dropped_frames == {"too old": 1}
+    assert intake.take(ACQ) == (False, 3) and intake.clock.dropped_frames == {"too old": 1}
     assert intake.observe(detection(px), 0.4, None, None, scene, tracker)[0] == \
         "stamp not increasing"
     assert intake.clock.dropped_run == 2
-    assert intake.take() == (False, 3)          # two frames without, within the window
+    assert intake.take(ACQ) == (False, 3)          # two frames without, within the window
     for i in range(window):
         intake.observe(detection(px), 0.5 + 0.1 * i, None, None, scene, tracker)
-    assert intake.take() == (True, window)      # the misses left the window
+    assert intake.take(ACQ) == (True, window)      # the misses left the window
     assert intake.observe(detection(px), 0.5 + 0.1 * (window - 1), None, None, scene,
                           tracker)[0] == "stamp not increasing"
-    assert intake.take() == (False, window - 1)   # a drop is a miss in a full window
-    intake.restart_count()
-    assert intake.take() == (False, 0)
+    assert intake.take(ACQ) == (False, window - 1)   # a drop is a miss in a full window
+    intake.observe(detection(px), 0.5 + 0.1 * window, None, None, scene, tracker)
+    assert intake.take(State.WAIT) == (True, 1)   # in WAIT only the frames since the last tick
+    assert intake.take(State.CALIBRATE) == (False, 0)
 
 
 def test_the_intake_refuses_an_empty_window():
