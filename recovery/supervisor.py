@@ -14,8 +14,9 @@ confirms it, while scattered false detections do not; ``acquire_max_misses = 0``
 in a row, and it may not exceed ``acquire_frames``). Only frames after the supervisor last stood
 in WAIT count: an acquisition broken off (back to WAIT) starts again from nothing. The frames
 are counted by the caller (:attr:`SupervisorInput.recent_detections`, e.g. the system's frame
-intake, which restarts its count after every tick that ends in WAIT or CALIBRATE); without
-that count the supervisor counts its own ticks.
+intake, which is told the supervisor's state at each tick and then counts only the frames since
+the previous tick if it is WAIT or CALIBRATE); without that count the supervisor counts its own
+ticks.
 
 Time: the track counts as lost when the last detection is more than ``lost_timeout_s`` old; a
 tick whose time is before the previous one's or before the last detection (a negative age: the

@@ -157,7 +157,7 @@ class RecoverySystem:
         ValueError): the state, the command, the estimate, latencies (ms)."""
         start = time.perf_counter()
         with self._lock:
-            t, clock_fault = self.clock.tick(t), self.clock.fault   # the fault after the tick
+            t, clock_fault = self.clock.tick(t), self.clock.fault
             detected, recent = self.intake.take(self.supervisor.state)
             own = corners.track_estimate(self.tracker, t)
             estimate = None if own is None else self.world_estimate(own)

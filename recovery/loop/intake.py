@@ -98,7 +98,9 @@ class FrameIntake:
 
     @property
     def recent_detections(self) -> int:
-        """Frames with an accepted detection among the last ``window`` counted."""
+        """Frames with an accepted detection among those kept (the last ``window``; ``take``
+        first drops those before the previous tick when the supervisor stands in WAIT or
+        CALIBRATE)."""
         return sum(self._recent)
 
     def take(self, state: State) -> tuple[bool, int]:

@@ -80,6 +80,22 @@ def test_the_record_counts_accepted_frames_in_the_window_and_a_drop_is_a_miss(se
     assert intake.take(State.CALIBRATE) == (False, 0)
 
 
+def test_in_wait_every_frame_since_the_last_tick_counts_drops_included(setup):
+    intake, scene = setup
+    px = expected_docked_corners(scene)
+    tracker = Tracker([(True, "")] * 20)
+    for i in range(5):
+        intake.observe(detection(px), 0.1 * (i + 1), None, None, scene, tracker)
+    assert intake.take(ACQ) == (True, 5)
+    intake.observe(detection(px), 0.6, None, None, scene, tracker)
+    intake.observe(detection(px), 0.6, None, None, scene, tracker)   # a drop: a miss
+    intake.observe(detection(px), 0.7, None, None, scene, tracker)
+    assert intake.take(State.WAIT) == (True, 2)          # 3 frames since the last tick
+    for i in range(10):                                    # more frames than the window
+        intake.observe(detection(px), 0.8 + 0.1 * i, None, None, scene, tracker)
+    assert intake.take(State.WAIT) == (True, 8)
+
+
 def test_the_intake_refuses_an_empty_window():
     from recovery.loop.calibration_step import CalibrationStep
     from recovery.loop.clock import FrameClock
