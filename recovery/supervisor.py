@@ -58,6 +58,11 @@ class State(enum.Enum):
         return self in (State.APPROACH, State.ENTER, State.RETRY)
 
 
+#: the states in which the detections counted toward confirming a new track are forgotten:
+#: only frames after the supervisor last stood in one of them count (module docstring)
+COUNT_RESTART_STATES = (State.CALIBRATE, State.WAIT)
+
+
 @dataclass(frozen=True)
 class SupervisorInput:
     """What the supervisor needs to know at one tick.
@@ -164,7 +169,7 @@ class Supervisor:
         if n is not None and not 0 <= n <= self.acquire_window:
             raise ValueError(f"recent_detections must lie in [0, acquire_window = "
                              f"{self.acquire_window}], got {n}")
-        if clock_back or self.state in (State.CALIBRATE, State.WAIT):
+        if clock_back or self.state in COUNT_RESTART_STATES:
             self._recent_ticks.clear()
         if clock_back:
             self._recent = 0

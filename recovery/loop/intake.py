@@ -24,10 +24,7 @@ from recovery.loop.calibration_step import CalibrationStep
 from recovery.loop.clock import TOO_OLD, FrameClock
 from recovery.loop.corners import resolve_half_turn, update_tracker
 from recovery.loop.roi import predicted_corners
-from recovery.supervisor import State
-
-#: the supervisor's states in which the detections counted so far are forgotten
-RESTART_STATES = (State.CALIBRATE, State.WAIT)
+from recovery.supervisor import COUNT_RESTART_STATES, State
 
 
 class FrameIntake:
@@ -105,9 +102,10 @@ class FrameIntake:
 
     def take(self, state: State) -> tuple[bool, int]:
         """For a control tick, the supervisor in ``state`` before it: (a detection accepted
-        since the last tick, frames with one among the last ``window``); in a
-        :data:`RESTART_STATES` state only the frames since the last tick count."""
-        if state in RESTART_STATES:
+        since the last tick, frames with one among the last ``window``); in one of
+        :data:`recovery.supervisor.COUNT_RESTART_STATES` only the frames since the last tick
+        count."""
+        if state in COUNT_RESTART_STATES:
             while len(self._recent) > self._since_take:
                 self._recent.popleft()
         self._since_take = 0
